@@ -1,0 +1,106 @@
+"""Networks: encoder normalisation and multi-image input, decoder/pose shapes, Monodepth2 parameter names."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from depthbins.discretization import ContinuousHead
+from depthbins.networks import DepthNet, PoseNet, PretrainedWeightsUnavailable, ResnetEncoder
+from depthbins.networks import resnet_encoder
+
+REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "monodepth2-state-dicts.json"
+
+
+def _reference():
+    if not REFERENCE.exists():
+        pytest.skip(f"{REFERENCE} not present")
+    return json.loads(REFERENCE.read_text())["files"]
+
+
+def test_parameter_names_and_shapes_match_released_monodepth2_weights():
+    files = _reference()
+    depth = DepthNet(ContinuousHead, pretrained=False)
+    pose = PoseNet(pretrained=False)
+    pairs = {
+        "encoder.pth": depth.encoder,
+        "depth.pth": depth.decoder,
+        "pose_encoder.pth": pose.encoder,
+        "pose.pth": pose.decoder,
+    }
+    for name, module in pairs.items():
+        ours = {k: list(v.shape) for k, v in module.state_dict().items()}
+        assert ours == files[name], name
+        state = {k: torch.randn(v) if v else torch.tensor(0) for k, v in files[name].items()}
+        module.load_state_dict(state)  # strict
+
+
+def test_encoder_normalisation_is_monodepth2s():
+    enc = ResnetEncoder(18, pretrained=False).eval()
+    x = torch.rand(1, 3, 64, 96)
+    with torch.no_grad():
+        feats = enc(x)
+        e = enc.encoder
+        expected = e.relu(e.bn1(e.conv1((x - 0.45) / 0.225)))
+    torch.testing.assert_close(feats[0], expected)
+    assert [f.shape[1] for f in feats] == [64, 64, 128, 256, 512]
+    assert [f.shape[-1] for f in feats] == [48, 24, 12, 6, 3]
+
+
+def test_multi_image_conv1_from_pretrained_is_repeated_and_divided(monkeypatch):
+    base = torchvision_state = ResnetEncoder(18, pretrained=False).encoder.state_dict()
+    monkeypatch.setattr(resnet_encoder, "load_imagenet_state_dict", lambda n, p=None: dict(torchvision_state))
+    enc = ResnetEncoder(18, pretrained=True, num_input_images=2)
+    w = enc.encoder.conv1.weight
+    assert w.shape == (64, 6, 7, 7)
+    torch.testing.assert_close(w[:, :3], base["conv1.weight"] / 2)
+    torch.testing.assert_close(w[:, 3:], base["conv1.weight"] / 2)
+
+
+def test_missing_pretrained_weights_give_a_clear_error(monkeypatch, tmp_path):
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))
+
+    def fail(*args, **kwargs):
+        raise OSError("network unreachable")
+
+    monkeypatch.setattr(torch.hub, "load_state_dict_from_url", fail)
+    with pytest.raises(PretrainedWeightsUnavailable) as info:
+        ResnetEncoder(18, pretrained=True)
+    msg = str(info.value)
+    assert "resnet18-f37072fd.pth" in msg and str(tmp_path) in msg and "model.pretrained=false" in msg
+    with pytest.raises(PretrainedWeightsUnavailable, match="does not exist"):
+        ResnetEncoder(18, pretrained=True, weights_path=str(tmp_path / "nope.pth"))
+
+
+def test_weights_path_loads_a_local_file(tmp_path):
+    state = ResnetEncoder(18, pretrained=False).encoder.state_dict()
+    torch.save(state, tmp_path / "r18.pth")
+    enc = ResnetEncoder(18, pretrained=True, weights_path=str(tmp_path / "r18.pth"))
+    torch.testing.assert_close(enc.encoder.conv1.weight, state["conv1.weight"])
+
+
+def test_pose_net_order_and_inversion():
+    pose = PoseNet(pretrained=False).eval()
+    a, b = torch.rand(2, 3, 64, 96), torch.rand(2, 3, 64, 96)
+    with torch.no_grad():
+        aa, t = pose(a, b)
+        assert aa.shape == (2, 1, 3) and t.shape == (2, 1, 3)
+        T_fwd = pose.relative_pose(a, b, +1)  # pair (target, source)
+        T_bwd = pose.relative_pose(a, b, -1)  # pair (source, target), inverted
+        aa_ba, t_ba = pose(b, a)
+    from depthbins.geometry import transformation_from_parameters
+
+    torch.testing.assert_close(T_fwd, transformation_from_parameters(aa, t))
+    torch.testing.assert_close(T_bwd, transformation_from_parameters(aa_ba, t_ba, invert=True))
+    with pytest.raises(ValueError, match="offset 0"):
+        pose.relative_pose(a, b, 0)
+
+
+def test_encoder_rejects_wrong_channels_and_depth():
+    with pytest.raises(ValueError, match="num_layers"):
+        ResnetEncoder(20, pretrained=False)
+    with pytest.raises(ValueError, match=r"\(B, 6, H, W\)"):
+        ResnetEncoder(18, pretrained=False, num_input_images=2)(torch.rand(1, 3, 32, 32))
