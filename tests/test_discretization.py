@@ -149,3 +149,14 @@ def test_fixed_bins_are_buffers_and_follow_dtype():
     assert out.bins.dtype == torch.float64
     assert "bin_values" in head.state_dict()
     assert [n for n, _ in head.named_parameters()] == ["prob.logits.conv.weight", "prob.logits.conv.bias"]
+
+
+@pytest.mark.parametrize("size", [(5, 7), (16, 48)])
+def test_bins_generator_pooled_conv_equals_conv_then_pool(size):
+    gen = AdaptiveBinsHead(6, num_bins=16).bins.double()
+    x = torch.randn(2, 6, *size, dtype=torch.float64, requires_grad=True)
+    fast, literal = gen.pooled_conv(x), gen.literal_pooled_conv(x)
+    torch.testing.assert_close(fast, literal, atol=1e-12, rtol=1e-10)
+    g_fast = torch.autograd.grad(fast.sum(), x)[0]
+    g_lit = torch.autograd.grad(literal.sum(), x)[0]
+    torch.testing.assert_close(g_fast, g_lit, atol=1e-12, rtol=1e-10)

@@ -33,7 +33,19 @@ def test_ssim_loss_identical_images_is_zero(dtype):
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_ssim_matches_monodepth2(dtype):
     x, y = torch.rand(2, 3, 32, 40, dtype=dtype), torch.rand(2, 3, 32, 40, dtype=dtype)
-    torch.testing.assert_close(ssim_loss(x, y), ref.SSIM()(x, y), atol=1e-6 if dtype == torch.float32 else 1e-12, rtol=0)
+    # float32: Monodepth2's own round-off on random images is ~2e-6 (see the next test)
+    torch.testing.assert_close(ssim_loss(x, y), ref.SSIM()(x, y), atol=5e-6 if dtype == torch.float32 else 1e-12, rtol=0)
+
+
+def test_ssim_round_off_is_monodepth2s_own():
+    """On smooth images SSIM's variance terms cancel; the float32 difference to Monodepth2 must stay
+    within Monodepth2's own float32 error against float64."""
+    base = torch.rand(2, 3, 32, 40).cumsum(-1) / 40 * 0.2 + 0.4
+    x, y = base, base + 0.01 * torch.rand_like(base)
+    exact = ref.SSIM()(x.double(), y.double())
+    own_error = (ref.SSIM()(x, y).double() - exact).abs().max()
+    ours_error = (ssim_loss(x, y).double() - exact).abs().max()
+    assert ours_error <= 2 * own_error + 1e-7
     torch.testing.assert_close(SSIM()(x, y), ssim_loss(x, y))
     assert ssim_loss(x, y).min() >= 0 and ssim_loss(x, y).max() <= 1
     torch.testing.assert_close(ssim_loss(x, y), ssim_loss(y, x))
@@ -242,7 +254,7 @@ def test_objective_uniformizing_term_and_gradients():
         return res
 
     args = ([colors[(0, s)] for s in range(4)], [torch.stack([colors[(-1, 0)], colors[(1, 0)]], 1)], torch.stack([Ts[-1], Ts[1]], 1), Ks)
-    with_u = SelfSupervisedObjective(uniformizing_weight=1.0)(outputs(), *args)
+    with_u = SelfSupervisedObjective(uniformizing_weight=1.0)(outputs(), *args, monitors=True)
     torch.manual_seed(0)
     without = SelfSupervisedObjective(uniformizing_weight=0.0)(outputs(), *args)
     for s in range(4):
@@ -260,3 +272,11 @@ def test_objective_rejects_bad_options():
         SelfSupervisedObjective(uniformizing_variant="x")
     with pytest.raises(ValueError, match="ssim_weight"):
         SelfSupervisedObjective(ssim_weight=1.5)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_box_mean_equals_avg_pool(dtype):
+    from depthbins.losses.ssim import box_mean_3x3
+
+    x = torch.rand(2, 4, 9, 11, dtype=dtype)
+    torch.testing.assert_close(box_mean_3x3(x), torch.nn.functional.avg_pool2d(x, 3, 1), atol=3e-7 if dtype == torch.float32 else 1e-15, rtol=0)

@@ -30,6 +30,7 @@ from depthbins.discretization.base import HeadOutput
 from depthbins.geometry.disparity import MAX_DEPTH, MIN_DEPTH, disp_to_depth
 from depthbins.geometry.view_synthesis import pixel_rays, synthesize
 from depthbins.losses.photometric import IDENTITY_NOISE, min_reprojection, photometric_error
+from depthbins.losses.ssim import TargetStatistics, target_statistics
 from depthbins.losses.smoothness import edge_aware_smoothness, mean_normalise
 from depthbins.losses.uniformizing import NORMS, SCOPES, VARIANTS, mask_to_weights, uniformizing_loss
 
@@ -110,6 +111,7 @@ class SelfSupervisedObjective(nn.Module):
         sources: Sequence[Tensor],
         T: Tensor,
         K: Sequence[Tensor],
+        monitors: bool = False,
     ) -> LossOutput:
         """Args:
         outputs: ``{scale: HeadOutput}`` from the depth net.
@@ -118,13 +120,17 @@ class SelfSupervisedObjective(nn.Module):
             unless ``v1_multiscale``).
         T: ``(B, S, 4, 4)`` target → source transforms.
         K: per scale, ``(B, 4, 4)`` intrinsics.
+        monitors: also compute ``uniformizing_argmax/{s}`` (the gradient-free L_u^(i)); an argmax
+            over the volume, so only at logging steps.
         """
         scales = sorted(outputs)
         terms: dict[str, Tensor] = {}
         maps: dict[str, Tensor] = {}
         total = 0.0
+        # Everything that depends only on the resolution, not on the scale's disparity, once per step:
         identity_cache: dict[int, Tensor] = {}
         rays_cache: dict[int, Tensor] = {}
+        stats_cache: dict[int, TargetStatistics] = {}
         for scale in scales:
             out = outputs[scale]
             src_scale = scale if self.v1_multiscale else 0
@@ -137,12 +143,14 @@ class SelfSupervisedObjective(nn.Module):
             _, depth = disp_to_depth(disp, self.min_depth, self.max_depth)
             if src_scale not in rays_cache:
                 rays_cache[src_scale] = pixel_rays(K[src_scale], H, W)
+                stats_cache[src_scale] = target_statistics(tgt) if self.ssim_weight else None
+            stats = stats_cache[src_scale]
             warped = synthesize(src, depth, T, K[src_scale], rays_cache[src_scale], self.align_corners)
-            reprojection = photometric_error(warped, tgt, self.ssim_weight)
+            reprojection = photometric_error(warped, tgt, self.ssim_weight, stats)
             identity = None
             if self.automask:
                 if src_scale not in identity_cache:
-                    identity_cache[src_scale] = photometric_error(src, tgt, self.ssim_weight)
+                    identity_cache[src_scale] = photometric_error(src, tgt, self.ssim_weight, stats)
                 identity = identity_cache[src_scale]
             loss_map, valid = min_reprojection(reprojection, identity, self.identity_noise, self.avg_reprojection)
             photometric = loss_map.mean()
@@ -157,7 +165,7 @@ class SelfSupervisedObjective(nn.Module):
                 if self.uniformizing_weight:
                     loss = loss + self.uniformizing_weight * uniform
                 terms[f"uniformizing/{scale}"] = uniform.detach()
-                if self.uniformizing_variant != "i":
+                if monitors and self.uniformizing_variant != "i":
                     with torch.no_grad():
                         terms[f"uniformizing_argmax/{scale}"] = uniformizing_loss(out.prob, weights, "i", **kwargs)
             terms[f"automask_valid/{scale}"] = valid.float().mean().detach()

@@ -15,31 +15,31 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from depthbins.losses.ssim import ssim_loss
+from depthbins.losses.ssim import TargetStatistics, ssim_loss_to_target, target_statistics
 
 #: Monodepth2's tie-breaking noise on the identity reprojection error.
 IDENTITY_NOISE = 1e-5
 
 
-def photometric_error(pred: Tensor, target: Tensor, ssim_weight: float = 0.85) -> Tensor:
+def photometric_error(pred: Tensor, target: Tensor, ssim_weight: float = 0.85, target_stats: TargetStatistics | None = None) -> Tensor:
     """``pe`` of every source against the target.
 
     Args:
         pred: ``(B, S, 3, H, W)`` warped (or identity) sources.
         target: ``(B, 3, H, W)`` target image.
         ssim_weight: α₁ (0 disables SSIM, as Monodepth2's ``no_ssim``).
+        target_stats: :func:`~depthbins.losses.ssim.target_statistics` of ``target``, to reuse
+            across calls with the same target.
 
     Returns:
         ``(B, S, H, W)`` per-pixel error.
     """
     if pred.dim() != 5 or pred.shape[0] != target.shape[0] or pred.shape[2:] != target.shape[1:]:
         raise ValueError(f"pred must be (B, S, C, H, W) matching target (B, C, H, W); got {tuple(pred.shape)}, {tuple(target.shape)}")
-    B, S, C, H, W = pred.shape
-    tgt = target.unsqueeze(1).expand_as(pred)
-    l1 = (tgt - pred).abs().mean(2)
+    l1 = (target.unsqueeze(1) - pred).abs().mean(2)
     if ssim_weight == 0:
         return l1
-    ssim = ssim_loss(pred.reshape(B * S, C, H, W), tgt.reshape(B * S, C, H, W)).mean(1).view(B, S, H, W)
+    ssim = ssim_loss_to_target(pred, target_stats if target_stats is not None else target_statistics(target)).mean(2)
     return ssim_weight * ssim + (1 - ssim_weight) * l1
 
 
