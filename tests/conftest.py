@@ -1,8 +1,9 @@
-"""Shared fixtures: tiny sizes, deterministic seeds, CPU only."""
+"""Shared fixtures: tiny sizes, deterministic seeds, CPU only, one synthetic KITTI tree per session."""
 
 from __future__ import annotations
 
 import os
+import shutil
 
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("WANDB_SILENT", "true")
@@ -13,9 +14,31 @@ import torch
 
 torch.set_num_threads(1)
 
+#: The tiny synthetic tree: 3 drives over 3 dates (different image sizes), 8 frames, ~1/5 of KITTI's size.
+TINY = dict(drives=3, frames=8, test_drives=2, seed=0, image_scale=0.2, ext="jpg", azimuth_step=1.0, val_fraction=0.2, test_stride=3, workers=1)
+
 
 @pytest.fixture(autouse=True)
 def _seed():
     torch.manual_seed(0)
     np.random.seed(0)
     yield
+
+
+@pytest.fixture(scope="session")
+def kitti_tree(tmp_path_factory):
+    """Read-only synthetic KITTI-layout tree: ``(root, split_dir)``. Copy it before modifying."""
+    from depthbins.data.synthetic.generator import SynthConfig, generate_dataset
+
+    root = tmp_path_factory.mktemp("kitti") / "raw"
+    split_dir = generate_dataset(SynthConfig(root=str(root), **TINY), progress=False)
+    return root, split_dir
+
+
+@pytest.fixture
+def kitti_copy(kitti_tree, tmp_path):
+    """A private, writable copy of the tree."""
+    root, split_dir = kitti_tree
+    dst = tmp_path / "raw"
+    shutil.copytree(root, dst)
+    return dst, dst / split_dir.relative_to(root)

@@ -153,3 +153,24 @@ def monodepth2_losses(disps, colors, Ks, inv_Ks, Ts, frame_ids, height, width, m
         per_scale[scale] = loss
         total = total + loss
     return total / len(disps), per_scale, selections
+
+
+def monodepth2_rasterise(velo_pts_im, im_shape):
+    """Monodepth2's generate_depth_map after projection, in its loop form (Counter over sub2ind)."""
+    from collections import Counter
+
+    def sub2ind(matrix_size, row_sub, col_sub):
+        m, n = matrix_size
+        return row_sub * (n - 1) + col_sub - 1
+
+    depth = np.zeros(im_shape[:2])
+    depth[velo_pts_im[:, 1].astype(int), velo_pts_im[:, 0].astype(int)] = velo_pts_im[:, 2]
+    inds = sub2ind(depth.shape, velo_pts_im[:, 1], velo_pts_im[:, 0])
+    dupe_inds = [item for item, count in Counter(inds).items() if count > 1]
+    for dd in dupe_inds:
+        pts = np.where(inds == dd)[0]
+        x_loc = int(velo_pts_im[pts[0], 0])
+        y_loc = int(velo_pts_im[pts[0], 1])
+        depth[y_loc, x_loc] = velo_pts_im[pts, 2].min()
+    depth[depth < 0] = 0
+    return depth

@@ -1,0 +1,31 @@
+"""Locating ``conf/`` and running Hydra apps."""
+
+from __future__ import annotations
+
+import functools
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import hydra
+
+#: The repository's ``conf/`` (editable install), or ``$DEPTHBINS_CONFIG_DIR``.
+CONFIG_DIR = Path(os.environ.get("DEPTHBINS_CONFIG_DIR", Path(__file__).resolve().parents[3] / "conf")).resolve()
+
+
+def hydra_app(config_name: str) -> Callable:
+    """``@hydra.main`` over :data:`CONFIG_DIR`, with ``PROJECT_ROOT`` set to the folder holding it."""
+
+    def decorate(fn: Callable) -> Callable:
+        @functools.wraps(fn)
+        def main() -> None:
+            if not (CONFIG_DIR / f"{config_name}.yaml").is_file():
+                sys.exit(f"depthbins: cannot find {CONFIG_DIR / (config_name + '.yaml')}; install the repository with "
+                         "`pip install -e .` or point DEPTHBINS_CONFIG_DIR at its conf/ folder")
+            os.environ.setdefault("PROJECT_ROOT", str(CONFIG_DIR.parent))
+            hydra.main(config_path=str(CONFIG_DIR), config_name=config_name, version_base="1.3")(fn)()
+
+        return main
+
+    return decorate

@@ -1,0 +1,58 @@
+"""The data commands, run as a user would (console scripts, Hydra overrides)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+BIN = Path(sys.executable).parent
+
+
+def run(cmd, *overrides, cwd=None):
+    env = dict(os.environ, HYDRA_FULL_ERROR="1")
+    return subprocess.run([str(BIN / cmd), *overrides], capture_output=True, text=True, env=env, cwd=cwd, timeout=300)
+
+
+def test_check_data_ok_and_failing(kitti_copy):
+    root, split_dir = kitti_copy
+    ok = run("depthbins-check-data", "data=kitti", f"data.root={root}", f"data.split_dir={split_dir}")
+    assert ok.returncode == 0, ok.stderr
+    assert "ok:" in ok.stdout
+    victim = next(root.rglob("image_02/data/0000000003.jpg"))
+    victim.write_bytes(b"garbage")
+    bad = run("depthbins-check-data", "data=kitti", f"data.root={root}", f"data.split_dir={split_dir}")
+    assert bad.returncode == 1
+    assert f"{victim}: truncated JPEG" in bad.stdout
+    assert "problem(s)" in bad.stderr
+
+
+def test_export_gt_never_overwrites_without_force(kitti_copy):
+    root, split_dir = kitti_copy
+    args = ("data=kitti", f"data.root={root}", f"data.split_dir={split_dir}")
+    gt = split_dir / "gt_depths.npz"
+    before = gt.read_bytes()
+    refused = run("depthbins-export-gt", *args)
+    assert refused.returncode != 0 and "force=true" in refused.stderr
+    assert gt.read_bytes() == before
+    forced = run("depthbins-export-gt", *args, "force=true")
+    assert forced.returncode == 0, forced.stderr
+    assert "depth maps" in forced.stdout
+
+
+def test_make_split_and_synth_refuse_to_overwrite(kitti_copy, tmp_path):
+    root, split_dir = kitti_copy
+    out = tmp_path / "mysplit"
+    made = run("depthbins-make-split", "data=kitti", f"data.root={root}", f"data.split_dir={out}", "test_drives=[2011_09_30_drive_0003_sync]")
+    assert made.returncode == 0, made.stderr
+    assert (out / "train_files.txt").is_file() and (out / "test_files.txt").is_file()
+    again = run("depthbins-make-split", "data=kitti", f"data.root={root}", f"data.split_dir={out}")
+    assert again.returncode != 0 and "force=true" in again.stderr
+    synth = run("depthbins-synth", f"data.root={root}")
+    assert synth.returncode != 0 and "not empty" in synth.stderr
+    tiny = tmp_path / "tiny"
+    made = run("depthbins-synth", f"data.root={tiny}", "data.synth.drives=2", "data.synth.frames=4", "data.synth.test_drives=1", "data.synth.image_scale=0.1", "data.synth.azimuth_step=2.0", "+data.synth.workers=1", "+data.synth.test_stride=2")
+    assert made.returncode == 0, made.stderr
+    assert (tiny / "splits" / "gt_depths.npz").is_file()
+    assert len(list(tiny.rglob("velodyne_points/data/*.bin"))) == 8
