@@ -160,3 +160,19 @@ def test_bins_generator_pooled_conv_equals_conv_then_pool(size):
     g_fast = torch.autograd.grad(fast.sum(), x)[0]
     g_lit = torch.autograd.grad(literal.sum(), x)[0]
     torch.testing.assert_close(g_fast, g_lit, atol=1e-12, rtol=1e-10)
+
+
+def test_uncertainty_zero_for_one_hot_and_maximal_for_uniform():
+    import math
+
+    from depthbins.discretization.uncertainty import bin_std, entropy
+
+    N = 16
+    bins = torch.linspace(0, 1, N).expand(2, N)
+    onehot = torch.nn.functional.one_hot(torch.randint(0, N, (2, 4, 5)), N).permute(0, 3, 1, 2).float()
+    assert entropy(onehot).abs().max() < 1e-6 and bin_std(onehot, bins).abs().max() < 1e-6
+    uniform = torch.full((2, N, 4, 5), 1 / N)
+    torch.testing.assert_close(entropy(uniform), torch.full((2, 1, 4, 5), math.log(N)))
+    random = torch.softmax(torch.randn(2, N, 4, 5), 1)
+    assert (entropy(random) < math.log(N)).all() and (entropy(random) > 0).all()
+    torch.testing.assert_close(bin_std(uniform, bins), torch.full((2, 1, 4, 5), bins[0].std(unbiased=False).item()))

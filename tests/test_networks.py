@@ -104,3 +104,32 @@ def test_encoder_rejects_wrong_channels_and_depth():
         ResnetEncoder(20, pretrained=False)
     with pytest.raises(ValueError, match=r"\(B, 6, H, W\)"):
         ResnetEncoder(18, pretrained=False, num_input_images=2)(torch.rand(1, 3, 32, 32))
+
+
+def test_monodepth2_weight_files_load_and_mismatches_are_reported(tmp_path):
+    from depthbins.losses import SelfSupervisedObjective
+    from depthbins.model import DepthPoseModel
+    from depthbins.networks.monodepth2_weights import WeightsMismatch, load_monodepth2
+
+    files = _reference()
+    torch.manual_seed(3)
+    for name, shapes in files.items():
+        state = {k: (torch.randn(v) if v else torch.tensor(7)) for k, v in shapes.items()}
+        if name == "encoder.pth":
+            state.update(height=192, width=640, use_stereo=False)
+        torch.save(state, tmp_path / name)
+    model = DepthPoseModel(DepthNet(ContinuousHead, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective())
+    extra = load_monodepth2(model, tmp_path)
+    assert extra == {"height": 192, "width": 640, "use_stereo": False}
+    saved = torch.load(tmp_path / "depth.pth")
+    torch.testing.assert_close(model.depth_net.decoder.decoder[10].conv.weight, saved["decoder.10.conv.weight"])
+    torch.testing.assert_close(model.pose_net.decoder.net[3].bias, torch.load(tmp_path / "pose.pth")["net.3.bias"])
+    # an ADDV model cannot take the continuous head's weights: every problem is named
+    from depthbins.discretization import AdaptiveBinsHead
+
+    addv = DepthPoseModel(DepthNet(AdaptiveBinsHead, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective())
+    with pytest.raises(WeightsMismatch, match=r"depth.pth does not fit DepthDecoder:\n  missing decoder.10.prob"):
+        load_monodepth2(addv, tmp_path)
+    (tmp_path / "pose.pth").unlink()
+    with pytest.raises(WeightsMismatch, match="pose.pth is missing"):
+        load_monodepth2(model, tmp_path)

@@ -6,8 +6,8 @@ defaults:
 
 root: ${paths.data_dir}/synthetic_kitti
 split_dir: ${data.root}/splits
-height: 96
-width: 320
+height: 64
+width: 192
 batch_size: 8
 num_workers: 2
 resampler: fast

@@ -9,9 +9,23 @@ from collections.abc import Callable
 from pathlib import Path
 
 import hydra
+from omegaconf import OmegaConf
 
 #: The repository's ``conf/`` (editable install), or ``$DEPTHBINS_CONFIG_DIR``.
 CONFIG_DIR = Path(os.environ.get("DEPTHBINS_CONFIG_DIR", Path(__file__).resolve().parents[3] / "conf")).resolve()
+
+
+def _config_subdir(resume) -> str:
+    """``.hydra`` for a new run; ``.hydra/resumed_<time>`` when resuming, so the original is kept."""
+    if resume in (None, "None", "null", ""):
+        return ".hydra"
+    import time
+
+    return f".hydra/resumed_{time.strftime('%Y-%m-%d_%H-%M-%S')}"
+
+
+if not OmegaConf.has_resolver("depthbins_config_subdir"):
+    OmegaConf.register_new_resolver("depthbins_config_subdir", _config_subdir)
 
 
 def hydra_app(config_name: str) -> Callable:

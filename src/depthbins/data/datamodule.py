@@ -21,15 +21,26 @@ class EpochSampler(torch.utils.data.Sampler[int]):
     """Seeded shuffling whose order is a function of (seed, epoch) and whose indices carry the epoch
     (``epoch · n + i``), so the dataset's per-sample randomness is reproducible.
 
-    Lightning calls :meth:`set_epoch` every epoch. :meth:`state_dict` / :meth:`load_state_dict`
-    record how many samples of the epoch were consumed, so a run resumed mid-epoch continues with the
-    next sample instead of restarting the epoch.
+    Lightning calls :meth:`set_epoch` every epoch. The DataModule's ``state_dict`` records how many
+    samples of the epoch were consumed and :meth:`resume_at` skips them, so a run resumed mid-epoch
+    continues with the next sample instead of restarting the epoch.
+
+    Under DDP (``torch.distributed`` initialised) each rank takes every ``world``-th index of the same
+    permutation, so the DataModule needs no ``DistributedSampler`` (``use_distributed_sampler: false``).
     """
 
     def __init__(self, n: int, seed: int = 0, shuffle: bool = True):
         self.n, self.seed, self.shuffle = int(n), int(seed), shuffle
         self.epoch = 0
         self.start = 0
+        self._resume: tuple[int, int] | None = None
+
+    @staticmethod
+    def _world() -> tuple[int, int]:
+        dist = torch.distributed
+        if dist.is_available() and dist.is_initialized():
+            return dist.get_world_size(), dist.get_rank()
+        return 1, 0
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
@@ -41,16 +52,28 @@ class EpochSampler(torch.utils.data.Sampler[int]):
 
     def __iter__(self):
         start, self.start = self.start, 0
+        if self._resume is not None:
+            epoch, consumed = self._resume
+            self._resume = None
+            if epoch == self.epoch:
+                start = consumed
+        world, rank = self._world()
+        order = self.order()
+        order = order[: len(order) // world * world][rank::world]
         offset = self.epoch * self.n
-        for i in self.order()[start:]:
+        for i in order[start:]:
             yield int(i) + offset
 
     def __len__(self) -> int:
-        return self.n
+        return self.n // self._world()[0]
 
     def skip(self, consumed: int) -> None:
-        """Start the next iteration after ``consumed`` samples of the current epoch."""
+        """Start the next iteration after ``consumed`` samples (of this rank) of the current epoch."""
         self.start = int(consumed)
+
+    def resume_at(self, epoch: int, consumed: int) -> None:
+        """Skip ``consumed`` samples if the next iteration is of ``epoch`` (else start it whole)."""
+        self._resume = (int(epoch), int(consumed))
 
 
 class KittiDataModule(L.LightningDataModule):
@@ -166,8 +189,23 @@ class KittiDataModule(L.LightningDataModule):
             pin_memory=self.pin_memory, persistent_workers=self.persistent_workers, drop_last=drop_last,
         )
 
+    # ------------------------------------------------------------ resumption
+    def state_dict(self) -> dict:
+        """Saved in every checkpoint: the epoch and how many of its samples this rank consumed."""
+        trainer = self.trainer
+        if trainer is None or self.train_sampler is None:
+            return {}
+        processed = trainer.fit_loop.epoch_loop.batch_progress.current.processed
+        return {"epoch": int(trainer.current_epoch), "consumed_samples": int(processed) * int(self.batch_size)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self._resume = (state["epoch"], state["consumed_samples"]) if state else None
+
     def train_dataloader(self) -> DataLoader:
         self.train_sampler = EpochSampler(len(self.train_set), self.seed, shuffle=True)
+        if getattr(self, "_resume", None):
+            self.train_sampler.resume_at(*self._resume)
+            self._resume = None
         return self._loader(self.train_set, self.batch_size, self.drop_last, self.train_sampler)
 
     def val_dataloader(self) -> DataLoader:

@@ -1,0 +1,14 @@
+# depthbins-eval ckpt_path=<file.ckpt> [data=kitti data.root=… data.split_dir=…]
+defaults:
+  - _self_
+  - paths: default
+  - hydra: default
+  - data: synthetic
+  - override hydra/job_logging: none
+
+task_name: eval
+seed: 0
+ckpt_path: ???
+post_process: false       # Monodepth2's flip post-processing
+median_scaling: true
+scale_factor: 1.0         # 5.4 for stereo-trained models (with median_scaling=false)

@@ -1,0 +1,157 @@
+"""The LightningModule: wires depth net, pose net and the objective; logs; builds optimisers.
+
+It computes nothing the paper names — the step is :class:`~depthbins.model.DepthPoseModel`, the
+losses live in :mod:`depthbins.losses`, the metric in :mod:`depthbins.metrics`.
+
+Reproducibility: every random draw of a training step (colour jitter, the auto-mask's tie-breaking
+noise) comes from a generator seeded by ``(seed, rank, global_step)``, so a run resumed from a
+checkpoint draws exactly what the uninterrupted run drew, independently of what ran before.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Sequence
+
+import lightning as L
+import numpy as np
+import torch
+from torch import Tensor
+
+from depthbins.data.augment import FrameColorJitter
+from depthbins.geometry.disparity import disp_to_depth
+from depthbins.losses.objective import SelfSupervisedObjective
+from depthbins.metrics.kitti_metric import EigenDepthMetric
+from depthbins.model import DepthPoseModel
+from depthbins.networks.depth_net import DepthNet, PoseNet
+
+
+def step_seed(seed: int, rank: int, step: int) -> int:
+    return int(np.random.SeedSequence([int(seed), int(rank), int(step)]).generate_state(1)[0])
+
+
+class DepthModule(L.LightningModule):
+    """Args:
+    depth_net, pose_net, objective: the networks and the loss (built by Hydra).
+    optimizer: ``params -> Optimizer`` (Adam, lr 1e-4); scheduler: ``optimizer -> LRScheduler`` or
+        ``None`` (MultiStepLR at epoch 15, ×0.1).
+    step_lr_at_epoch_start: reproduce Monodepth2 on current torch, which calls ``scheduler.step()``
+        at the start of each epoch and so drops the LR one epoch early (after 14 of 20).
+    augment: colour jitter for the networks' inputs (``None`` disables it).
+    frame_offsets: ``[0, -1, 1]``.
+    monitor_every_n_steps: how often the gradient-free monitors (L_u^(i)) are computed.
+    """
+
+    def __init__(
+        self,
+        depth_net: DepthNet,
+        pose_net: PoseNet,
+        objective: SelfSupervisedObjective,
+        optimizer: Callable,
+        scheduler: Callable | None = None,
+        step_lr_at_epoch_start: bool = False,
+        augment: FrameColorJitter | None = None,
+        frame_offsets: Sequence[int] = (0, -1, 1),
+        seed: int = 0,
+        monitor_every_n_steps: int = 50,
+        eval_median_scaling: bool = True,
+        eval_scale_factor: float = 1.0,
+    ):
+        super().__init__()
+        self.model = DepthPoseModel(depth_net, pose_net, objective, frame_offsets)
+        self.augment = augment
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.step_lr_at_epoch_start = step_lr_at_epoch_start
+        self.seed = seed
+        self.monitor_every_n_steps = monitor_every_n_steps
+        self.val_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor)
+        self.test_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor)
+        self.hydra_config: dict | None = None  # set by the entry point; stored in checkpoints
+        self.save_hyperparameters(ignore=["depth_net", "pose_net", "objective", "optimizer", "scheduler", "augment"])
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def depth_net(self) -> DepthNet:
+        return self.model.depth_net
+
+    @property
+    def temperature(self) -> float | None:
+        return getattr(self.depth_net.decoder.head(0), "temperature", None)
+
+    @contextlib.contextmanager
+    def step_rng(self):
+        """Seed every random draw of this step by (seed, rank, global_step); restore afterwards."""
+        devices = [self.device] if self.device.type == "cuda" else []
+        with torch.random.fork_rng(devices=devices):
+            torch.manual_seed(step_seed(self.seed, self.global_rank, self.global_step))
+            yield
+
+    @staticmethod
+    def unpack(batch: dict) -> tuple[list[Tensor], list[Tensor], list[Tensor]]:
+        target = [t.float().div_(255) for t in batch["target"]]
+        sources = [s.float().div_(255) for s in batch["sources"]]
+        K = [batch["K"][:, s] for s in range(batch["K"].shape[1])]
+        return target, sources, K
+
+    def predict_disp(self, image: Tensor) -> Tensor:
+        """Normalised disparity at scale 0, ``(B, 1, H, W)``, for a float image in [0, 1]."""
+        return self.depth_net(image)[0].disp
+
+    # ------------------------------------------------------------------ steps
+    def training_step(self, batch: dict, batch_idx: int) -> Tensor:
+        target, sources, K = self.unpack(batch)
+        monitors = self.monitor_every_n_steps > 0 and self.global_step % self.monitor_every_n_steps == 0
+        with self.step_rng():
+            frames = torch.cat([target[0][:, None], sources[0]], 1)
+            seen = self.augment(frames) if self.augment is not None else frames
+            out = self.model(target, sources, K, seen[:, 0], seen[:, 1:], monitors=monitors)
+        B = target[0].shape[0]
+        self.log("train/loss", out.losses.loss, prog_bar=True, batch_size=B)
+        self.log_dict({f"train/{k}": v for k, v in out.losses.terms.items()}, batch_size=B)
+        if self.temperature is not None:
+            self.log("train/temperature", float(self.temperature), batch_size=B)
+        return out.losses.loss
+
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        target, sources, K = self.unpack(batch)
+        with self.step_rng():
+            out = self.model(target, sources, K, target[0], sources[0])
+        B = target[0].shape[0]
+        self.log("val/loss", out.losses.loss, prog_bar=True, batch_size=B, sync_dist=True)
+        if "depth_gt" in batch:
+            scaled, _ = disp_to_depth(out.heads[0].disp, self.model.objective.min_depth, self.model.objective.max_depth)
+            self.val_metric.update(scaled, batch["depth_gt"])
+
+    def on_validation_epoch_end(self) -> None:
+        if self.val_metric.update_count:
+            self.log_dict({f"val/{k}": v.float() for k, v in self.val_metric.compute().items()}, sync_dist=False)
+        self.val_metric.reset()
+
+    def test_step(self, batch: dict, batch_idx: int) -> None:
+        image = batch["image"].float().div_(255)
+        scaled, _ = disp_to_depth(self.predict_disp(image), self.model.objective.min_depth, self.model.objective.max_depth)
+        gts = self.trainer.datamodule.gt_depths
+        self.test_metric.update(scaled, [torch.from_numpy(np.asarray(gts[int(i)], dtype=np.float32)) for i in batch["index"]])
+
+    def on_test_epoch_end(self) -> None:
+        self.log_dict({f"test/{k}": v.float() for k, v in self.test_metric.compute().items()})
+        self.test_metric.reset()
+
+    # ------------------------------------------------------------------ optimisation
+    def configure_optimizers(self):
+        optimizer = self.optimizer_factory(self.model.parameters())
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = self.scheduler_factory(optimizer)
+        if self.step_lr_at_epoch_start and hasattr(scheduler, "milestones"):
+            scheduler.milestones = type(scheduler.milestones)({max(0, m - 1): c for m, c in scheduler.milestones.items()})
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "epoch"}}
+
+    # ------------------------------------------------------------------ checkpoints
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        if self.hydra_config is not None:
+            checkpoint["depthbins_config"] = self.hydra_config
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        self.hydra_config = checkpoint.get("depthbins_config", self.hydra_config)

@@ -1,0 +1,89 @@
+"""Eigen et al.'s depth metrics as Monodepth2's ``evaluate_depth.py`` computes them, per image.
+
+For one image: the predicted *scaled disparity* is resized bilinearly to the ground truth's own size
+and inverted; pixels with ``1e-3 < gt < 80`` inside the Garg crop (rows 0.40810811–0.99189189 of H,
+columns 0.03594771–0.96405229 of W, cast to int) are kept; the prediction is multiplied by a fixed
+factor (1, or 5.4 for stereo models) and, unless disabled, by the per-image median ratio
+``median(gt) / median(pred)``; then clamped to [1e-3, 80]; and the seven errors are computed over the
+kept pixels. Dataset figures are means over images.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+MIN_DEPTH, MAX_DEPTH = 1e-3, 80.0
+GARG_CROP = (0.40810811, 0.99189189, 0.03594771, 0.96405229)
+
+
+def eigen_crop_mask(height: int, width: int, device=None) -> Tensor:
+    """Boolean ``(H, W)`` Garg crop, with Monodepth2's ``int32`` truncation of the fractions."""
+    crop = np.array([GARG_CROP[0] * height, GARG_CROP[1] * height, GARG_CROP[2] * width, GARG_CROP[3] * width]).astype(np.int32)
+    mask = torch.zeros(height, width, dtype=torch.bool, device=device)
+    mask[crop[0] : crop[1], crop[2] : crop[3]] = True
+    return mask
+
+
+def compute_errors(gt: Tensor, pred: Tensor) -> Tensor:
+    """The seven metrics ``(7,)`` (float64) of matched 1-D depths, Monodepth2's ``compute_errors``."""
+    gt, pred = gt.double(), pred.double()
+    thresh = torch.maximum(gt / pred, pred / gt)
+    a1 = (thresh < 1.25).double().mean()
+    a2 = (thresh < 1.25**2).double().mean()
+    a3 = (thresh < 1.25**3).double().mean()
+    rmse = torch.sqrt(((gt - pred) ** 2).mean())
+    rmse_log = torch.sqrt(((torch.log(gt) - torch.log(pred)) ** 2).mean())
+    abs_rel = (torch.abs(gt - pred) / gt).mean()
+    sq_rel = (((gt - pred) ** 2) / gt).mean()
+    return torch.stack([abs_rel, sq_rel, rmse, rmse_log, a1, a2, a3])
+
+
+def evaluate_image(
+    pred_disp: Tensor,
+    gt_depth: Tensor,
+    median_scaling: bool = True,
+    scale_factor: float = 1.0,
+    crop: str = "garg",
+    min_depth: float = MIN_DEPTH,
+    max_depth: float = MAX_DEPTH,
+) -> tuple[Tensor, Tensor] | None:
+    """Errors of one image.
+
+    Args:
+        pred_disp: ``(h, w)`` scaled disparity (``disp_to_depth``'s first output).
+        gt_depth: ``(H, W)`` ground-truth depth (0 = none).
+        median_scaling / scale_factor: see the module docstring.
+        crop: ``"garg"`` (Eigen split) or ``"none"`` (``gt > 0`` only).
+
+    Returns:
+        ``(errors (7,), median ratio)`` or ``None`` when no pixel is valid.
+    """
+    H, W = gt_depth.shape[-2:]
+    disp = F.interpolate(pred_disp[None, None].float(), (H, W), mode="bilinear", align_corners=False)[0, 0]
+    pred_depth = 1 / disp
+    if crop == "garg":
+        mask = (gt_depth > min_depth) & (gt_depth < max_depth) & eigen_crop_mask(H, W, gt_depth.device)
+    elif crop == "none":
+        mask = gt_depth > 0
+    else:
+        raise ValueError(f"crop must be 'garg' or 'none', got {crop!r}")
+    if not bool(mask.any()):
+        return None
+    pred, gt = pred_depth[mask].double() * scale_factor, gt_depth[mask].double()
+    ratio = torch.ones((), dtype=torch.float64, device=gt.device)
+    if median_scaling:
+        ratio = torch.median(gt) / torch.median(pred)
+        pred = pred * ratio
+    pred = pred.clamp(min_depth, max_depth)
+    return compute_errors(gt, pred), ratio
+
+
+def constant_depth_errors(gt_depth: Tensor, crop: str = "garg") -> Tensor | None:
+    """Errors of a constant-depth predictor under the same median scaling (a floor to beat)."""
+    flat = torch.ones(8, 8, dtype=torch.float64, device=gt_depth.device)
+    out = evaluate_image(flat, gt_depth, True, 1.0, crop)
+    return None if out is None else out[0]

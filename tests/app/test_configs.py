@@ -1,0 +1,123 @@
+"""Composing the configuration: every experiment, the sweepable values, validation errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from depthbins.cli._hydra import CONFIG_DIR
+from depthbins.config import ConfigError, validate
+
+EXPERIMENTS = sorted(p.stem for p in (CONFIG_DIR / "experiment").glob("t*.yaml"))
+
+
+def _compose(*overrides):
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        return compose("train", overrides=list(overrides))
+
+
+def _kitti(tmp_path):
+    (tmp_path / "raw").mkdir(exist_ok=True)
+    (tmp_path / "split").mkdir(exist_ok=True)
+    return ["data=kitti", f"data.root={tmp_path / 'raw'}", f"data.split_dir={tmp_path / 'split'}"]
+
+
+def test_tables_have_their_rows():
+    assert [e for e in EXPERIMENTS if e.startswith("t1_")] == ["t1_addv128", "t1_addv32", "t1_monodepth2", "t1_sid128", "t1_sid32", "t1_ud128", "t1_ud32"]
+    assert len([e for e in EXPERIMENTS if e.startswith("t2_")]) == 7
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_every_experiment_composes_validates_and_instantiates(experiment, tmp_path):
+    cfg = _compose(*_kitti(tmp_path), f"experiment={experiment}", "model.depth_net.pretrained=false")
+    validate(cfg)
+    assert (cfg.data.height, cfg.data.width, cfg.trainer.max_epochs) == (128, 416, 20)
+    assert list(cfg.model.scheduler.milestones) == [15] and cfg.model.optimizer.lr == 1e-4
+    module = hydra.utils.instantiate(cfg.model)
+    head = module.depth_net.decoder.head(0)
+    if "monodepth2" in experiment:
+        assert head.num_bins is None
+    else:
+        assert head.num_bins == cfg.bins and head.temperature == cfg.temperature
+
+
+@pytest.mark.parametrize(
+    "experiment, strategy, bins, tau, alpha3",
+    [
+        ("t1_ud32", "UniformHead", 32, 1.0, 0.0),
+        ("t1_sid128", "SpacingIncreasingHead", 128, 1.0, 0.0),
+        ("t1_addv32", "AdaptiveBinsHead", 32, 0.5, 1.0),
+        ("t2_addv64", "AdaptiveBinsHead", 64, 0.5, 1.0),
+        ("t2_addv32_no_uniformizing", "AdaptiveBinsHead", 32, 0.5, 0.0),
+        ("t2_addv32_no_sharpening", "AdaptiveBinsHead", 32, 1.0, 1.0),
+        ("t2_addv32_no_both", "AdaptiveBinsHead", 32, 1.0, 0.0),
+    ],
+)
+def test_experiment_values_match_the_paper(experiment, strategy, bins, tau, alpha3, tmp_path):
+    cfg = _compose(*_kitti(tmp_path), f"experiment={experiment}")
+    assert cfg.discretization._target_.endswith(strategy)
+    assert (cfg.bins, cfg.temperature, cfg.loss.uniformizing_weight) == (bins, tau, alpha3)
+    assert cfg.model.depth_net.pretrained is True
+    assert cfg.loss.uniformizing_norm == "abs" and cfg.model.optimizer.lr == 1e-4 and cfg.data.batch_size == 12
+
+
+def test_bins_and_temperature_are_plain_sweepable_values():
+    cfg = _compose("discretization=sid", "bins=64", "temperature=1.0")
+    assert isinstance(cfg.bins, int) and cfg.discretization.num_bins == 64 and cfg.discretization.temperature == 1.0
+    head = hydra.utils.instantiate(cfg.discretization)(16)
+    assert head.num_bins == 64
+
+
+def test_defaults_are_the_offline_main_job():
+    cfg = _compose()
+    assert cfg.discretization._target_.endswith("AdaptiveBinsHead") and cfg.bins == 32 and cfg.temperature == 0.5
+    assert cfg.model.depth_net.pretrained is False and cfg.data.synth is not None
+    assert cfg.loss.uniformizing_norm == "squared"  # experiment/main.yaml says why
+    assert cfg.logger.wandb.mode in ("offline", "disabled", "online")
+    validate(cfg)
+
+
+def test_optuna_search_and_submitit_launchers_compose():
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("train", overrides=["hparams_search=optuna"], return_hydra_config=True)
+        slurm = compose("train", overrides=["hydra/launcher=submitit_slurm"], return_hydra_config=True)
+        local = compose("train", overrides=["hydra/launcher=submitit_local"], return_hydra_config=True)
+    assert set(cfg.hydra.sweeper.params) == {"temperature", "loss.uniformizing_weight"}
+    assert "OptunaSweeper" in cfg.hydra.sweeper._target_ and cfg.optimized_metric == "test/abs_rel"
+    assert "SlurmLauncher" in slurm.hydra.launcher._target_ and "LocalLauncher" in local.hydra.launcher._target_
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("bins=1", r"bins=1: the number of bins must be an integer >= 2"),
+        ("bins=2.5", r"bins=2.5"),
+        ("temperature=0", r"temperature=0: tau must lie in \(0, 1\]"),
+        ("temperature=1.5", r"temperature=1.5"),
+        ("discretization._target_=depthbins.discretization.Nope", r"not a known strategy"),
+        ("data.height=100", r"data.height=100: the resolution must be a positive multiple of 32"),
+        ("data.width=200", r"data.width=200"),
+        ("data.frame_offsets=[-1,1]", r"data.frame_offsets=\[-1, 1\]: must be distinct integers including 0"),
+        ("model.depth_net.num_layers=20", r"num_layers=20"),
+    ],
+)
+def test_invalid_values_are_rejected_with_the_key(override, message):
+    with pytest.raises(ConfigError, match=message):
+        validate(_compose(override))
+
+
+def test_missing_paths_are_rejected(tmp_path):
+    cfg = _compose("data=kitti", f"data.root={tmp_path / 'nope'}", f"data.split_dir={tmp_path}")
+    with pytest.raises(ConfigError, match=r"data.root=.*nope.* does not exist"):
+        validate(cfg)
+
+
+def test_unknown_strategy_group_is_a_hydra_error():
+    from hydra.errors import MissingConfigException
+
+    with pytest.raises(MissingConfigException, match="discretization"):
+        _compose("discretization=dorn")
