@@ -128,7 +128,7 @@ def test_monodepth2_weight_files_load_and_mismatches_are_reported(tmp_path):
     from depthbins.discretization import AdaptiveBinsHead
 
     addv = DepthPoseModel(DepthNet(AdaptiveBinsHead, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective())
-    with pytest.raises(WeightsMismatch, match=r"depth.pth does not fit DepthDecoder:\n  missing decoder.10.prob"):
+    with pytest.raises(WeightsMismatch, match=r"depth.pth does not fit DepthDecoder:\n  missing decoder.10.bins.conv.conv.bias\n(.|\n)*unexpected decoder.10.conv.weight"):
         load_monodepth2(addv, tmp_path)
     (tmp_path / "pose.pth").unlink()
     with pytest.raises(WeightsMismatch, match="pose.pth is missing"):

@@ -12,6 +12,7 @@ import os
 import sys
 import time
 import traceback
+import warnings
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -25,6 +26,10 @@ from depthbins.lightning.checkpoint_io import AtomicCheckpointIO
 from depthbins.metrics.depth_errors import METRIC_NAMES
 
 log = logging.getLogger("depthbins")
+
+# Resumption mid-epoch goes through the DataModule's state (sampler position), which this warning of
+# Lightning's does not know about.
+warnings.filterwarnings("ignore", message=".*your dataloader is not resumable.*")
 
 WANDB_ID_FILE = "wandb_run_id.txt"
 STATUS_FILE = "status.json"
@@ -77,6 +82,9 @@ def build_loggers(cfg: DictConfig, run_dir: Path) -> list:
                 run_id = uuid.uuid4().hex[:8]  # wandb run ids: short lowercase alphanumerics
                 id_file.write_text(run_id + "\n")
             loggers.append(hydra.utils.instantiate(conf, id=run_id, resume="allow"))
+        elif conf._target_.endswith("CSVLogger") and cfg.get("resume"):
+            # Lightning's CSVLogger would delete the earlier metrics.csv: a resumed run writes its own
+            loggers.append(hydra.utils.instantiate(conf, version=f"resumed_{time.strftime('%Y-%m-%d_%H-%M-%S')}"))
         else:
             loggers.append(hydra.utils.instantiate(conf))
     return loggers

@@ -15,7 +15,7 @@ pytestmark = pytest.mark.slow
 # 10 training lines / batch 2 = 5 steps per epoch; 8 steps = an epoch and a half; a checkpoint every 2
 COMMON = [
     "debug=fast", "test=false", "data.limit_train=10", "trainer.max_steps=8", "trainer.max_epochs=5",
-    "+trainer.limit_val_batches=0", "trainer.deterministic=true", "callbacks.step_checkpoint.every_n_train_steps=2",
+    "++trainer.limit_val_batches=0", "trainer.deterministic=true", "callbacks.step_checkpoint.every_n_train_steps=2",
     "model.scheduler.milestones=[1]",
 ]
 
@@ -45,6 +45,8 @@ def test_sigkill_then_resume_equals_uninterrupted(kitti_tree, tmp_path):
     assert ref["lr_schedulers"][0]["last_epoch"] == res["lr_schedulers"][0]["last_epoch"]
     # the same run directory and the same tracker id, the original config kept
     assert (broken / ".hydra" / "config.yaml").is_file() and list((broken / ".hydra").glob("resumed_*"))
+    # the first attempt's CSV log is kept; the resumed one writes beside it
+    assert (broken / "csv" / "metrics.csv").is_file() and list((broken / "csv").glob("resumed_*/metrics.csv"))
 
 
 def test_resume_refuses_to_switch_groups(kitti_tree, tmp_path):

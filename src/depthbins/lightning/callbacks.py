@@ -145,12 +145,16 @@ class DepthVisualizer(L.Callback):
 
 class KillAtStep(L.Callback):
     """Fault injection for the resume test: SIGKILL this process once ``global_step`` reaches ``step``
-    (after the step, before that step's checkpoint is written — checkpoint callbacks run last)."""
+    (after the step, before that step's checkpoint is written — checkpoint callbacks run last).
+    It fires once per run directory (a marker file), so the resumed run, which has the same
+    config, runs through."""
 
     def __init__(self, step: int):
         self.step = int(step)
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
-        if trainer.global_step >= self.step:
+        marker = Path(trainer.default_root_dir) / f".killed_at_step_{self.step}"
+        if trainer.global_step >= self.step and not marker.exists():
+            marker.touch()
             os.kill(os.getpid(), signal.SIGKILL)
 

@@ -58,6 +58,8 @@ class DepthModule(L.LightningModule):
         eval_scale_factor: float = 1.0,
     ):
         super().__init__()
+        # plain Python values only: checkpoints must load with torch.load(weights_only=True)
+        frame_offsets = [int(f) for f in frame_offsets]
         self.model = DepthPoseModel(depth_net, pose_net, objective, frame_offsets)
         self.augment = augment
         self.optimizer_factory = optimizer

@@ -80,6 +80,9 @@ class ResnetEncoder(nn.Module):
                 state = dict(state)
                 state["conv1.weight"] = torch.cat([state["conv1.weight"]] * num_input_images, 1) / num_input_images
             self.encoder.load_state_dict(state)
+        # The classifier is never used; it is kept so the state dict is Monodepth2's encoder.pth, and
+        # frozen so DDP does not wait for gradients that never come.
+        self.encoder.fc.requires_grad_(False)
         self.num_ch_enc = [64, 64, 128, 256, 512] if num_layers < 50 else [64, 256, 512, 1024, 2048]
 
     def forward(self, x: Tensor) -> list[Tensor]:
