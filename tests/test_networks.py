@@ -133,3 +133,21 @@ def test_monodepth2_weight_files_load_and_mismatches_are_reported(tmp_path):
     (tmp_path / "pose.pth").unlink()
     with pytest.raises(WeightsMismatch, match="pose.pth is missing"):
         load_monodepth2(model, tmp_path)
+
+
+@pytest.mark.parametrize("strategy", ["continuous", "addv"])
+def test_torchscript_export_equals_eager(strategy, tmp_path):
+    from depthbins.discretization import AdaptiveBinsHead
+    from depthbins.export import ExportableDepthNet, export_torchscript
+
+    head = ContinuousHead if strategy == "continuous" else AdaptiveBinsHead
+    net = DepthNet(head, pretrained=False).eval()
+    path = export_torchscript(net, tmp_path / "depth.pt", 64, 192)
+    loaded = torch.jit.load(str(path))
+    x = torch.rand(2, 3, 64, 192)
+    with torch.no_grad():
+        eager = ExportableDepthNet(net)(x)
+        traced = loaded(x)
+    assert len(eager) == len(traced) == (1 if strategy == "continuous" else 3)
+    for a, b in zip(eager, traced):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=0)

@@ -16,6 +16,7 @@ epoch_checkpoint:
   save_on_train_epoch_end: true
   save_top_k: -1
   monitor: null
+  save_last: true           # last.ckpt is always the newest state, step or epoch end
   auto_insert_metric_name: false
 lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor

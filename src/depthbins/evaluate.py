@@ -39,6 +39,7 @@ def evaluate_checkpoint(cfg: DictConfig) -> dict[str, float]:
     datamodule = hydra.utils.instantiate(data_cfg)
     module.test_metric.median_scaling = bool(cfg.median_scaling)
     module.test_metric.scale_factor = float(cfg.scale_factor)
+    module.post_process = bool(cfg.post_process)
     trainer = L.Trainer(accelerator="auto", devices=1, logger=False, enable_checkpointing=False, enable_progress_bar=True)
     t0 = time.perf_counter()
     trainer.test(module, datamodule=datamodule, verbose=False)

@@ -21,6 +21,7 @@ from torch import Tensor
 from depthbins.data.augment import FrameColorJitter
 from depthbins.geometry.disparity import disp_to_depth
 from depthbins.losses.objective import SelfSupervisedObjective
+from depthbins.metrics.depth_errors import batch_post_process_disparity
 from depthbins.metrics.kitti_metric import EigenDepthMetric
 from depthbins.model import DepthPoseModel
 from depthbins.networks.depth_net import DepthNet, PoseNet
@@ -70,6 +71,7 @@ class DepthModule(L.LightningModule):
         self.val_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor)
         self.test_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor)
         self.hydra_config: dict | None = None  # set by the entry point; stored in checkpoints
+        self.post_process = False  # set by depthbins-eval post_process=true
         self.save_hyperparameters(ignore=["depth_net", "pose_net", "objective", "optimizer", "scheduler", "augment"])
 
     # ------------------------------------------------------------------ helpers
@@ -132,7 +134,11 @@ class DepthModule(L.LightningModule):
 
     def test_step(self, batch: dict, batch_idx: int) -> None:
         image = batch["image"].float().div_(255)
-        scaled, _ = disp_to_depth(self.predict_disp(image), self.model.objective.min_depth, self.model.objective.max_depth)
+        objective = self.model.objective
+        scaled, _ = disp_to_depth(self.predict_disp(image), objective.min_depth, objective.max_depth)
+        if self.post_process:  # Monodepth2's flip post-processing, on the scaled disparity
+            flipped, _ = disp_to_depth(self.predict_disp(image.flip(-1)), objective.min_depth, objective.max_depth)
+            scaled = batch_post_process_disparity(scaled[:, 0], flipped[:, 0].flip(-1))[:, None]
         gts = self.trainer.datamodule.gt_depths
         self.test_metric.update(scaled, [torch.from_numpy(np.asarray(gts[int(i)], dtype=np.float32)) for i in batch["index"]])
 

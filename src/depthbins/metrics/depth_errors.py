@@ -28,6 +28,12 @@ def eigen_crop_mask(height: int, width: int, device=None) -> Tensor:
     return mask
 
 
+def numpy_median(x: Tensor) -> Tensor:
+    """``np.median``: the mean of the two middle values for an even count (``torch.median`` returns
+    the lower one, which moves the median ratio off Monodepth2's)."""
+    return torch.quantile(x, 0.5) if x.numel() <= 16_000_000 else torch.from_numpy(__import__("numpy").median(x.cpu().numpy()))
+
+
 def compute_errors(gt: Tensor, pred: Tensor) -> Tensor:
     """The seven metrics ``(7,)`` (float64) of matched 1-D depths, Monodepth2's ``compute_errors``."""
     gt, pred = gt.double(), pred.double()
@@ -76,7 +82,7 @@ def evaluate_image(
     pred, gt = pred_depth[mask].double() * scale_factor, gt_depth[mask].double()
     ratio = torch.ones((), dtype=torch.float64, device=gt.device)
     if median_scaling:
-        ratio = torch.median(gt) / torch.median(pred)
+        ratio = numpy_median(gt) / numpy_median(pred)
         pred = pred * ratio
     pred = pred.clamp(min_depth, max_depth)
     return compute_errors(gt, pred), ratio
@@ -87,3 +93,14 @@ def constant_depth_errors(gt_depth: Tensor, crop: str = "garg") -> Tensor | None
     flat = torch.ones(8, 8, dtype=torch.float64, device=gt_depth.device)
     out = evaluate_image(flat, gt_depth, True, 1.0, crop)
     return None if out is None else out[0]
+
+
+def batch_post_process_disparity(l_disp: Tensor, r_disp: Tensor) -> Tensor:
+    """Monodepth2's flip post-processing: ``l_disp`` of the image and ``r_disp`` of its mirror
+    already flipped back, ``(B, H, W)``; blends them with ramps near the left and right borders."""
+    _, h, w = l_disp.shape
+    m_disp = 0.5 * (l_disp + r_disp)
+    l = torch.linspace(0, 1, w, dtype=l_disp.dtype, device=l_disp.device).expand(h, w)
+    l_mask = (1.0 - torch.clamp(20 * (l - 0.05), 0, 1))[None]
+    r_mask = torch.flip(l_mask, dims=[2])
+    return r_mask * l_disp + l_mask * r_disp + (1.0 - l_mask - r_mask) * m_disp

@@ -1,0 +1,77 @@
+"""depthbins-eval and depthbins-predict on a tiny trained checkpoint."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+
+import cv2
+import numpy as np
+import pytest
+
+from tests.app.helpers import BIN, data_args, env, train
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def tiny_ckpt(kitti_tree, tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("trained") / "run"
+    out = train(*data_args(kitti_tree), "debug=fast", "bins=8", "test=false", f"hydra.run.dir={run_dir}")
+    assert out.returncode == 0, out.stderr[-2000:]
+    return run_dir / "checkpoints" / "last.ckpt"
+
+
+def _run(cmd, *args):
+    return subprocess.run([str(BIN / cmd), *args], capture_output=True, text=True, env=env(), timeout=300)
+
+
+def test_eval_prints_table_and_writes_next_to_checkpoint(tiny_ckpt):
+    out = _run("depthbins-eval", f"ckpt_path={tiny_ckpt}")
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert re.search(r"AbsRel \| +SqRel \| +RMSE \| +RMSElog \| +d<1.25", out.stdout)
+    first = tiny_ckpt.parent / "last.eval" / "metrics.json"
+    metrics = json.loads(first.read_text())["metrics"]
+    assert 0 < metrics["test/abs_rel"] < 10 and metrics["test/count"] > 0
+    again = _run("depthbins-eval", f"ckpt_path={tiny_ckpt}")
+    assert again.returncode == 0
+    assert json.loads(first.read_text())["metrics"] == metrics  # kept; the new result has a time stamp
+    assert len(list(tiny_ckpt.parent.glob("last.eval_*"))) == 1
+    import time
+
+    time.sleep(1.1)  # result folders are time-stamped to the second
+    pp = _run("depthbins-eval", f"ckpt_path={tiny_ckpt}", "post_process=true")
+    assert pp.returncode == 0, pp.stderr[-2000:]
+    pp_metrics = json.loads(sorted(tiny_ckpt.parent.glob("last.eval_*"))[-1].joinpath("metrics.json").read_text())["metrics"]
+    assert pp_metrics["test/abs_rel"] != metrics["test/abs_rel"]  # the flipped pass changed the prediction
+    bad = _run("depthbins-eval", f"ckpt_path={tiny_ckpt.parent / 'nope.ckpt'}")
+    assert bad.returncode != 0 and "does not exist" in bad.stderr
+
+
+def test_predict_image_folder_and_video_any_size(tiny_ckpt, tmp_path):
+    rng = np.random.default_rng(0)
+    img = (rng.random((101, 157, 3)) * 255).astype(np.uint8)
+    cv2.imwrite(str(tmp_path / "odd.png"), img)
+    out = _run("depthbins-predict", f"ckpt_path={tiny_ckpt}", f"input={tmp_path / 'odd.png'}", f"output_dir={tmp_path / 'o1'}")
+    assert out.returncode == 0, out.stderr[-2000:]
+    depth = np.load(tmp_path / "o1" / "odd_depth.npy")
+    assert depth.shape == (101, 157) and np.isfinite(depth).all() and (depth > 0).all()
+    assert cv2.imread(str(tmp_path / "o1" / "odd_disp.png")).shape == (101, 157, 3)
+    unc = np.load(tmp_path / "o1" / "odd_uncertainty.npz")
+    assert unc["entropy"].shape == (101, 157) and (unc["entropy"] >= 0).all() and (unc["entropy"] <= np.log(8) + 1e-4).all()
+    again = _run("depthbins-predict", f"ckpt_path={tiny_ckpt}", f"input={tmp_path / 'odd.png'}", f"output_dir={tmp_path / 'o1'}")
+    assert again.returncode != 0 and "force=true" in again.stderr
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(2):
+        cv2.imwrite(str(folder / f"f{i}.jpg"), img)
+    assert _run("depthbins-predict", f"ckpt_path={tiny_ckpt}", f"input={folder}").returncode == 0
+    assert sorted(p.name for p in (tmp_path / "frames_depth").glob("*_depth.npy")) == ["f0_depth.npy", "f1_depth.npy"]
+    video = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 5, (157, 101))
+    for _ in range(3):
+        writer.write(img)
+    writer.release()
+    assert _run("depthbins-predict", f"ckpt_path={tiny_ckpt}", f"input={video}", f"output_dir={tmp_path / 'v'}").returncode == 0
+    assert len(list((tmp_path / "v").glob("clip_*_disp.png"))) == 3
