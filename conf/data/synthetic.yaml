@@ -9,7 +9,7 @@ split_dir: ${data.root}/splits
 height: 64
 width: 192
 batch_size: 8
-num_workers: 2
+num_workers: 1            # one loader process: the two cores go to training
 resampler: fast
 synth:
   drives: 10

@@ -17,7 +17,7 @@ model:
 loss:
   uniformizing_norm: squared
 trainer:
-  max_epochs: 3
+  max_epochs: 3               # 516 steps, ~7 CPU minutes (450 steps on 40 frames/drive: test 0.67x, too little)
 # a CSV log beside the wandb run, for a learning curve without any dashboard
 logger:
   csv:

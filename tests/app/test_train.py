@@ -44,3 +44,10 @@ def test_wandb_offline_writes_a_run_and_keeps_its_id(kitti_tree, tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     run_id = (run_dir / "wandb_run_id.txt").read_text().strip()
     assert list((run_dir / "wandb").glob(f"offline-run-*-{run_id}"))
+
+
+def test_default_run_directory_under_the_log_dir(kitti_tree, tmp_path):
+    out = train(*data_args(kitti_tree), "debug=fast", "test=false", f"paths.log_dir={tmp_path / 'logs'}")
+    assert out.returncode == 0, out.stderr[-2000:]
+    (run_dir,) = (tmp_path / "logs" / "train" / "runs").iterdir()
+    assert status(run_dir)["status"] == "completed" and (run_dir / ".hydra" / "config.yaml").is_file()

@@ -24,8 +24,15 @@ def _config_subdir(resume) -> str:
     return f".hydra/resumed_{time.strftime('%Y-%m-%d_%H-%M-%S')}"
 
 
+def _unless_null(value, default):
+    """``value`` unless it is null/empty, else ``default`` (``oc.select`` keeps a present null)."""
+    return default if value in (None, "None", "null", "") else value
+
+
 if not OmegaConf.has_resolver("depthbins_config_subdir"):
     OmegaConf.register_new_resolver("depthbins_config_subdir", _config_subdir)
+if not OmegaConf.has_resolver("depthbins_unless_null"):
+    OmegaConf.register_new_resolver("depthbins_unless_null", _unless_null)
 
 
 def hydra_app(config_name: str) -> Callable:

@@ -1,0 +1,47 @@
+"""The notebooks execute end to end against a tiny checkpoint and a small sweep directory."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+from tests.app.helpers import data_args, train
+from tests.test_report import M, _job
+
+pytestmark = pytest.mark.slow
+NOTEBOOKS = sorted((Path(__file__).resolve().parents[2] / "notebooks").glob("*.ipynb"))
+
+
+@pytest.fixture(scope="module")
+def artifacts(kitti_tree, tmp_path_factory):
+    base = tmp_path_factory.mktemp("nb")
+    run_dir = base / "run"
+    out = train(*data_args(kitti_tree), "debug=fast", "bins=8", "test=false", f"hydra.run.dir={run_dir}")
+    assert out.returncode == 0, out.stderr[-2000:]
+    sweep = base / "sweep"
+    _job(sweep, 0, ["discretization=ud"], M)
+    _job(sweep, 1, ["discretization=addv"], None, "failed", "boom")
+    return run_dir / "checkpoints" / "last.ckpt", sweep
+
+
+def test_there_are_three_notebooks():
+    assert [p.stem for p in NOTEBOOKS] == ["bins", "qualitative", "results"]
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_notebook_runs(path, artifacts, monkeypatch):
+    ckpt, sweep = artifacts
+    monkeypatch.setenv("DEPTHBINS_CKPT", str(ckpt))
+    monkeypatch.setenv("DEPTHBINS_SWEEP", str(sweep))
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    nb = nbformat.read(path, as_version=4)
+    NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}).execute()
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+    assert not [o for o in outputs if o.get("output_type") == "error"]
+    if path.stem == "results":
+        text = "".join(str(o.get("data", {}).get("text/markdown", "")) + o.get("text", "") for o in outputs)
+        assert "discretization=ud" in text and "failed" in text and "mean AbsRel" in text
