@@ -5,12 +5,12 @@ defaults:
   - override job_logging: default
 
 run:
-  dir: ${depthbins_unless_null:${resume},${paths.log_dir}/${task_name}/runs/${now:%Y-%m-%d_%H-%M-%S}}
+  dir: ${depthbins_unless_null:${oc.select:resume,null},${paths.log_dir}/${task_name}/runs/${now:%Y-%m-%d_%H-%M-%S}}
 sweep:
   dir: ${paths.log_dir}/${task_name}/multiruns/${now:%Y-%m-%d_%H-%M-%S}
   subdir: ${hydra.job.num}
 # a resumed run keeps the original .hydra/ and writes its own config next to it
-output_subdir: ${depthbins_config_subdir:${resume}}
+output_subdir: ${depthbins_config_subdir:${oc.select:resume,null}}
 job:
   chdir: false
 job_logging:
