@@ -24,6 +24,7 @@ test-fast: install
 bench: install
 	$(BIN)/python bench/train_step.py
 	$(BIN)/python bench/loader.py
+	$(BIN)/python bench/evaluation.py
 
 train: install
 	WANDB_MODE=$${WANDB_MODE:-offline} $(BIN)/depthbins-train

@@ -1,0 +1,55 @@
+"""Benchmark: Eigen evaluation of 697 frames at 416x128 (the Eigen test split's size) on this
+machine — depth net forward at B=12 plus the per-image protocol against 375x1242 sparse maps.
+
+Uses random weights and random inputs (the time does not depend on the values). Prints figures.
+Usage: python bench/evaluation.py [--frames 697]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def main() -> None:
+    from depthbins.discretization import AdaptiveBinsHead, ContinuousHead
+    from depthbins.geometry import disp_to_depth
+    from depthbins.metrics import EigenDepthMetric
+    from depthbins.networks import DepthNet
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=697)
+    ap.add_argument("--batch", type=int, default=12)
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    gt = rng.uniform(1, 80, (375, 1242)).astype(np.float32)
+    gt[rng.random(gt.shape) < 0.95] = 0  # Velodyne-like sparsity
+    gt = torch.from_numpy(gt)
+    print(f"Eigen evaluation, {args.frames} frames at 416x128, B={args.batch}, torch threads {torch.get_num_threads()}")
+    for name, head in (("continuous", ContinuousHead), ("ADDV-32", AdaptiveBinsHead)):
+        net = DepthNet(head, pretrained=False).eval()
+        metric = EigenDepthMetric()
+        t0 = time.perf_counter()
+        forward = 0.0
+        with torch.inference_mode():
+            for start in range(0, args.frames, args.batch):
+                n = min(args.batch, args.frames - start)
+                t1 = time.perf_counter()
+                disp = net(torch.rand(n, 3, 128, 416))[0].disp
+                forward += time.perf_counter() - t1
+                scaled, _ = disp_to_depth(disp)
+                metric.update(scaled, [gt] * n)
+        total = time.perf_counter() - t0
+        metric.compute()
+        print(f"  {name:<10} total {total:6.1f} s  (network {forward:5.1f} s, protocol {total - forward:5.1f} s)")
+
+
+if __name__ == "__main__":
+    main()
