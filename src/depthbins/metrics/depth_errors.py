@@ -31,7 +31,9 @@ def eigen_crop_mask(height: int, width: int, device=None) -> Tensor:
 def numpy_median(x: Tensor) -> Tensor:
     """``np.median``: the mean of the two middle values for an even count (``torch.median`` returns
     the lower one, which moves the median ratio off Monodepth2's)."""
-    return torch.quantile(x, 0.5) if x.numel() <= 16_000_000 else torch.from_numpy(__import__("numpy").median(x.cpu().numpy()))
+    if x.numel() <= 16_000_000:  # torch.quantile's input limit
+        return torch.quantile(x, 0.5)
+    return torch.as_tensor(np.median(x.cpu().numpy()), dtype=x.dtype, device=x.device)
 
 
 def compute_errors(gt: Tensor, pred: Tensor) -> Tensor:
