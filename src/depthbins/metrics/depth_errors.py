@@ -50,6 +50,16 @@ def compute_errors(gt: Tensor, pred: Tensor) -> Tensor:
     return torch.stack([abs_rel, sq_rel, rmse, rmse_log, a1, a2, a3])
 
 
+def valid_mask(gt_depth: Tensor, crop: str = "garg", min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH) -> Tensor:
+    """Pixels that count: ``min_depth < gt < max_depth`` inside the Garg crop, or ``gt > 0`` (``crop="none"``)."""
+    if crop == "garg":
+        H, W = gt_depth.shape[-2:]
+        return (gt_depth > min_depth) & (gt_depth < max_depth) & eigen_crop_mask(H, W, gt_depth.device)
+    if crop == "none":
+        return gt_depth > 0
+    raise ValueError(f"crop must be 'garg' or 'none', got {crop!r}")
+
+
 def evaluate_image(
     pred_disp: Tensor,
     gt_depth: Tensor,
@@ -71,16 +81,11 @@ def evaluate_image(
         ``(errors (7,), median ratio)`` or ``None`` when no pixel is valid.
     """
     H, W = gt_depth.shape[-2:]
-    disp = F.interpolate(pred_disp[None, None].float(), (H, W), mode="bilinear", align_corners=False)[0, 0]
-    pred_depth = 1 / disp
-    if crop == "garg":
-        mask = (gt_depth > min_depth) & (gt_depth < max_depth) & eigen_crop_mask(H, W, gt_depth.device)
-    elif crop == "none":
-        mask = gt_depth > 0
-    else:
-        raise ValueError(f"crop must be 'garg' or 'none', got {crop!r}")
+    mask = valid_mask(gt_depth, crop, min_depth, max_depth)
     if not bool(mask.any()):
         return None
+    disp = F.interpolate(pred_disp[None, None].float(), (H, W), mode="bilinear", align_corners=False)[0, 0]
+    pred_depth = 1 / disp
     pred, gt = pred_depth[mask].double() * scale_factor, gt_depth[mask].double()
     ratio = torch.ones((), dtype=torch.float64, device=gt.device)
     if median_scaling:
@@ -91,10 +96,13 @@ def evaluate_image(
 
 
 def constant_depth_errors(gt_depth: Tensor, crop: str = "garg") -> Tensor | None:
-    """Errors of a constant-depth predictor under the same median scaling (a floor to beat)."""
-    flat = torch.ones(8, 8, dtype=torch.float64, device=gt_depth.device)
-    out = evaluate_image(flat, gt_depth, True, 1.0, crop)
-    return None if out is None else out[0]
+    """Errors of a constant-depth predictor under the same median scaling (a floor to beat): after
+    median scaling a constant prediction is ``median(gt)`` everywhere, so no prediction is needed."""
+    mask = valid_mask(gt_depth, crop)
+    if not bool(mask.any()):
+        return None
+    gt = gt_depth[mask].double()
+    return compute_errors(gt, numpy_median(gt).expand_as(gt).clamp(MIN_DEPTH, MAX_DEPTH))
 
 
 def batch_post_process_disparity(l_disp: Tensor, r_disp: Tensor) -> Tensor:
