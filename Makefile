@@ -25,6 +25,7 @@ bench: install
 	$(BIN)/python bench/train_step.py
 	$(BIN)/python bench/loader.py
 	$(BIN)/python bench/evaluation.py
+	$(BIN)/python bench/eval_e2e.py
 
 train: install
 	WANDB_MODE=$${WANDB_MODE:-offline} $(BIN)/depthbins-train

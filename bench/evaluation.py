@@ -1,5 +1,9 @@
 """Benchmark: Eigen evaluation of 697 frames at 416x128 (the Eigen test split's size) on this
-machine — depth net forward at B=12 plus the per-image protocol against 375x1242 sparse maps.
+machine — depth net forward at B=12 plus the per-image protocol against 375x1242 sparse maps —
+for the eager network (all four heads, as training runs it), the inference copy that
+``depthbins-eval`` runs (scale 0, BatchNorm folded, channels-last; ``fast_inference=true``), and
+the inference copy under bf16 autocast (``precision=bf16-mixed``), with the largest disparity
+difference to eager. ``bench/eval_e2e.py`` times the whole ``depthbins-eval`` command.
 
 Uses random weights and random inputs (the time does not depend on the values). Prints figures.
 Usage: python bench/evaluation.py [--frames 697]
@@ -8,6 +12,7 @@ Usage: python bench/evaluation.py [--frames 697]
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
@@ -23,6 +28,7 @@ def main() -> None:
     from depthbins.geometry import disp_to_depth
     from depthbins.metrics import EigenDepthMetric
     from depthbins.networks import DepthNet
+    from depthbins.networks.inference import inference_copy
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=697)
@@ -35,20 +41,33 @@ def main() -> None:
     print(f"Eigen evaluation, {args.frames} frames at 416x128, B={args.batch}, torch threads {torch.get_num_threads()}")
     for name, head in (("continuous", ContinuousHead), ("ADDV-32", AdaptiveBinsHead)):
         net = DepthNet(head, pretrained=False).eval()
-        metric = EigenDepthMetric()
-        t0 = time.perf_counter()
-        forward = 0.0
+        fast = inference_copy(net)
+        probe = torch.rand(2, 3, 128, 416)
+        variants = {
+            "eager, 4 heads": (lambda x: net(x)[0].disp, contextlib.nullcontext),
+            "inference copy": (lambda x: fast(x, scales=(0,))[0].disp, contextlib.nullcontext),
+            "copy + bf16": (lambda x: fast(x, scales=(0,))[0].disp, lambda: torch.autocast("cpu", dtype=torch.bfloat16)),
+        }
         with torch.inference_mode():
-            for start in range(0, args.frames, args.batch):
-                n = min(args.batch, args.frames - start)
-                t1 = time.perf_counter()
-                disp = net(torch.rand(n, 3, 128, 416))[0].disp
-                forward += time.perf_counter() - t1
-                scaled, _ = disp_to_depth(disp)
-                metric.update(scaled, [gt] * n)
-        total = time.perf_counter() - t0
-        metric.compute()
-        print(f"  {name:<10} total {total:6.1f} s  (network {forward:5.1f} s, protocol {total - forward:5.1f} s)")
+            reference = net(probe)[0].disp
+        for variant, (forward_fn, autocast) in variants.items():
+            metric = EigenDepthMetric()
+            forward = 0.0
+            with torch.inference_mode(), autocast():
+                diff = (forward_fn(probe).float() - reference).abs().max().item()
+                t0 = time.perf_counter()
+                for start in range(0, args.frames, args.batch):
+                    n = min(args.batch, args.frames - start)
+                    x = torch.rand(n, 3, 128, 416)
+                    t1 = time.perf_counter()
+                    disp = forward_fn(x).float()
+                    forward += time.perf_counter() - t1
+                    scaled, _ = disp_to_depth(disp)
+                    metric.update(scaled, [gt] * n)
+            total = time.perf_counter() - t0
+            metric.compute()
+            print(f"  {name:<10} {variant:<15} total {total:6.1f} s  (network {forward:5.1f} s = {forward / args.frames * 1e3:5.1f} ms/frame, "
+                  f"protocol {total - forward:5.1f} s)  max |disp - eager| {diff:.1e}")
 
 
 if __name__ == "__main__":

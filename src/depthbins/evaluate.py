@@ -34,13 +34,19 @@ def load_module(ckpt_path: str | Path, map_location="cpu"):
 def evaluate_checkpoint(cfg: DictConfig) -> dict[str, float]:
     module, train_cfg = load_module(cfg.ckpt_path)
     overrides = [o.split("=")[0] for o in HydraConfig.get().overrides.task]
-    data_cfg = cfg.data if any(o.startswith("data") for o in overrides) else train_cfg.data
+    if "data" in {o.lstrip("+~") for o in overrides}:  # data=<group>: that config as given
+        data_cfg = cfg.data
+    else:  # the checkpoint's data config, with any data.<key>=… overrides on top
+        data_cfg = train_cfg.data
+        for key in (o.lstrip("+~") for o in overrides if o.lstrip("+~").startswith("data.")):
+            OmegaConf.update(data_cfg, key[len("data.") :], OmegaConf.select(cfg, key), force_add=True)
     data_cfg = OmegaConf.merge(data_cfg, {"num_workers": min(int(data_cfg.num_workers), 2), "persistent_workers": False, "synth": None})
     datamodule = hydra.utils.instantiate(data_cfg)
     module.test_metric.median_scaling = bool(cfg.median_scaling)
     module.test_metric.scale_factor = float(cfg.scale_factor)
     module.post_process = bool(cfg.post_process)
-    trainer = L.Trainer(accelerator="auto", devices=1, logger=False, enable_checkpointing=False, enable_progress_bar=True)
+    module.fast_inference = bool(cfg.get("fast_inference", True))
+    trainer = L.Trainer(accelerator="auto", devices=1, precision=cfg.get("precision", "32-true"), logger=False, enable_checkpointing=False, enable_progress_bar=True)
     t0 = time.perf_counter()
     trainer.test(module, datamodule=datamodule, verbose=False)
     seconds = time.perf_counter() - t0

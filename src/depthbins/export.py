@@ -21,7 +21,7 @@ class ExportableDepthNet(nn.Module):
         self.depth_net = depth_net
 
     def forward(self, image: Tensor) -> tuple[Tensor, ...]:
-        out = self.depth_net(image)[0]
+        out = self.depth_net(image, scales=(0,))[0]
         if out.prob is None:
             return (out.disp,)
         return out.disp, out.prob, out.bins

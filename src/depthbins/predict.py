@@ -62,7 +62,7 @@ def predict_frame(module, rgb: np.ndarray, height: int, width: int) -> dict[str,
     H, W = rgb.shape[:2]
     small = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA)
     x = torch.from_numpy(small).permute(2, 0, 1)[None].float().div(255).to(module.device)
-    out = module.depth_net(x)[0]
+    out = module.inference_net()(x, scales=(0,))[0]
     objective = module.model.objective
     scaled, _ = disp_to_depth(out.disp, objective.min_depth, objective.max_depth)
     scaled = F.interpolate(scaled, (H, W), mode="bilinear", align_corners=False)

@@ -34,10 +34,16 @@ def test_eval_prints_table_and_writes_next_to_checkpoint(tiny_ckpt):
     first = tiny_ckpt.parent / "last.eval" / "metrics.json"
     metrics = json.loads(first.read_text())["metrics"]
     assert 0 < metrics["test/abs_rel"] < 10 and metrics["test/count"] > 0
-    again = _run("depthbins-eval", f"ckpt_path={tiny_ckpt}")
-    assert again.returncode == 0
+    # the plain network gives the inference copy's numbers; a data.<key> override keeps the
+    # checkpoint's own data config (eval.yaml's default data would point elsewhere)
+    again = _run("depthbins-eval", f"ckpt_path={tiny_ckpt}", "fast_inference=false", "data.eval_batch_size=3")
+    assert again.returncode == 0, again.stderr[-2000:]
     assert json.loads(first.read_text())["metrics"] == metrics  # kept; the new result has a time stamp
-    assert len(list(tiny_ckpt.parent.glob("last.eval_*"))) == 1
+    (second,) = tiny_ckpt.parent.glob("last.eval_*")
+    plain = json.loads((second / "metrics.json").read_text())["metrics"]
+    assert plain.keys() == metrics.keys()
+    for key, value in metrics.items():
+        assert plain[key] == pytest.approx(value, rel=1e-5, abs=1e-7), key
     import time
 
     time.sleep(1.1)  # result folders are time-stamped to the second

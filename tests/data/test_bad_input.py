@@ -115,6 +115,31 @@ def test_gt_count_mismatch(kitti_copy):
     assert any("gt_depths.npz" in m and "test_files.txt has" in m for m in _problems(root, split_dir))
 
 
+def test_datamodule_reports_gt_count_mismatch_and_missing_gt(kitti_copy):
+    root, split_dir = kitti_copy
+    f = split_dir / "test_files.txt"
+    lines = f.read_text().splitlines(True)
+    f.write_text("".join(lines[:-1]))
+    dm = KittiDataModule(root=root, split_dir=split_dir, num_workers=0)
+    dm.setup("test")  # the maps load in the background; the first access waits and reports
+    with pytest.raises(DataError, match=rf"gt_depths.npz: {len(lines)} maps for {len(lines) - 1} lines of .*test_files.txt"):
+        dm.gt_depths
+    (split_dir / "gt_depths.npz").unlink()
+    with pytest.raises(DataError, match="gt_depths.npz: ground truth is missing; create it with depthbins-export-gt"):
+        KittiDataModule(root=root, split_dir=split_dir, num_workers=0).setup("test")
+
+
+def test_datamodule_gt_depths_are_the_exported_maps(kitti_tree):
+    from depthbins.data.kitti.make_split import load_gt_depths
+
+    root, split_dir = kitti_tree
+    dm = KittiDataModule(root=root, split_dir=split_dir, num_workers=0)
+    dm.setup("test")
+    expected = load_gt_depths(split_dir / "gt_depths.npz")
+    assert len(dm.gt_depths) == len(dm.test_set) == len(expected) > 0
+    assert all(np.array_equal(a, b) for a, b in zip(dm.gt_depths, expected))
+
+
 def test_checker_never_modifies_the_data(kitti_copy):
     root, split_dir = kitti_copy
     before = {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}

@@ -126,3 +126,19 @@ def test_ddp_reduction_equals_single_process():
     got = queue.get(timeout=60)
     for k, v in expected.items():
         assert got[k] == pytest.approx(v, rel=1e-9), k
+
+
+@pytest.mark.parametrize("crop", ["garg", "none"])
+@pytest.mark.parametrize("shape", [(375, 1242), (370, 1224), (9, 31)])
+def test_valid_indices_are_boolean_indexing_in_the_same_order(crop, shape):
+    from depthbins.metrics.depth_errors import valid_indices, valid_mask
+
+    rng = np.random.default_rng(1)
+    gt = torch.from_numpy(rng.uniform(-1, 90, shape).astype(np.float32))
+    gt[torch.from_numpy(rng.random(shape) < 0.5)] = 0
+    values = torch.from_numpy(rng.random(shape).astype(np.float32))
+    index = valid_indices(gt, crop)
+    mask = valid_mask(gt, crop)
+    assert index.numel() == int(mask.sum()) > 0
+    assert torch.equal(values.flatten()[index], values[mask])
+    assert torch.equal(gt.flatten()[index], gt[mask])

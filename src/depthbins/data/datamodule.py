@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import lightning as L
@@ -141,7 +142,8 @@ class KittiDataModule(L.LightningDataModule):
         self.seed = seed
         self.synth = dict(synth) if synth else None
         self.train_set = self.val_set = self.test_set = None
-        self.gt_depths: list[np.ndarray] | None = None
+        self._gt_depths: list[np.ndarray] | None = None
+        self._gt_future: Future | None = None
         self.train_sampler: EpochSampler | None = None
 
     def prepare_data(self) -> None:
@@ -178,10 +180,31 @@ class KittiDataModule(L.LightningDataModule):
             path = split_path(self.split_dir, "test")
             entries = read_split_file(path)
             check_entries_exist(self.root, entries, [0], self.img_ext, str(path))
-            self.gt_depths = load_gt_depths(self.split_dir / "gt_depths.npz")
-            if len(self.gt_depths) != len(entries):
-                raise DataError(f"{self.split_dir / 'gt_depths.npz'}: {len(self.gt_depths)} maps for {len(entries)} lines of {path}")
+            gt_path = self.split_dir / "gt_depths.npz"
+            if not gt_path.is_file():
+                load_gt_depths(gt_path)  # raises the DataError that says how to make it
+            # Decompressing the Eigen maps takes seconds (zlib releases the GIL): it overlaps with
+            # the model set-up, the loader workers' start and the first batches.
+            pool = ThreadPoolExecutor(1, thread_name_prefix="gt_depths")
+            self._gt_future = pool.submit(self._load_gt, gt_path, len(entries), path)
+            pool.shutdown(wait=False)  # the thread ends with the load
             self.test_set = KittiTestDataset(self.root, entries, self.height, self.width, self.img_ext, self.resampler)
+
+    @staticmethod
+    def _load_gt(gt_path: Path, lines: int, split_file: Path) -> list[np.ndarray]:
+        maps = load_gt_depths(gt_path)
+        if len(maps) != lines:
+            raise DataError(f"{gt_path}: {len(maps)} maps for {lines} lines of {split_file}")
+        return maps
+
+    @property
+    def gt_depths(self) -> list[np.ndarray] | None:
+        """The test list's ground-truth maps, one ``(H, W)`` float32 array per line (loaded in the
+        background by :meth:`setup`; the first access waits for them and raises their errors)."""
+        if self._gt_future is not None:
+            future, self._gt_future = self._gt_future, None
+            self._gt_depths = future.result()
+        return self._gt_depths
 
     def _loader(self, dataset, batch_size: int, drop_last: bool, sampler=None) -> DataLoader:
         return DataLoader(

@@ -56,8 +56,13 @@ class BinsGenerator(nn.Module):
         """
         xp = self.conv.pad(features)
         H, W = features.shape[-2:]
-        cols = torch.stack([xp[..., j : j + W].sum(-1) for j in range(3)], -1)  # (B, C, H+2, 3)
-        window_means = torch.stack([cols[..., i : i + H, :].sum(-2) for i in range(3)], -2) / (H * W)
+        if xp.is_contiguous(memory_format=torch.channels_last) and not xp.is_contiguous():
+            v = xp.permute(0, 2, 3, 1)  # channels-last (the inference copy): sum with C innermost
+            cols = torch.stack([v[:, :, j : j + W].sum(2) for j in range(3)], -1)  # (B, H+2, C, 3)
+            window_means = torch.stack([cols[:, i : i + H].sum(1) for i in range(3)], -2) / (H * W)
+        else:
+            cols = torch.stack([xp[..., j : j + W].sum(-1) for j in range(3)], -1)  # (B, C, H+2, 3)
+            window_means = torch.stack([cols[..., i : i + H, :].sum(-2) for i in range(3)], -2) / (H * W)
         return F.conv2d(window_means, self.conv.conv.weight, self.conv.conv.bias)
 
     def literal_pooled_conv(self, features: Tensor) -> Tensor:

@@ -100,6 +100,10 @@ class ProbabilityEstimator(nn.Module):
             logits = conv(padded)
         else:
             logits = F.conv2d(padded, conv.weight * inv_tau, conv.bias * inv_tau)
+        if logits.is_contiguous(memory_format=torch.channels_last) and not logits.is_contiguous():
+            # channels-last (the inference copy): the bins are the innermost dimension, where a
+            # softmax is 3x faster than over a strided dim 1; same values, a (B, N, H, W) view
+            return torch.softmax(logits.permute(0, 2, 3, 1), dim=-1).permute(0, 3, 1, 2)
         return torch.softmax(logits, dim=1)
 
 

@@ -101,7 +101,7 @@ class DepthVisualizer(L.Callback):
         was_training = pl_module.training
         pl_module.eval()
         image = batch["target"][0].to(pl_module.device).float() / 255
-        head = pl_module.depth_net(image)[0]
+        head = pl_module.depth_net(image, scales=(0,))[0]
         if was_training:
             pl_module.train()
         disp = head.disp[:, 0].cpu().numpy()

@@ -25,6 +25,7 @@ from depthbins.metrics.depth_errors import batch_post_process_disparity
 from depthbins.metrics.kitti_metric import EigenDepthMetric
 from depthbins.model import DepthPoseModel
 from depthbins.networks.depth_net import DepthNet, PoseNet
+from depthbins.networks.inference import inference_copy
 
 
 def step_seed(seed: int, rank: int, step: int) -> int:
@@ -72,6 +73,7 @@ class DepthModule(L.LightningModule):
         self.test_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor)
         self.hydra_config: dict | None = None  # set by the entry point; stored in checkpoints
         self.post_process = False  # set by depthbins-eval post_process=true
+        self.fast_inference = True  # test/predict on an inference_copy (depthbins-eval fast_inference=false)
         self.save_hyperparameters(ignore=["depth_net", "pose_net", "objective", "optimizer", "scheduler", "augment"])
 
     # ------------------------------------------------------------------ helpers
@@ -98,9 +100,25 @@ class DepthModule(L.LightningModule):
         K = [batch["K"][:, s] for s in range(batch["K"].shape[1])]
         return target, sources, K
 
+    def inference_net(self) -> DepthNet:
+        """The depth net that tests and predictions run: with :attr:`fast_inference` an
+        :func:`~depthbins.networks.inference.inference_copy` (same outputs, BatchNorm folded,
+        channels-last), made on first use and dropped at the start and end of each test/predict run
+        so that it never outlives the weights it was copied from; otherwise the net itself."""
+        if not self.fast_inference:
+            return self.depth_net
+        net = self.__dict__.get("_inference_net")
+        if net is None:
+            net = inference_copy(self.depth_net)
+            object.__setattr__(self, "_inference_net", net)  # not a submodule: not in the state dict
+        return net
+
+    def drop_inference_net(self) -> None:
+        self.__dict__.pop("_inference_net", None)
+
     def predict_disp(self, image: Tensor) -> Tensor:
         """Normalised disparity at scale 0, ``(B, 1, H, W)``, for a float image in [0, 1]."""
-        return self.depth_net(image)[0].disp
+        return self.inference_net()(image, scales=(0,))[0].disp
 
     # ------------------------------------------------------------------ steps
     def training_step(self, batch: dict, batch_idx: int) -> Tensor:
@@ -141,6 +159,18 @@ class DepthModule(L.LightningModule):
             scaled = batch_post_process_disparity(scaled[:, 0], flipped[:, 0].flip(-1))[:, None]
         gts = self.trainer.datamodule.gt_depths
         self.test_metric.update(scaled, [torch.from_numpy(np.asarray(gts[int(i)], dtype=np.float32)) for i in batch["index"]])
+
+    def on_test_start(self) -> None:
+        self.drop_inference_net()
+
+    def on_test_end(self) -> None:
+        self.drop_inference_net()
+
+    def on_predict_start(self) -> None:
+        self.drop_inference_net()
+
+    def on_predict_end(self) -> None:
+        self.drop_inference_net()
 
     def on_test_epoch_end(self) -> None:
         self.log_dict({f"test/{k}": v.float() for k, v in self.test_metric.compute().items()})

@@ -22,7 +22,7 @@ GARG_CROP = (0.40810811, 0.99189189, 0.03594771, 0.96405229)
 
 def eigen_crop_mask(height: int, width: int, device=None) -> Tensor:
     """Boolean ``(H, W)`` Garg crop, with Monodepth2's ``int32`` truncation of the fractions."""
-    crop = np.array([GARG_CROP[0] * height, GARG_CROP[1] * height, GARG_CROP[2] * width, GARG_CROP[3] * width]).astype(np.int32)
+    crop = _crop_bounds(height, width)
     mask = torch.zeros(height, width, dtype=torch.bool, device=device)
     mask[crop[0] : crop[1], crop[2] : crop[3]] = True
     return mask
@@ -50,6 +50,11 @@ def compute_errors(gt: Tensor, pred: Tensor) -> Tensor:
     return torch.stack([abs_rel, sq_rel, rmse, rmse_log, a1, a2, a3])
 
 
+def _crop_bounds(height: int, width: int) -> np.ndarray:
+    """Garg crop ``[top, bottom, left, right]`` with Monodepth2's ``int32`` truncation."""
+    return np.array([GARG_CROP[0] * height, GARG_CROP[1] * height, GARG_CROP[2] * width, GARG_CROP[3] * width]).astype(np.int32)
+
+
 def valid_mask(gt_depth: Tensor, crop: str = "garg", min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH) -> Tensor:
     """Pixels that count: ``min_depth < gt < max_depth`` inside the Garg crop, or ``gt > 0`` (``crop="none"``)."""
     if crop == "garg":
@@ -60,6 +65,19 @@ def valid_mask(gt_depth: Tensor, crop: str = "garg", min_depth: float = MIN_DEPT
     raise ValueError(f"crop must be 'garg' or 'none', got {crop!r}")
 
 
+def valid_indices(gt_depth: Tensor, crop: str = "garg", min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH) -> Tensor:
+    """Row-major flat indices ``(K,)`` of :func:`valid_mask`'s pixels in an ``(H, W)`` map: the same
+    pixels in the same order as boolean indexing, found inside the crop rectangle only (the protocol
+    indexes three maps per image, and one ``nonzero`` is most of its cost)."""
+    if crop == "garg":
+        H, W = gt_depth.shape[-2:]
+        top, bottom, left, right = (int(v) for v in _crop_bounds(H, W))
+        window = gt_depth[top:bottom, left:right]
+        rows, cols = ((window > min_depth) & (window < max_depth)).nonzero(as_tuple=True)
+        return (rows + top) * W + (cols + left)
+    return valid_mask(gt_depth, crop, min_depth, max_depth).flatten().nonzero().squeeze(1)
+
+
 def evaluate_image(
     pred_disp: Tensor,
     gt_depth: Tensor,
@@ -68,6 +86,7 @@ def evaluate_image(
     crop: str = "garg",
     min_depth: float = MIN_DEPTH,
     max_depth: float = MAX_DEPTH,
+    index: Tensor | None = None,
 ) -> tuple[Tensor, Tensor] | None:
     """Errors of one image.
 
@@ -76,17 +95,17 @@ def evaluate_image(
         gt_depth: ``(H, W)`` ground-truth depth (0 = none).
         median_scaling / scale_factor: see the module docstring.
         crop: ``"garg"`` (Eigen split) or ``"none"`` (``gt > 0`` only).
+        index: :func:`valid_indices` of ``gt_depth`` if already computed.
 
     Returns:
         ``(errors (7,), median ratio)`` or ``None`` when no pixel is valid.
     """
     H, W = gt_depth.shape[-2:]
-    mask = valid_mask(gt_depth, crop, min_depth, max_depth)
-    if not bool(mask.any()):
+    index = valid_indices(gt_depth, crop, min_depth, max_depth) if index is None else index
+    if index.numel() == 0:
         return None
-    disp = F.interpolate(pred_disp[None, None].float(), (H, W), mode="bilinear", align_corners=False)[0, 0]
-    pred_depth = 1 / disp
-    pred, gt = pred_depth[mask].double() * scale_factor, gt_depth[mask].double()
+    disp = F.interpolate(pred_disp[None, None].float(), (H, W), mode="bilinear", align_corners=False).flatten()
+    pred, gt = (1 / disp[index]).double() * scale_factor, gt_depth.flatten()[index].double()
     ratio = torch.ones((), dtype=torch.float64, device=gt.device)
     if median_scaling:
         ratio = numpy_median(gt) / numpy_median(pred)
@@ -95,13 +114,13 @@ def evaluate_image(
     return compute_errors(gt, pred), ratio
 
 
-def constant_depth_errors(gt_depth: Tensor, crop: str = "garg") -> Tensor | None:
+def constant_depth_errors(gt_depth: Tensor, crop: str = "garg", index: Tensor | None = None) -> Tensor | None:
     """Errors of a constant-depth predictor under the same median scaling (a floor to beat): after
     median scaling a constant prediction is ``median(gt)`` everywhere, so no prediction is needed."""
-    mask = valid_mask(gt_depth, crop)
-    if not bool(mask.any()):
+    index = valid_indices(gt_depth, crop) if index is None else index
+    if index.numel() == 0:
         return None
-    gt = gt_depth[mask].double()
+    gt = gt_depth.flatten()[index].double()
     return compute_errors(gt, numpy_median(gt).expand_as(gt).clamp(MIN_DEPTH, MAX_DEPTH))
 
 

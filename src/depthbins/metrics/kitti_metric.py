@@ -13,7 +13,7 @@ import torch
 from torch import Tensor
 from torchmetrics import Metric
 
-from depthbins.metrics.depth_errors import METRIC_NAMES, constant_depth_errors, evaluate_image
+from depthbins.metrics.depth_errors import METRIC_NAMES, constant_depth_errors, evaluate_image, valid_indices
 
 
 class EigenDepthMetric(Metric):
@@ -40,12 +40,13 @@ class EigenDepthMetric(Metric):
             gt = torch.as_tensor(gt, device=disp.device)
             if gt.dim() == 3:
                 gt = gt[0]
-            out = evaluate_image(disp, gt, self.median_scaling, self.scale_factor, self.crop)
+            index = valid_indices(gt, self.crop)
+            out = evaluate_image(disp, gt, self.median_scaling, self.scale_factor, self.crop, index=index)
             if out is None:
                 continue
             errors, ratio = out
             self.error_sum += errors
-            self.const_sum += constant_depth_errors(gt, self.crop)
+            self.const_sum += constant_depth_errors(gt, self.crop, index=index)
             self.count += 1
             self.ratio_sum += ratio
             self.ratio_sq_sum += ratio**2

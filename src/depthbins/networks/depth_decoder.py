@@ -55,8 +55,13 @@ class DepthDecoder(nn.Module):
     def head(self, scale: int) -> DiscretizationHead:
         return self.decoder[self._head_index[scale]]
 
-    def forward(self, features: Sequence[Tensor]) -> dict[int, HeadOutput]:
-        """Encoder features → ``{scale: HeadOutput}``; scale s has resolution ``H/2^s × W/2^s``."""
+    def forward(self, features: Sequence[Tensor], scales: Sequence[int] | None = None) -> dict[int, HeadOutput]:
+        """Encoder features → ``{scale: HeadOutput}``; scale s has resolution ``H/2^s × W/2^s``.
+
+        ``scales`` (default: all of :attr:`scales`) limits which heads run — evaluation and
+        prediction need scale 0 only.
+        """
+        wanted = self._head_index if scales is None else self._wanted(scales)
         outputs: dict[int, HeadOutput] = {}
         x = features[-1]
         for k, i in enumerate(range(4, -1, -1)):
@@ -65,6 +70,12 @@ class DepthDecoder(nn.Module):
             if self.use_skips and i > 0:
                 x.append(features[i - 1])
             x = self.decoder[2 * k + 1](torch.cat(x, 1))
-            if i in self._head_index:
-                outputs[i] = self.decoder[self._head_index[i]](x)
+            if i in wanted:
+                outputs[i] = self.decoder[wanted[i]](x)
         return outputs
+
+    def _wanted(self, scales: Sequence[int]) -> dict[int, int]:
+        unknown = sorted(set(scales) - set(self._head_index))
+        if unknown:
+            raise ValueError(f"scales {unknown} have no head; this decoder has heads at {list(self.scales)}")
+        return {int(s): self._head_index[int(s)] for s in scales}

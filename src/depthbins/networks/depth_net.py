@@ -34,8 +34,9 @@ class DepthNet(nn.Module):
     def scales(self) -> tuple[int, ...]:
         return self.decoder.scales
 
-    def forward(self, image: Tensor) -> dict[int, HeadOutput]:
-        return self.decoder(self.encoder(image))
+    def forward(self, image: Tensor, scales: Sequence[int] | None = None) -> dict[int, HeadOutput]:
+        """``scales``: which heads to run (default all; ``(0,)`` for evaluation and prediction)."""
+        return self.decoder(self.encoder(image), scales)
 
 
 class PoseNet(nn.Module):
