@@ -157,6 +157,7 @@ def patch_ddp_for_multirun() -> None:
     if not HydraConfig.initialized() or HydraConfig.get().mode != RunMode.MULTIRUN:
         return
     from lightning.fabric.strategies.launchers import subprocess_script
+    from lightning.pytorch.strategies.launchers import subprocess_script as pl_subprocess_script
 
     def job_command(local_rank: int):
         hc = HydraConfig.get()
@@ -165,7 +166,35 @@ def patch_ddp_for_multirun() -> None:
         command += [f"hydra.run.dir={hc.runtime.output_dir}", f"hydra.job.name=train_ddp_process_{local_rank}", "hydra.output_subdir=null"]
         return command, hydra.utils.get_original_cwd()
 
+    # both launchers: Lightning's Trainer uses the pytorch one, which imported the function by name
     subprocess_script._hydra_subprocess_cmd = job_command
+    pl_subprocess_script._hydra_subprocess_cmd = job_command
+
+
+@contextmanager
+def multirun_ddp_scope():
+    """Make each job of a multirun its own DDP world (a no-op outside multiruns).
+
+    Patches the children's command (:func:`patch_ddp_for_multirun`); afterwards destroys the
+    job's process group and restores the environment. Lightning's launcher leaves ``LOCAL_RANK``,
+    ``WORLD_SIZE``, ``MASTER_PORT``… in ``os.environ``; the next job would read them as "launched
+    externally", start no children and wait on the previous job's peers.
+    """
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    if not HydraConfig.initialized() or HydraConfig.get().mode != RunMode.MULTIRUN:
+        yield
+        return
+    patch_ddp_for_multirun()
+    saved = dict(os.environ)
+    try:
+        yield
+    finally:
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
+        os.environ.clear()
+        os.environ.update(saved)
 
 
 # ---------------------------------------------------------------------------- the job
@@ -176,7 +205,7 @@ def train(cfg: DictConfig) -> float | None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     if cfg.get("resume"):
         cfg = resume_config(cfg, Path(cfg.resume), list(HydraConfig.get().overrides.task))
-    with task_wrapper(run_dir) as status:
+    with task_wrapper(run_dir) as status, multirun_ddp_scope():
         validate(cfg)
         ckpt_path = None
         if cfg.get("resume"):
@@ -184,7 +213,6 @@ def train(cfg: DictConfig) -> float | None:
             log.info("resuming %s from %s", run_dir, ckpt_path)
         elif (run_dir / "checkpoints").is_dir() and any((run_dir / "checkpoints").iterdir()):
             raise ConfigError(f"{run_dir / 'checkpoints'} already holds checkpoints of another run; continue it with resume={run_dir} or choose another hydra.run.dir")
-        patch_ddp_for_multirun()
         L.seed_everything(cfg.seed, workers=True)
         datamodule = hydra.utils.instantiate(cfg.data)
         model = hydra.utils.instantiate(cfg.model)
