@@ -99,3 +99,32 @@ def test_module_runs_tests_on_a_fresh_unsaved_inference_copy():
     assert module.inference_net() is not net
     module.fast_inference = False
     assert module.inference_net() is module.depth_net
+
+
+@pytest.mark.parametrize("shape", [(2, 100), (128, 96), (3, 5000)])
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_border_fixed_conv_equals_reflection_pad_then_conv(shape, channels_last):
+    from depthbins.networks.inference import BorderFixedConv3x3
+    from depthbins.networks.layers import Conv3x3
+
+    torch.manual_seed(0)
+    layer = Conv3x3(5, 7)
+    x = torch.randn(2, 5, *shape)
+    fast = BorderFixedConv3x3(layer)
+    if channels_last:
+        x, fast = x.contiguous(memory_format=torch.channels_last), fast.to(memory_format=torch.channels_last)
+    with torch.no_grad():
+        torch.testing.assert_close(fast(x), layer(x), atol=1e-5, rtol=1e-5)
+    assert [n for n, _ in fast.named_parameters()] == [n for n, _ in layer.named_parameters()]
+
+
+def test_inference_copy_folds_the_temperature_and_replaces_reflection_convs():
+    from depthbins.networks.inference import BorderFixedConv3x3
+    from depthbins.networks.layers import Conv3x3
+
+    net = _net("addv")
+    fast = inference_copy(net)
+    assert net.decoder.head(0).prob.temperature == 0.5 and fast.decoder.head(0).prob.temperature == 1.0
+    torch.testing.assert_close(fast.decoder.head(0).prob.logits.conv.weight, net.decoder.head(0).prob.logits.conv.weight * 2)
+    assert not any(type(m) is Conv3x3 for m in fast.modules())
+    assert sum(isinstance(m, BorderFixedConv3x3) for m in fast.modules()) == sum(type(m) is Conv3x3 for m in net.modules()) > 10

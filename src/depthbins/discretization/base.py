@@ -95,11 +95,10 @@ class ProbabilityEstimator(nn.Module):
         """``(B, C, H, W)`` → probabilities ``(B, N, H, W)``."""
         conv = self.logits.conv
         inv_tau = 1.0 / self.temperature
-        padded = self.logits.pad(features)
         if inv_tau == 1.0:
-            logits = conv(padded)
+            logits = self.logits(features)
         else:
-            logits = F.conv2d(padded, conv.weight * inv_tau, conv.bias * inv_tau)
+            logits = F.conv2d(self.logits.pad(features), conv.weight * inv_tau, conv.bias * inv_tau)
         if logits.is_contiguous(memory_format=torch.channels_last) and not logits.is_contiguous():
             # channels-last (the inference copy): the bins are the innermost dimension, where a
             # softmax is 3x faster than over a strided dim 1; same values, a (B, N, H, W) view
