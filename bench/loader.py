@@ -52,6 +52,20 @@ def main() -> None:
             ds[i % len(ds)]
             times.append(time.perf_counter() - t0)
         results[resampler] = statistics.median(times)
+    # data.cache_dir: the first pass decodes, resizes and writes; a later pass with the same flips
+    # reads the stored pyramids back
+    import tempfile
+
+    with tempfile.TemporaryDirectory(dir=root.parent) as cache_dir:
+        ds = KittiRawDataset(root, entries, H, W, is_train=True, resampler="exact", cache_dir=cache_dir)
+        cold, warm = [], []
+        for timings in (cold, warm):
+            for i in range(args.samples):
+                t0 = time.perf_counter()
+                ds[i % len(ds)]
+                timings.append(time.perf_counter() - t0)
+        results["exact, cache: 1st pass"] = statistics.median(cold)
+        results["exact, cache: warm"] = statistics.median(warm)
     # Monodepth2's pipeline, same machine: PIL decode, chained LANCZOS (3 frames x 4 scales from
     # the native image), torchvision ColorJitter on every image incl. the native one, to_tensor.
     from PIL import Image
@@ -83,11 +97,12 @@ def main() -> None:
     for _ in range(5):
         jitter(frames)
     jitter_per_sample = (time.perf_counter() - t0) / 5 / 12
-    print(f"{'':22}{'load':>9}{'+ jitter (CPU)':>16}{'vs Monodepth2':>15}")
-    print(f"{'Monodepth2 pipeline':22}{md2['plain'] * 1e3:7.1f} ms{md2['augmented'] * 1e3:13.1f} ms{'1.00x':>15}")
+    print(f"{'':26}{'load':>9}{'+ jitter (CPU)':>16}{'vs Monodepth2':>15}")
+    print(f"{'Monodepth2 pipeline':26}{md2['plain'] * 1e3:7.1f} ms{md2['augmented'] * 1e3:13.1f} ms{'1.00x':>15}")
     for name, t in results.items():
         ratio = (t + jitter_per_sample) / md2["augmented"]
-        print(f"{name + ' resampler':22}{t * 1e3:7.1f} ms{(t + jitter_per_sample) * 1e3:13.1f} ms{ratio:14.2f}x")
+        label = name if "cache" in name else name + " resampler"
+        print(f"{label:26}{t * 1e3:7.1f} ms{(t + jitter_per_sample) * 1e3:13.1f} ms{ratio:14.2f}x")
     print(f"batched colour jitter on the CPU: {jitter_per_sample * 1e3:.1f} ms per sample (B=12, 3 frames; on a GPU it is negligible)")
 
     print("\nfast vs exact resampling, grey levels (mean / max) over 20 images:")

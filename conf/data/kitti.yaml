@@ -16,6 +16,7 @@ persistent_workers: true
 img_ext: jpg              # Monodepth2's converted JPEGs (png for KITTI's originals)
 resampler: exact          # exact = Monodepth2's chained PIL LANCZOS; fast = OpenCV INTER_AREA
 intrinsics: averaged      # averaged = Monodepth2's K; per_drive = P_rect_02/03 of each date
+cache_dir: null           # e.g. /fast/disk/depthbins_cache: resized pyramids on disk, epochs 2+ skip decoding (~210 KB/image)
 num_scales: 4
 source_scales: [0]        # [0, 1, 2, 3] with loss.v1_multiscale=true
 val_depth_gt: true

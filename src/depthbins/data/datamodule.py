@@ -91,6 +91,8 @@ class KittiDataModule(L.LightningDataModule):
         limit_train/limit_val: keep only the first N lines (smoke runs).
         seed: flips and shuffling.
         synth: optional ``SynthConfig`` kwargs — generate the synthetic tree at ``root`` on first use.
+        cache_dir: optional folder for the resized-image cache (:mod:`depthbins.data.cache`);
+            epochs after the first then skip decoding and resizing. ``None``: no cache.
     """
 
     def __init__(
@@ -117,6 +119,7 @@ class KittiDataModule(L.LightningDataModule):
         drop_last: bool = True,
         seed: int = 0,
         synth: dict | None = None,
+        cache_dir: str | None = None,
     ):
         super().__init__()
         if resampler not in RESAMPLERS:
@@ -138,6 +141,9 @@ class KittiDataModule(L.LightningDataModule):
         self.val_depth_gt = val_depth_gt
         self.depth_gt_shape = tuple(depth_gt_shape)
         self.limit_train, self.limit_val = limit_train, limit_val
+        self.cache_dir = Path(cache_dir) if cache_dir else None
+        if self.cache_dir is not None and self.cache_dir.resolve().is_relative_to(self.root.resolve()):
+            raise ValueError(f"data.cache_dir={str(cache_dir)!r} is inside data.root; the cache never writes into the dataset, choose another folder")
         self.drop_last = drop_last
         self.seed = seed
         self.synth = dict(synth) if synth else None
@@ -163,7 +169,7 @@ class KittiDataModule(L.LightningDataModule):
             self.root, entries, self.height, self.width, self.frame_offsets, self.num_scales, self.source_scales,
             is_train=is_train, img_ext=self.img_ext, resampler=self.resampler, intrinsics=self.intrinsics,
             depth_gt_shape=self.depth_gt_shape if (not is_train and self.val_depth_gt and has_velo) else None,
-            seed=self.seed,
+            seed=self.seed, cache_dir=self.cache_dir,
         )
 
     def setup(self, stage: str | None = None) -> None:
@@ -188,7 +194,7 @@ class KittiDataModule(L.LightningDataModule):
             pool = ThreadPoolExecutor(1, thread_name_prefix="gt_depths")
             self._gt_future = pool.submit(self._load_gt, gt_path, len(entries), path)
             pool.shutdown(wait=False)  # the thread ends with the load
-            self.test_set = KittiTestDataset(self.root, entries, self.height, self.width, self.img_ext, self.resampler)
+            self.test_set = KittiTestDataset(self.root, entries, self.height, self.width, self.img_ext, self.resampler, self.cache_dir)
 
     @staticmethod
     def _load_gt(gt_path: Path, lines: int, split_file: Path) -> list[np.ndarray]:

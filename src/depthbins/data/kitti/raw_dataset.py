@@ -15,6 +15,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from depthbins.data.cache import PyramidCache
 from depthbins.data.errors import DataError
 from depthbins.data.kitti.calibration import image_size, load_calibration, normalised_intrinsics
 from depthbins.data.kitti.layout import calib_dir, camera_of, image_path, velodyne_path
@@ -75,6 +76,7 @@ class KittiRawDataset(Dataset):
         intrinsics: str = "averaged",
         depth_gt_shape: tuple[int, int] | None = None,
         seed: int = 0,
+        cache_dir: str | Path | None = None,
     ):
         if intrinsics not in INTRINSICS:
             raise ValueError(f"data.intrinsics must be one of {INTRINSICS}, got {intrinsics!r}")
@@ -94,6 +96,17 @@ class KittiRawDataset(Dataset):
         self.sizes = [(self.height // 2**s, self.width // 2**s) for s in range(num_scales)]
         self.seed = int(seed)
         self._averaged = scale_intrinsics(DEFAULT_NORMALISED_K, self.width, self.height, num_scales)
+        self.cache = PyramidCache(cache_dir) if cache_dir else None
+
+    def load_frame(self, entry: SplitEntry, offset: int, sizes: list[tuple[int, int]], flip: bool, native: tuple[int, int]) -> list[np.ndarray]:
+        """The resized pyramid of frame ``entry.frame + offset`` at ``sizes`` (a prefix of
+        :attr:`sizes`: the chained pyramid's first scales do not depend on the later ones, so with
+        a cache the full pyramid is stored once and serves targets and sources alike)."""
+        path = image_path(self.root, entry.folder, entry.frame + offset, entry.side, self.img_ext)
+        if self.cache is None or sizes != self.sizes[: len(sizes)]:
+            return load_pyramid(path, sizes, self.resampler, flip, native)
+        full = self.cache.get(path, self.sizes, self.resampler, flip, lambda: load_pyramid(path, self.sizes, self.resampler, flip, native))
+        return full[: len(sizes)]
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -127,14 +140,11 @@ class KittiRawDataset(Dataset):
         index = int(index) % len(self.entries)
         entry = self.entries[index]
         native = self._native_shape(entry)
-        target = load_pyramid(image_path(self.root, entry.folder, entry.frame, entry.side, self.img_ext), self.sizes, self.resampler, flip, native)
+        target = self.load_frame(entry, 0, self.sizes, flip, native)
         sources = []
         if len(self.frame_offsets) > 1:
             src_sizes = [self.sizes[s] for s in self.source_scales]
-            per_frame = [
-                load_pyramid(image_path(self.root, entry.folder, entry.frame + f, entry.side, self.img_ext), src_sizes, self.resampler, flip, native)
-                for f in self.frame_offsets[1:]
-            ]
+            per_frame = [self.load_frame(entry, f, src_sizes, flip, native) for f in self.frame_offsets[1:]]
             sources = [torch.stack([_chw(p[k]) for p in per_frame]) for k in range(len(src_sizes))]
         K, inv_K = self.intrinsics_for(entry, flip)
         sample: TripletSample = {
@@ -163,9 +173,10 @@ class KittiRawDataset(Dataset):
 class KittiTestDataset(Dataset):
     """Single frames of a test list (no neighbours): ``{"image": (3, H, W) uint8, "index": int}``."""
 
-    def __init__(self, root: str | Path, entries: Sequence[SplitEntry], height: int, width: int, img_ext: str = "jpg", resampler: str = "exact"):
+    def __init__(self, root: str | Path, entries: Sequence[SplitEntry], height: int, width: int, img_ext: str = "jpg", resampler: str = "exact", cache_dir: str | Path | None = None):
         self.root, self.entries = Path(root), list(entries)
         self.size, self.img_ext, self.resampler = (int(height), int(width)), img_ext, resampler
+        self.cache = PyramidCache(cache_dir) if cache_dir else None
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -173,7 +184,10 @@ class KittiTestDataset(Dataset):
     def __getitem__(self, index: int) -> dict:
         e = self.entries[index]
         path = image_path(self.root, e.folder, e.frame, e.side, self.img_ext)
-        (img,) = load_pyramid(path, [self.size], self.resampler)
+        if self.cache is None:
+            (img,) = load_pyramid(path, [self.size], self.resampler)
+        else:
+            (img,) = self.cache.get(path, [self.size], self.resampler, False, lambda: load_pyramid(path, [self.size], self.resampler))
         return {"image": _chw(img), "index": index}
 
 
