@@ -9,7 +9,7 @@ synthetic dates, about a minute) and a 697-line test list cycling over its 54 te
 ``gt_depths.npz``, then trains each strategy for two steps at 416x128 to get a checkpoint (the time
 does not depend on the weights). Later calls reuse them. Prints figures.
 
-Usage: python bench/eval_e2e.py [--root data/bench_eval_kitti] [--strategies continuous addv] [-- eval overrides]
+Usage: python bench/eval_e2e.py [--root data/bench_eval_kitti] [--strategies continuous addv] [eval overrides, e.g. precision=bf16-mixed]
 """
 
 from __future__ import annotations
@@ -73,6 +73,9 @@ def main() -> None:
     ap.add_argument("--strategies", nargs="+", default=["continuous", "addv"])
     ap.add_argument("overrides", nargs="*", help="extra depthbins-eval overrides, e.g. precision=bf16")
     args = ap.parse_args()
+    # key=value words are overrides wherever they stand (nargs="+" would fold them into --strategies)
+    args.overrides = [a for a in args.strategies if "=" in a] + args.overrides
+    args.strategies = [a for a in args.strategies if "=" not in a]
     split_dir = make_tree(args.root.resolve(), args.frames)
     print(f"depthbins-eval, {args.frames} frames (375x1242 JPEG -> 416x128), {os.cpu_count()} CPUs, overrides {args.overrides or 'none'}")
     for strategy in args.strategies:
