@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from depthbins.data.resample import load_pyramid
+
 Pyramid = list[np.ndarray]
 
 
@@ -87,3 +89,9 @@ class PyramidCache:
             except OSError:
                 pass
             warnings.warn(f"data.cache_dir={str(self.dir)!r}: cannot write the image cache ({err}); loading without it", stacklevel=2)
+
+
+def cached_pyramid(cache: PyramidCache | None, path: str | Path, sizes: Sequence[tuple[int, int]], resampler: str, flip: bool = False, native_shape: tuple[int, int] | None = None) -> Pyramid:
+    """:func:`~depthbins.data.resample.load_pyramid` through ``cache`` (``None``: no cache)."""
+    compute = lambda: load_pyramid(path, sizes, resampler, flip, native_shape)  # noqa: E731
+    return compute() if cache is None else cache.get(path, sizes, resampler, flip, compute)

@@ -15,7 +15,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from depthbins.data.cache import PyramidCache
+from depthbins.data.cache import PyramidCache, cached_pyramid
 from depthbins.data.errors import DataError
 from depthbins.data.kitti.calibration import image_size, load_calibration, normalised_intrinsics
 from depthbins.data.kitti.layout import calib_dir, camera_of, image_path, velodyne_path
@@ -105,8 +105,7 @@ class KittiRawDataset(Dataset):
         path = image_path(self.root, entry.folder, entry.frame + offset, entry.side, self.img_ext)
         if self.cache is None or sizes != self.sizes[: len(sizes)]:
             return load_pyramid(path, sizes, self.resampler, flip, native)
-        full = self.cache.get(path, self.sizes, self.resampler, flip, lambda: load_pyramid(path, self.sizes, self.resampler, flip, native))
-        return full[: len(sizes)]
+        return cached_pyramid(self.cache, path, self.sizes, self.resampler, flip, native)[: len(sizes)]
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -184,10 +183,7 @@ class KittiTestDataset(Dataset):
     def __getitem__(self, index: int) -> dict:
         e = self.entries[index]
         path = image_path(self.root, e.folder, e.frame, e.side, self.img_ext)
-        if self.cache is None:
-            (img,) = load_pyramid(path, [self.size], self.resampler)
-        else:
-            (img,) = self.cache.get(path, [self.size], self.resampler, False, lambda: load_pyramid(path, [self.size], self.resampler))
+        (img,) = cached_pyramid(self.cache, path, [self.size], self.resampler)
         return {"image": _chw(img), "index": index}
 
 
