@@ -31,7 +31,7 @@ ENV = dict(os.environ, WANDB_MODE="offline", WANDB_SILENT="true", HYDRA_FULL_ERR
 
 
 def make_tree(root: Path, frames: int) -> Path:
-    from depthbins.data.kitti.make_split import export_gt_depths
+    from depthbins.data.kitti.ground_truth import export_gt_depths
     from depthbins.data.kitti.splits import read_split_file, write_split_file
     from depthbins.data.synthetic.generator import SynthConfig, generate_dataset
 

@@ -29,3 +29,9 @@ ckpt_path: null          # start from these weights (a fresh run, not a resume)
 train: true
 test: true
 optimized_metric: test/abs_rel   # returned to sweepers (Optuna)
+# NaN/Inf in the loss, a gradient or the warping grid: stop (default) with the step and the term
+# named, skip the step, or off (src/depthbins/lightning/guard.py)
+guard:
+  _target_: depthbins.lightning.guard.NonFiniteGuard
+  nonfinite: stop
+  max_consecutive_skips: 25

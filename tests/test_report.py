@@ -57,3 +57,34 @@ def test_table2_layout_for_t2_experiments(tmp_path):
 def test_report_of_a_folder_without_jobs(tmp_path):
     with pytest.raises(SystemExit, match="no job directories"):
         main([str(tmp_path)])
+
+
+def test_killed_stale_unreadable_and_never_started_jobs_are_listed(tmp_path):
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    from omegaconf import OmegaConf
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True).stdout.strip()
+    _job(tmp_path, 0, ["bins=8", "seed=0"], M)
+    _job(tmp_path, 1, ["bins=8", "seed=1"])
+    (tmp_path / "1" / "status.json").write_text(json.dumps({"status": "running", "pid": int(dead), "host": socket.gethostname(), "global_step": 40}))
+    _job(tmp_path, 2, ["bins=16", "seed=0"])
+    (tmp_path / "2" / "status.json").write_text(json.dumps({"status": "running", "pid": 1, "host": "elsewhere", "heartbeat": time.time() - 7200}))
+    _job(tmp_path, 3, ["bins=16", "seed=1"])
+    (tmp_path / "3" / "status.json").write_text('{"status": "runn')  # cut by a full disk
+    # the sweep named six jobs; 4 and 5 never started
+    cfg = {"hydra": {"sweeper": {"_target_": "hydra._internal.core_plugins.basic_sweeper.BasicSweeper", "params": None},
+                     "overrides": {"task": ["bins=8,16", "seed=0,1,2"]}}}
+    OmegaConf.save(OmegaConf.create(cfg), tmp_path / "multirun.yaml")
+    jobs = {j.path.name: j for j in collect(tmp_path)}
+    assert jobs["0"].status == "completed"
+    assert jobs["1"].status == "killed" and f"its process {dead} is gone at step 40" in jobs["1"].error
+    assert jobs["2"].status == "stale" and "no heartbeat for 2.0 h from elsewhere" in jobs["2"].error
+    assert jobs["3"].status == "unreadable" and "status.json" in jobs["3"].error
+    assert sorted(jobs) == ["0", "1", "2", "3", "4", "5"]
+    assert jobs["4"].status == jobs["5"].status == "never started"
+    md = render(list(jobs.values()), "markdown")
+    assert "- 4 (" in md and "never started" in md and "- 1 (" in md and "killed" in md

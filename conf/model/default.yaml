@@ -34,3 +34,4 @@ augment:
 frame_offsets: ${data.frame_offsets}
 seed: ${seed}
 monitor_every_n_steps: ${trainer.log_every_n_steps}
+guard: ${guard}

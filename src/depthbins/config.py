@@ -5,6 +5,7 @@ Every error names the offending key and says what is allowed.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -23,6 +24,9 @@ _KNOWN_TARGETS = {f"{cls.__module__}.{cls.__name__}" for cls in STRATEGIES.value
 
 def validate(cfg: DictConfig) -> None:
     """Raise :class:`ConfigError` for the first invalid value of a training configuration."""
+    seed = cfg.get("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"seed={seed!r}: the seed must be a non-negative integer")
     bins = cfg.get("bins")
     if isinstance(bins, bool) or not isinstance(bins, int) or bins < 2:
         raise ConfigError(f"bins={bins!r}: the number of bins must be an integer >= 2")
@@ -49,6 +53,12 @@ def validate(cfg: DictConfig) -> None:
     layers = OmegaConf.select(cfg, "model.depth_net.num_layers")
     if layers not in (18, 34, 50):
         raise ConfigError(f"model.depth_net.num_layers={layers!r}: ResNet depth must be 18, 34 or 50")
+    lr = OmegaConf.select(cfg, "model.optimizer.lr", default=None)
+    if lr is not None and (isinstance(lr, bool) or not isinstance(lr, (int, float)) or not math.isfinite(lr) or lr <= 0):
+        raise ConfigError(f"model.optimizer.lr={lr!r}: the learning rate must be a finite positive number")
+    mode = OmegaConf.select(cfg, "guard.nonfinite", default="stop")
+    if mode not in ("stop", "skip", "off"):
+        raise ConfigError(f"guard.nonfinite={mode!r}: must be stop, skip or off")
     batch = data.get("batch_size")
     if not isinstance(batch, int) or batch < 1:
         raise ConfigError(f"data.batch_size={batch!r}: must be a positive integer")

@@ -12,7 +12,9 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from depthbins.config import ConfigError
-from depthbins.run import format_table, write_metrics
+from depthbins.data.errors import DataError
+from depthbins.files import load_torch_file
+from depthbins.app.results import format_table, write_metrics
 
 
 def load_module(ckpt_path: str | Path, map_location="cpu"):
@@ -20,7 +22,10 @@ def load_module(ckpt_path: str | Path, map_location="cpu"):
     ckpt_path = Path(ckpt_path)
     if not ckpt_path.is_file():
         raise ConfigError(f"ckpt_path={str(ckpt_path)!r} does not exist")
-    checkpoint = torch.load(ckpt_path, map_location=map_location, weights_only=False)
+    try:
+        checkpoint = load_torch_file(ckpt_path, "checkpoint", map_location)  # never runs pickled code
+    except DataError as err:
+        raise ConfigError(str(err)) from None
     if "depthbins_config" not in checkpoint:
         raise ConfigError(f"{ckpt_path} was not written by depthbins-train (no 'depthbins_config' inside)")
     cfg = OmegaConf.create(checkpoint["depthbins_config"])

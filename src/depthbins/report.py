@@ -15,6 +15,9 @@ from pathlib import Path
 
 import yaml
 
+from depthbins.app.results import read_json
+from depthbins.files import atomic_write_text
+
 ERRORS = ("abs_rel", "sq_rel", "rmse", "rmse_log")
 ACCURACIES = ("a1", "a2", "a3")
 HEADERS = {"abs_rel": "Abs Rel", "sq_rel": "Sq Rel", "rmse": "RMSE", "rmse_log": "RMSE log", "a1": "δ<1.25", "a2": "δ<1.25²", "a3": "δ<1.25³"}
@@ -32,19 +35,94 @@ class Job:
     error: str | None = None
 
 
+#: A job whose status says "running" but whose heartbeat is older than this is reported as stale.
+STALE_AFTER_S = 600.0
+
+
+def process_alive(status: dict) -> bool | None:
+    """Whether the job's process still runs: ``None`` when it ran on another host (cannot tell)."""
+    import os
+    import socket
+
+    pid, host = status.get("pid"), status.get("host")
+    if not isinstance(pid, int) or host != socket.gethostname():
+        return None
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def job_state(job_dir: Path) -> tuple[str, str | None]:
+    """``(state, detail)`` of a job from its ``status.json``: completed, failed, interrupted,
+    running, killed (its process is gone), stale (no heartbeat), unknown, or why the file is unreadable."""
+    import time
+
+    status, why = read_json(job_dir / "status.json")
+    if status is None:
+        return ("unknown", "no status.json") if why == "missing" else ("unreadable", why)
+    state = str(status.get("status", "unknown"))
+    if state != "running":
+        return state, status.get("error")
+    alive = process_alive(status)
+    step = f" at step {status['global_step']}" if "global_step" in status else ""
+    if alive is False:
+        return "killed", f"its process {status.get('pid')} is gone{step}; continue it with resume={job_dir}"
+    age = time.time() - float(status.get("heartbeat", status.get("started", time.time())))
+    if alive is None and age > STALE_AFTER_S:
+        return "stale", f"no heartbeat for {age / 3600:.1f} h from {status.get('host', '?')}{step} (killed?)"
+    return "running", f"on {status.get('host', '?')}{step}"
+
+
+def planned_jobs(sweep_dir: Path) -> list[dict[str, str]] | None:
+    """The override lists of every job a basic-sweeper ``multirun.yaml`` names, in job order
+    (``None`` for other sweepers, e.g. Optuna, whose jobs are not known in advance)."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf import OmegaConf
+
+    path = sweep_dir / "multirun.yaml"
+    if not path.is_file():
+        return None
+    try:
+        cfg = OmegaConf.load(path)
+        target = str(OmegaConf.select(cfg, "hydra.sweeper._target_", default=""))
+        if not target.endswith("BasicSweeper"):
+            return None
+        params = OmegaConf.select(cfg, "hydra.sweeper.params", default=None) or {}
+        arguments = [f"{k}={v}" for k, v in params.items()] + list(OmegaConf.select(cfg, "hydra.overrides.task", default=[]) or [])
+        batches = BasicSweeper.split_arguments(OverridesParser.create().parse_overrides(arguments), None)
+    except Exception:  # an unreadable or unusual multirun.yaml: list what is on disk only
+        return None
+    return [dict(o.split("=", 1) for o in job if "=" in o) for batch in batches for job in batch]
+
+
 def collect(sweep_dir: str | Path) -> list[Job]:
+    """Every job of a sweep: the directories on disk and, for a basic sweep, the jobs its
+    ``multirun.yaml`` names that never started."""
     sweep_dir = Path(sweep_dir)
     jobs = []
     for d in sorted((p for p in sweep_dir.iterdir() if (p / ".hydra" / "overrides.yaml").is_file()), key=lambda p: (len(p.name), p.name)):
-        overrides = dict(o.split("=", 1) for o in yaml.safe_load((d / ".hydra" / "overrides.yaml").read_text()) or [] if "=" in o)
-        status = json.loads((d / "status.json").read_text()) if (d / "status.json").is_file() else {"status": "unknown"}
-        metrics = {}
-        if (d / "metrics.json").is_file():
-            metrics = {k[5:]: v for k, v in json.loads((d / "metrics.json").read_text())["metrics"].items() if k.startswith("test/")}
-        state = status.get("status", "unknown")
+        try:
+            overrides = dict(o.split("=", 1) for o in yaml.safe_load((d / ".hydra" / "overrides.yaml").read_text()) or [] if "=" in o)
+        except yaml.YAMLError:
+            overrides = {}
+        state, detail = job_state(d)
+        data, _ = read_json(d / "metrics.json")
+        metrics = {k[5:]: v for k, v in (data or {}).get("metrics", {}).items() if k.startswith("test/")}
         if state == "completed" and not metrics:
             state = "no metrics"
-        jobs.append(Job(d, overrides, state, metrics, status.get("error")))
+        jobs.append(Job(d, overrides, state, metrics, detail))
+    planned = planned_jobs(sweep_dir)
+    if planned:
+        present = {j.path.name for j in jobs}
+        for n, overrides in enumerate(planned):
+            if str(n) not in present:
+                jobs.append(Job(sweep_dir / str(n), overrides, "never started", {}, "named in multirun.yaml; no job directory"))
+        jobs.sort(key=lambda j: (len(j.path.name), j.path.name))
     if not jobs:
         raise FileNotFoundError(f"{sweep_dir}: no job directories (with .hydra/overrides.yaml) found")
     return jobs
@@ -120,5 +198,5 @@ def write_report(sweep_dir: str | Path, out_dir: str | Path | None = None) -> di
     paths = {}
     for fmt, ext in (("markdown", "md"), ("latex", "tex"), ("csv", "csv")):
         paths[fmt] = out_dir / f"report.{ext}"
-        paths[fmt].write_text(render(jobs, fmt))
+        atomic_write_text(paths[fmt], render(jobs, fmt))
     return paths

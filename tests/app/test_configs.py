@@ -103,6 +103,10 @@ def test_optuna_search_and_submitit_launchers_compose():
         ("data.width=200", r"data.width=200"),
         ("data.frame_offsets=[-1,1]", r"data.frame_offsets=\[-1, 1\]: must be distinct integers including 0"),
         ("model.depth_net.num_layers=20", r"num_layers=20"),
+        ("seed=abc", r"seed='abc': the seed must be a non-negative integer"),
+        ("model.optimizer.lr=inf", r"model.optimizer.lr=inf: the learning rate must be a finite positive number"),
+        ("model.optimizer.lr=-1e-4", r"model.optimizer.lr=-0.0001"),
+        ("guard.nonfinite=maybe", r"guard.nonfinite='maybe': must be stop, skip or off"),
     ],
 )
 def test_invalid_values_are_rejected_with_the_key(override, message):

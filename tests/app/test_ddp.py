@@ -38,5 +38,5 @@ def test_ddp_inside_a_multirun_runs_each_job_once(kitti_tree, tmp_path):
         assert status(job)["status"] == "completed"
         assert f"bins={bins}" in (job / ".hydra" / "overrides.yaml").read_text()
         assert "test/abs_rel" in json.loads((job / "metrics.json").read_text())["metrics"]
-        ckpt = torch.load(job / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+        ckpt = torch.load(job / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
         assert ckpt["state_dict"]["model.depth_net.decoder.decoder.10.prob.logits.conv.weight"].shape[0] == bins

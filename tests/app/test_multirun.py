@@ -31,3 +31,12 @@ def test_multirun_sweep_with_failing_jobs(kitti_tree, tmp_path):
     assert sum(s["status"] == "completed" for s in statuses.values()) == 3
     assert out.returncode != 0  # the sweep reports its failures
     assert (sweep / "multirun.yaml").is_file()
+
+
+def test_a_second_sweep_into_a_sweep_directory_is_refused(tmp_path):
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    (sweep / "multirun.yaml").write_text("hydra: {}\n")
+    out = train("debug=fast", "bins=4,8", f"hydra.sweep.dir={sweep}", multirun=True, timeout=300)
+    assert out.returncode == 1 and "already holds a sweep (multirun.yaml)" in out.stderr
+    assert sorted(p.name for p in sweep.iterdir()) == [".depthbins.lock", "multirun.yaml"]

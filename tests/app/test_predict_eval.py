@@ -81,3 +81,47 @@ def test_predict_image_folder_and_video_any_size(tiny_ckpt, tmp_path):
     writer.release()
     assert _run("depthbins-predict", f"ckpt_path={tiny_ckpt}", f"input={video}", f"output_dir={tmp_path / 'v'}").returncode == 0
     assert len(list((tmp_path / "v").glob("clip_*_disp.png"))) == 3
+
+
+def test_predict_goes_through_a_folder_with_bad_files_and_keeps_outputs_apart(tiny_ckpt, tmp_path):
+    rng = np.random.default_rng(1)
+    img = (rng.random((64, 96, 3)) * 255).astype(np.uint8)
+    folder = tmp_path / "mixed"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "a.png"), img)
+    cv2.imwrite(str(folder / "a.jpg"), img[:, ::-1])
+    cv2.imwrite(str(folder / "b.jpg"), img)
+    good = (folder / "b.jpg").read_bytes()
+    (folder / "cut.jpg").write_bytes(good[: len(good) // 2])  # truncated: OpenCV would decode it with grey rows
+    (folder / "junk.png").write_bytes(b"not a png at all")
+    out = _run("depthbins-predict", f"ckpt_path={tiny_ckpt}", f"input={folder}", f"output_dir={tmp_path / 'out'}")
+    assert out.returncode == 1
+    assert "2 input(s) could not be read" in out.stderr
+    assert f"{folder / 'cut.jpg'}: truncated JPEG" in out.stderr and f"{folder / 'junk.png'}: " in out.stderr
+    assert "wrote 3 prediction(s)" in out.stdout
+    names = sorted(p.name for p in (tmp_path / "out").glob("*_depth.npy"))
+    assert names == ["a_jpg_depth.npy", "a_png_depth.npy", "b_depth.npy"]  # a.png and a.jpg do not overwrite each other
+    assert not np.array_equal(np.load(tmp_path / "out" / "a_jpg_depth.npy"), np.load(tmp_path / "out" / "a_png_depth.npy"))
+    # an output folder that cannot be created: one clear line, no traceback
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    bad = _run("depthbins-predict", f"ckpt_path={tiny_ckpt}", f"input={folder / 'b.jpg'}", f"output_dir={blocker / 'sub'}")
+    assert bad.returncode == 1 and "depthbins-predict: could not write" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_failed_image_writes_are_errors(tmp_path, monkeypatch):
+    from depthbins import predict
+    from depthbins.files import WriteError
+
+    result = {"disp": np.ones((4, 6), np.float32), "depth": np.ones((4, 6), np.float32)}
+    monkeypatch.setattr(predict.cv2, "imwrite", lambda *a, **k: False)
+    with pytest.raises(WriteError, match="x_disp.png"):
+        predict.write_outputs(tmp_path, "x", result, force=False)
+    monkeypatch.undo()
+
+    def no_permission(*a, **k):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(predict.tempfile, "NamedTemporaryFile", no_permission)
+    with pytest.raises(WriteError, match="permission denied"):
+        predict.check_writable(tmp_path / "ro")

@@ -22,7 +22,7 @@ def test_smoke_run_of_each_strategy(strategy, kitti_tree, tmp_path):
     assert {"test/abs_rel", "test/a1", "test/const_abs_rel", "train/loss"} <= set(metrics)
     assert "Eigen evaluation" in out.stdout and "AbsRel" in out.stdout
     assert (run_dir / "checkpoints" / "last.ckpt").is_file()
-    ckpt = torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    ckpt = torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
     assert ckpt["depthbins_config"]["bins"] == 8 and "KittiDataModule" in ckpt
     assert (run_dir / ".hydra" / "config.yaml").is_file()
     assert list((run_dir / "csv").glob("metrics.csv"))
@@ -30,12 +30,44 @@ def test_smoke_run_of_each_strategy(strategy, kitti_tree, tmp_path):
 
 def test_a_second_run_never_overwrites_a_run_directory(kitti_tree, tmp_path):
     run_dir = tmp_path / "run"
-    first = train(*data_args(kitti_tree), "debug=fast", "test=false", f"hydra.run.dir={run_dir}")
+    first = train(*data_args(kitti_tree), "debug=fast", "test=false", "seed=1", f"hydra.run.dir={run_dir}")
     assert first.returncode == 0, first.stderr[-2000:]
-    before = {p.name: p.stat().st_mtime_ns for p in (run_dir / "checkpoints").iterdir()}
-    second = train(*data_args(kitti_tree), "debug=fast", "test=false", f"hydra.run.dir={run_dir}")
-    assert second.returncode != 0 and "already holds checkpoints" in second.stderr
-    assert before == {p.name: p.stat().st_mtime_ns for p in (run_dir / "checkpoints").iterdir()}
+    before = {p.relative_to(run_dir): p.stat().st_mtime_ns for p in run_dir.rglob("*") if p.is_file()}
+    second = train(*data_args(kitti_tree), "debug=fast", "test=false", "seed=2", f"hydra.run.dir={run_dir}")
+    assert second.returncode == 1 and "already holds a run (.hydra/config.yaml)" in second.stderr
+    assert f"resume={run_dir}" in second.stderr
+    # not a byte written: config, log, checkpoints and results are the first run's
+    assert before == {p.relative_to(run_dir): p.stat().st_mtime_ns for p in run_dir.rglob("*") if p.is_file()}
+
+
+def test_a_second_process_is_refused_while_the_first_holds_the_directory(kitti_tree, tmp_path):
+    import json
+    import signal
+    import subprocess
+    import time
+
+    from depthbins.app.rundir import LOCK_FILE
+    from tests.app.helpers import BIN, env
+
+    run_dir = tmp_path / "run"
+    args = [*data_args(kitti_tree), "debug=fast", "test=false", "trainer.max_steps=400", "data.limit_train=4", f"hydra.run.dir={run_dir}"]
+    first = subprocess.Popen([str(BIN / "depthbins-train"), *args, "seed=1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env())
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not (run_dir / "status.json").is_file():
+            assert first.poll() is None, first.communicate()[1][-2000:]
+            time.sleep(0.2)
+        holder = json.loads((run_dir / LOCK_FILE).read_text())
+        assert holder["pid"] == first.pid
+        second = train(*args, "seed=2")
+        assert second.returncode == 1
+        assert f"{run_dir} is in use by another depthbins process (pid {first.pid} on {holder['host']}" in second.stderr
+        assert "seed=1" in holder["command"] and "seed: 1" in (run_dir / ".hydra" / "config.yaml").read_text()
+        assert first.poll() is None  # the holder trains on, untouched
+    finally:
+        first.send_signal(signal.SIGTERM)  # pre-emption: checkpoint, then exit 143
+        first.communicate(timeout=120)
+    assert first.returncode == 143 and status(run_dir)["status"] == "interrupted"
 
 
 def test_wandb_offline_writes_a_run_and_keeps_its_id(kitti_tree, tmp_path):
@@ -46,8 +78,61 @@ def test_wandb_offline_writes_a_run_and_keeps_its_id(kitti_tree, tmp_path):
     assert list((run_dir / "wandb").glob(f"offline-run-*-{run_id}"))
 
 
-def test_default_run_directory_under_the_log_dir(kitti_tree, tmp_path):
-    out = train(*data_args(kitti_tree), "debug=fast", "test=false", f"paths.log_dir={tmp_path / 'logs'}")
-    assert out.returncode == 0, out.stderr[-2000:]
-    (run_dir,) = (tmp_path / "logs" / "train" / "runs").iterdir()
-    assert status(run_dir)["status"] == "completed" and (run_dir / ".hydra" / "config.yaml").is_file()
+def test_simultaneous_launches_get_their_own_default_directories(kitti_tree, tmp_path):
+    import subprocess
+
+    from tests.app.helpers import BIN, env
+
+    logs = tmp_path / "logs"
+    cmd = [str(BIN / "depthbins-train"), *data_args(kitti_tree), "debug=fast", "test=false", f"paths.log_dir={logs}"]
+    procs = [subprocess.Popen([*cmd, f"seed={seed}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env()) for seed in (1, 2)]
+    for p in procs:
+        _, err = p.communicate(timeout=600)
+        assert p.returncode == 0, err[-2000:]
+    runs = sorted((logs / "train" / "runs").iterdir())
+    assert len(runs) == 2  # <time>_<token>: the same second, two directories
+    seeds = sorted(int(yaml_seed(r)) for r in runs)
+    assert seeds == [1, 2]
+    for run_dir in runs:
+        assert status(run_dir)["status"] == "completed"
+        ckpt = torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+        assert ckpt["depthbins_config"]["seed"] == int(yaml_seed(run_dir))
+
+
+def yaml_seed(run_dir):
+    import yaml
+
+    return yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())["seed"]
+
+
+def test_wandb_online_without_a_network_falls_back_to_offline(kitti_tree, tmp_path):
+    import subprocess
+    import time
+
+    from tests.app.helpers import BIN, env
+
+    run_dir = tmp_path / "run"
+    unreachable = dict(env(), WANDB_MODE="online", WANDB_BASE_URL="http://127.0.0.1:9", WANDB_API_KEY="0" * 40)
+    t0 = time.time()
+    out = subprocess.run([str(BIN / "depthbins-train"), *data_args(kitti_tree), "debug=fast", "test=false", "logger=wandb",
+                          "logger.wandb.mode=online", f"hydra.run.dir={run_dir}"], capture_output=True, text=True, env=unreachable, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "127.0.0.1:9 is unreachable" in out.stdout + out.stderr and "logging offline instead" in out.stdout + out.stderr
+    assert list((run_dir / "wandb").glob("offline-run-*"))
+    assert time.time() - t0 < 90  # no long network timeout (it was ~110 s)
+
+
+def test_wandb_reachability_check_is_quick_and_says_why(monkeypatch):
+    import time
+
+    from depthbins.app.train import wandb_unreachable
+
+    monkeypatch.setenv("WANDB_BASE_URL", "http://127.0.0.1:9")
+    monkeypatch.setenv("WANDB_API_KEY", "0" * 40)
+    t0 = time.time()
+    assert "127.0.0.1:9 is unreachable" in wandb_unreachable(timeout=1.0)
+    assert time.time() - t0 < 5
+    monkeypatch.delenv("WANDB_API_KEY")
+    monkeypatch.setenv("NETRC", "/nonexistent")
+    monkeypatch.setenv("HOME", "/nonexistent")
+    assert "no wandb API key" in wandb_unreachable(timeout=1.0)

@@ -130,7 +130,7 @@ def test_datamodule_reports_gt_count_mismatch_and_missing_gt(kitti_copy):
 
 
 def test_datamodule_gt_depths_are_the_exported_maps(kitti_tree):
-    from depthbins.data.kitti.make_split import load_gt_depths
+    from depthbins.data.kitti.ground_truth import load_gt_depths
 
     root, split_dir = kitti_tree
     dm = KittiDataModule(root=root, split_dir=split_dir, num_workers=0)

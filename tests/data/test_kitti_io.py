@@ -15,7 +15,8 @@ from depthbins.data.kitti.calibration import (
     write_calib_file,
 )
 from depthbins.data.kitti.layout import calib_dir, velodyne_path
-from depthbins.data.kitti.make_split import build_split, export_gt_depths, load_gt_depths
+from depthbins.data.kitti.ground_truth import export_gt_depths, load_gt_depths
+from depthbins.data.kitti.make_split import build_split
 from depthbins.data.kitti.splits import parse_split_lines, read_split_file
 from depthbins.data.kitti.velodyne import generate_depth_map, load_velodyne_points, project_points, rasterise, velo_to_image
 from depthbins.data.synthetic.generator import SynthConfig, SyntheticDrive, calibration

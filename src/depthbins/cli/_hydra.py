@@ -11,6 +11,8 @@ from pathlib import Path
 import hydra
 from omegaconf import OmegaConf
 
+import depthbins.app.rundir  # noqa: F401  (registers ${depthbins_run_token:} before composition)
+
 #: The repository's ``conf/`` (editable install), or ``$DEPTHBINS_CONFIG_DIR``.
 CONFIG_DIR = Path(os.environ.get("DEPTHBINS_CONFIG_DIR", Path(__file__).resolve().parents[3] / "conf")).resolve()
 

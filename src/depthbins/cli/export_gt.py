@@ -1,4 +1,4 @@
-"""``depthbins-export-gt``: write ``gt_depths.npz`` (key ``data``) for ``test_files.txt`` into
+"""``depthbins-export-gt``: write ``gt_depths.npz`` (plain arrays, no pickles) for ``test_files.txt`` into
 ``data.split_dir``, as Monodepth2's ``export_gt_depth.py`` (camera 2, Velodyne forward depth).
 
     depthbins-export-gt data=kitti data.root=/data/kitti_raw data.split_dir=/data/splits/eigen
@@ -13,7 +13,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 from omegaconf import DictConfig
 
 from depthbins.cli._hydra import hydra_app
@@ -22,7 +21,7 @@ from depthbins.cli._hydra import hydra_app
 @hydra_app("data_tool")
 def main(cfg: DictConfig) -> None:
     from depthbins.data.errors import DataError
-    from depthbins.data.kitti.make_split import export_gt_depths
+    from depthbins.data.kitti.ground_truth import export_gt_depths, save_gt_depths
     from depthbins.data.kitti.splits import read_split_file, split_path
     from depthbins.data.kitti.velodyne import load_improved_depth_png
 
@@ -36,12 +35,10 @@ def main(cfg: DictConfig) -> None:
                 raise FileExistsError(f"{output} exists; pass force=true to overwrite it")
             base = Path(cfg.improved_dir)
             maps = [load_improved_depth_png(base / e.folder.split("/")[1] / "proj_depth" / "groundtruth" / "image_02" / f"{e.frame:010d}.png") for e in entries]
-            data = np.empty(len(maps), dtype=object)
-            data[:] = maps
-            np.savez_compressed(output, data=data)
+            save_gt_depths(maps, output, force=True)
         else:
             export_gt_depths(cfg.data.root, entries, output, cfg.variant, cfg.force)
-    except (DataError, FileExistsError) as err:
+    except (DataError, FileExistsError, OSError) as err:
         sys.exit(f"depthbins-export-gt: {err}")
     print(f"wrote {output}: {len(entries)} depth maps ({time.perf_counter() - t0:.1f} s)")
 

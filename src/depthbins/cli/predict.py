@@ -21,7 +21,7 @@ def main(cfg: DictConfig) -> None:
 
     from depthbins.config import ConfigError
     from depthbins.evaluate import load_module
-    from depthbins.predict import frames, predict_frame, write_outputs
+    from depthbins.predict import check_writable, frames, predict_frame, write_outputs
 
     try:
         module, train_cfg = load_module(cfg.ckpt_path)
@@ -31,16 +31,18 @@ def main(cfg: DictConfig) -> None:
     module = module.to(device)
     source = Path(cfg.input)
     out_dir = Path(cfg.output_dir) if cfg.output_dir else source.parent / f"{source.stem}_depth"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    count = 0
+    written, failed = 0, []
     try:
-        for name, rgb in frames(source, int(cfg.video_stride)):
-            write_outputs(out_dir, name, predict_frame(module, rgb, train_cfg.data.height, train_cfg.data.width), cfg.force)
-            count += 1
-    except (FileNotFoundError, FileExistsError, ValueError) as err:
+        check_writable(out_dir)
+        for frame in frames(source, int(cfg.video_stride)):
+            if frame.problem:
+                failed.append(f"{frame.source}: {frame.problem}")
+                print(f"skipped {frame.source}: {frame.problem}", file=sys.stderr)
+                continue
+            write_outputs(out_dir, frame.name, predict_frame(module, frame.rgb, train_cfg.data.height, train_cfg.data.width), cfg.force)
+            written += 1
+    except (FileNotFoundError, FileExistsError, OSError) as err:
         sys.exit(f"depthbins-predict: {err}")
-    print(f"wrote {count} prediction(s) to {out_dir}")
-
-
-if __name__ == "__main__":
-    main()
+    print(f"wrote {written} prediction(s) to {out_dir}")
+    if failed:
+        sys.exit(f"depthbins-predict: {len(failed)} input(s) could not be read:\n  " + "\n  ".join(failed))

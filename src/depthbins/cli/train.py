@@ -15,7 +15,7 @@ from depthbins.cli._hydra import hydra_app
 
 @hydra_app("train")
 def main(cfg: DictConfig) -> float | None:
-    from depthbins.run import train
+    from depthbins.app.train import train
 
     return train(cfg)
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from depthbins.data.errors import DataError
 from depthbins.data.kitti.calibration import image_size, load_calibration
+from depthbins.data.kitti.ground_truth import load_gt_depths
 from depthbins.data.kitti.layout import calib_dir, camera_of, image_path, velodyne_path
 from depthbins.data.kitti.splits import SPLIT_FILES, SplitEntry, parse_split_lines
 
@@ -49,23 +50,33 @@ def _read_split(path: Path, problems: list[Problem]) -> list[tuple[int, SplitEnt
     return entries
 
 
-def check_image(path: Path, expected_hw: tuple[int, int] | None) -> str | None:
-    """``None`` if the image is fine, else what is wrong."""
+def read_image_checked(path: Path) -> tuple[np.ndarray | None, str | None]:
+    """``(BGR image, None)``, or ``(None, what is wrong)``: unreadable, empty, truncated (a JPEG
+    without its end-of-image marker, a PNG without IEND — OpenCV would decode those with a warning
+    and grey rows), or undecodable."""
     try:
         data = np.fromfile(str(path), dtype=np.uint8)
     except OSError as err:
-        return f"cannot read ({err})"
+        return None, f"cannot read ({err})"
     if data.size == 0:
-        return "empty file"
+        return None, "empty file"
     suffix = path.suffix.lower()
     tail = data[-16:].tobytes()
     if suffix in (".jpg", ".jpeg") and _JPEG_END not in tail:
-        return "truncated JPEG (no end-of-image marker)"
+        return None, "truncated JPEG (no end-of-image marker)"
     if suffix == ".png" and _PNG_END not in tail:
-        return "truncated PNG (no IEND chunk)"
+        return None, "truncated PNG (no IEND chunk)"
     img = cv2.imdecode(data, cv2.IMREAD_COLOR)
     if img is None:
-        return "corrupt image (cannot decode)"
+        return None, "corrupt image (cannot decode)"
+    return img, None
+
+
+def check_image(path: Path, expected_hw: tuple[int, int] | None) -> str | None:
+    """``None`` if the image is fine, else what is wrong."""
+    img, problem = read_image_checked(path)
+    if problem:
+        return problem
     if expected_hw is not None and img.shape[:2] != tuple(expected_hw):
         return f"wrong size {img.shape[1]}x{img.shape[0]}, calibration says {expected_hw[1]}x{expected_hw[0]}"
     return None
@@ -138,12 +149,9 @@ def check_dataset(
 
 def check_gt(gt_path: Path, entries: Sequence[SplitEntry], root: Path) -> list[Problem]:
     try:
-        with np.load(gt_path, allow_pickle=True) as f:
-            if "data" not in f:
-                return [Problem(str(gt_path), f"expected key 'data', found {list(f.keys())}")]
-            data = f["data"]
-    except Exception as err:  # zip/pickle errors
-        return [Problem(str(gt_path), f"cannot read ({err})")]
+        data = load_gt_depths(gt_path)  # never unpickles anything but arrays
+    except DataError as err:
+        return [Problem(str(gt_path), str(err).split(": ", 1)[-1])]
     if len(data) != len(entries):
         return [Problem(str(gt_path), f"holds {len(data)} depth maps, test_files.txt has {len(entries)} lines")]
     problems = []

@@ -12,7 +12,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from depthbins.data.errors import DataError
-from depthbins.data.kitti.make_split import load_gt_depths
+from depthbins.data.kitti.ground_truth import load_gt_depths
 from depthbins.data.kitti.raw_dataset import KittiRawDataset, KittiTestDataset, check_entries_exist
 from depthbins.data.kitti.splits import read_split_file, split_path
 from depthbins.data.resample import RESAMPLERS
@@ -22,17 +22,19 @@ class EpochSampler(torch.utils.data.Sampler[int]):
     """Seeded shuffling whose order is a function of (seed, epoch) and whose indices carry the epoch
     (``epoch · n + i``), so the dataset's per-sample randomness is reproducible.
 
-    Lightning calls :meth:`set_epoch` every epoch. The DataModule's ``state_dict`` records how many
-    samples of the epoch were consumed and :meth:`resume_at` skips them, so a run resumed mid-epoch
-    continues with the next sample instead of restarting the epoch.
+    The epoch is ``epoch_fn()`` (the DataModule passes the trainer's ``current_epoch``) or, without
+    one, what Lightning's :meth:`set_epoch` says. The DataModule's ``state_dict`` records the epoch
+    the sampler is serving and how many of its samples were consumed, and :meth:`resume_at` skips
+    them, so a run resumed mid-epoch continues with the next sample instead of restarting the epoch.
 
     Under DDP (``torch.distributed`` initialised) each rank takes every ``world``-th index of the same
     permutation, so the DataModule needs no ``DistributedSampler`` (``use_distributed_sampler: false``).
     """
 
-    def __init__(self, n: int, seed: int = 0, shuffle: bool = True):
+    def __init__(self, n: int, seed: int = 0, shuffle: bool = True, epoch_fn=None):
         self.n, self.seed, self.shuffle = int(n), int(seed), shuffle
         self.epoch = 0
+        self.epoch_fn = epoch_fn
         self.start = 0
         self._resume: tuple[int, int] | None = None
 
@@ -52,6 +54,13 @@ class EpochSampler(torch.utils.data.Sampler[int]):
         return np.random.default_rng([self.seed, self.epoch]).permutation(self.n)
 
     def __iter__(self):
+        if self.epoch_fn is not None:
+            # the trainer's epoch, not set_epoch's: after restoring a checkpoint taken at an epoch's
+            # end, Lightning passes set_epoch a counter that is one ahead (the resumed run would
+            # shuffle as the epoch after next)
+            epoch = self.epoch_fn()
+            if epoch is not None:
+                self.epoch = int(epoch)
         start, self.start = self.start, 0
         if self._resume is not None:
             epoch, consumed = self._resume
@@ -225,13 +234,18 @@ class KittiDataModule(L.LightningDataModule):
         if trainer is None or self.train_sampler is None:
             return {}
         processed = trainer.fit_loop.epoch_loop.batch_progress.current.processed
-        return {"epoch": int(trainer.current_epoch), "consumed_samples": int(processed) * int(self.batch_size)}
+        # the epoch the sampler serves (after the last epoch completed, trainer.current_epoch is
+        # already the next one, whose samples are not consumed)
+        return {"epoch": int(self.train_sampler.epoch), "consumed_samples": int(processed) * int(self.batch_size)}
+
+    def _trainer_epoch(self) -> int | None:
+        return int(self.trainer.current_epoch) if self.trainer is not None else None
 
     def load_state_dict(self, state: dict) -> None:
         self._resume = (state["epoch"], state["consumed_samples"]) if state else None
 
     def train_dataloader(self) -> DataLoader:
-        self.train_sampler = EpochSampler(len(self.train_set), self.seed, shuffle=True)
+        self.train_sampler = EpochSampler(len(self.train_set), self.seed, shuffle=True, epoch_fn=self._trainer_epoch)
         if getattr(self, "_resume", None):
             self.train_sampler.resume_at(*self._resume)
             self._resume = None

@@ -96,3 +96,23 @@ def synthesize(sources: Tensor, depth: Tensor, T: Tensor, K: Tensor, rays: Tenso
     grid = project(backproject(depth, rays), K, T)
     warped = warp(sources.reshape(B * S, C, H, W), grid.reshape(B * S, H, W, 2), align_corners)
     return warped.view(B, S, C, H, W)
+
+
+def sanitize_grid(grid: Tensor) -> tuple[Tensor, Tensor]:
+    """Replace NaN/Inf in a sampling grid by 2 (outside ``[-1, 1]``: border padding) and say whether
+    there were any, as a 0-d bool tensor (no host synchronisation).
+
+    ``grid_sample``'s CPU backward segfaults on a NaN grid; a diverging depth or pose produces one.
+    A finite grid passes unchanged (bit for bit), so this costs one pass over the grid and changes no
+    number of a healthy run. The flag feeds :mod:`depthbins.lightning.guard`.
+    """
+    finite = torch.isfinite(grid)
+    return torch.where(finite, grid, torch.full_like(grid, 2.0)), ~finite.all()
+
+
+def synthesize_checked(sources: Tensor, depth: Tensor, T: Tensor, K: Tensor, rays: Tensor, align_corners: bool = False) -> tuple[Tensor, Tensor]:
+    """:func:`synthesize` with a sanitised grid: ``(warped (B, S, C, H, W), grid_nonfinite (0-d bool))``."""
+    B, S, C, H, W = sources.shape
+    grid, nonfinite = sanitize_grid(project(backproject(depth, rays), K, T))
+    warped = warp(sources.reshape(B * S, C, H, W), grid.reshape(B * S, H, W, 2), align_corners)
+    return warped.view(B, S, C, H, W), nonfinite

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import io
 import os
-import signal
+import signal as signal_module
 from pathlib import Path
 
 import lightning as L
@@ -143,18 +143,26 @@ class DepthVisualizer(L.Callback):
         log_images(trainer, images, trainer.global_step)
 
 
-class KillAtStep(L.Callback):
-    """Fault injection for the resume test: SIGKILL this process once ``global_step`` reaches ``step``
-    (after the step, before that step's checkpoint is written — checkpoint callbacks run last).
-    It fires once per run directory (a marker file), so the resumed run, which has the same
-    config, runs through."""
+class SignalAtStep(L.Callback):
+    """Fault injection for the resume tests: send ``signal`` (a name: SIGKILL, SIGTERM, SIGINT,
+    SIGUSR1) to this process once ``global_step`` reaches ``step`` — a real signal, delivered by the
+    kernel like a scheduler's. After the step, before its checkpoint (checkpoint callbacks run last).
+    It fires once per run directory (a marker file), so the resumed run, which has the same config,
+    runs through."""
 
-    def __init__(self, step: int):
+    def __init__(self, step: int, signal: str = "SIGKILL"):
         self.step = int(step)
+        self.signal = getattr(signal_module, str(signal))
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
-        marker = Path(trainer.default_root_dir) / f".killed_at_step_{self.step}"
+        marker = Path(trainer.default_root_dir) / f".signalled_at_step_{self.step}"
         if trainer.global_step >= self.step and not marker.exists():
             marker.touch()
-            os.kill(os.getpid(), signal.SIGKILL)
+            os.kill(os.getpid(), self.signal)
 
+
+class KillAtStep(SignalAtStep):
+    """:class:`SignalAtStep` with SIGKILL."""
+
+    def __init__(self, step: int):
+        super().__init__(step, "SIGKILL")

@@ -20,6 +20,7 @@ from torch import Tensor
 
 from depthbins.data.augment import FrameColorJitter
 from depthbins.geometry.disparity import disp_to_depth
+from depthbins.lightning.guard import NonFiniteGuard
 from depthbins.losses.objective import SelfSupervisedObjective
 from depthbins.metrics.depth_errors import batch_post_process_disparity
 from depthbins.metrics.kitti_metric import EigenDepthMetric
@@ -42,6 +43,7 @@ class DepthModule(L.LightningModule):
     augment: colour jitter for the networks' inputs (``None`` disables it).
     frame_offsets: ``[0, -1, 1]``.
     monitor_every_n_steps: how often the gradient-free monitors (L_u^(i)) are computed.
+    guard: the non-finite guard (:mod:`depthbins.lightning.guard`); ``None`` checks nothing.
     """
 
     def __init__(
@@ -58,6 +60,7 @@ class DepthModule(L.LightningModule):
         monitor_every_n_steps: int = 50,
         eval_median_scaling: bool = True,
         eval_scale_factor: float = 1.0,
+        guard: NonFiniteGuard | None = None,
     ):
         super().__init__()
         # plain Python values only: checkpoints must load with torch.load(weights_only=True)
@@ -69,12 +72,14 @@ class DepthModule(L.LightningModule):
         self.step_lr_at_epoch_start = step_lr_at_epoch_start
         self.seed = seed
         self.monitor_every_n_steps = monitor_every_n_steps
+        self.guard = guard
+        self._skip_update = False
         self.val_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor)
         self.test_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor)
         self.hydra_config: dict | None = None  # set by the entry point; stored in checkpoints
         self.post_process = False  # set by depthbins-eval post_process=true
         self.fast_inference = True  # test/predict on an inference_copy (depthbins-eval fast_inference=false)
-        self.save_hyperparameters(ignore=["depth_net", "pose_net", "objective", "optimizer", "scheduler", "augment"])
+        self.save_hyperparameters(ignore=["depth_net", "pose_net", "objective", "optimizer", "scheduler", "augment", "guard"])
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -121,16 +126,33 @@ class DepthModule(L.LightningModule):
         return self.inference_net()(image, scales=(0,))[0].disp
 
     # ------------------------------------------------------------------ steps
-    def training_step(self, batch: dict, batch_idx: int) -> Tensor:
+    def _agree(self, ok: bool) -> bool:
+        """All ranks go on only if every rank may (a no-op on one device)."""
+        return bool(self.trainer.strategy.reduce_boolean_decision(ok, all=True)) if self.trainer.world_size > 1 else ok
+
+    def _skip_step(self) -> Tensor | None:
+        """Drop this step's update: no backward at all on one device; under DDP (where every rank
+        must run the backward) a zero loss, whose gradients are then discarded before the update."""
+        if self.trainer.world_size == 1:
+            return None
+        self._skip_update = True
+        return sum(p.sum() for p in self.model.parameters() if p.requires_grad) * 0.0
+
+    def training_step(self, batch: dict, batch_idx: int) -> Tensor | None:
         target, sources, K = self.unpack(batch)
         monitors = self.monitor_every_n_steps > 0 and self.global_step % self.monitor_every_n_steps == 0
         with self.step_rng():
             frames = torch.cat([target[0][:, None], sources[0]], 1)
             seen = self.augment(frames) if self.augment is not None else frames
             out = self.model(target, sources, K, seen[:, 0], seen[:, 1:], monitors=monitors)
+        terms = {k: v for k, v in out.losses.terms.items() if not k.startswith("grid_nonfinite/")}
+        if self.guard is not None and not self.guard.check_loss(out.losses.loss, out.losses.terms, self.global_step, self.model.named_parameters(), self._agree):
+            return self._skip_step()
         B = target[0].shape[0]
         self.log("train/loss", out.losses.loss, prog_bar=True, batch_size=B)
-        self.log_dict({f"train/{k}": v for k, v in out.losses.terms.items()}, batch_size=B)
+        self.log_dict({f"train/{k}": v for k, v in terms.items()}, batch_size=B)
+        if self.guard is not None and self.guard.skipped:
+            self.log("train/skipped_steps", float(self.guard.skipped), batch_size=B)
         if self.temperature is not None:
             self.log("train/temperature", float(self.temperature), batch_size=B)
         return out.losses.loss
@@ -177,6 +199,14 @@ class DepthModule(L.LightningModule):
         self.test_metric.reset()
 
     # ------------------------------------------------------------------ optimisation
+    def on_before_optimizer_step(self, optimizer) -> None:
+        skip = self._skip_update
+        self._skip_update = False
+        if not skip and self.guard is not None:
+            skip = not self.guard.check_gradients(self.model.named_parameters(), self.global_step, self._agree)
+        if skip:
+            optimizer.zero_grad(set_to_none=True)  # Adam leaves parameters without gradients untouched
+
     def configure_optimizers(self):
         optimizer = self.optimizer_factory(self.model.parameters())
         if self.scheduler_factory is None:

@@ -28,7 +28,7 @@ from torch import Tensor
 
 from depthbins.discretization.base import HeadOutput
 from depthbins.geometry.disparity import MAX_DEPTH, MIN_DEPTH, disp_to_depth
-from depthbins.geometry.view_synthesis import pixel_rays, synthesize
+from depthbins.geometry.view_synthesis import pixel_rays, synthesize_checked
 from depthbins.losses.photometric import IDENTITY_NOISE, min_reprojection, photometric_error
 from depthbins.losses.ssim import TargetStatistics, target_statistics
 from depthbins.losses.smoothness import edge_aware_smoothness, mean_normalise
@@ -145,7 +145,8 @@ class SelfSupervisedObjective(nn.Module):
                 rays_cache[src_scale] = pixel_rays(K[src_scale], H, W)
                 stats_cache[src_scale] = target_statistics(tgt) if self.ssim_weight else None
             stats = stats_cache[src_scale]
-            warped = synthesize(src, depth, T, K[src_scale], rays_cache[src_scale], self.align_corners)
+            warped, grid_nonfinite = synthesize_checked(src, depth, T, K[src_scale], rays_cache[src_scale], self.align_corners)
+            terms[f"grid_nonfinite/{scale}"] = grid_nonfinite
             reprojection = photometric_error(warped, tgt, self.ssim_weight, stats)
             identity = None
             if self.automask:

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import torch
 import torch.nn as nn
 
 from depthbins.data.errors import DataError
+from depthbins.files import load_torch_file
 
 FILES = {"encoder.pth": ("depth_net", "encoder"), "depth.pth": ("depth_net", "decoder"), "pose_encoder.pth": ("pose_net", "encoder"), "pose.pth": ("pose_net", "decoder")}
 NON_TENSOR_KEYS = ("height", "width", "use_stereo")
@@ -48,7 +48,7 @@ def load_monodepth2(model: nn.Module, folder: str | Path, pose: bool = True) -> 
         path = folder / name
         if not path.is_file():
             raise WeightsMismatch(f"{path} is missing (a Monodepth2 weights folder holds {', '.join(FILES)})")
-        state = torch.load(path, map_location="cpu", weights_only=False)
+        state = load_torch_file(path, "Monodepth2 weight file")
         if name == "encoder.pth":
             extra = {k: state[k] for k in NON_TENSOR_KEYS if k in state}
         load_state(getattr(getattr(model, net), part), state, str(path))

@@ -1,8 +1,9 @@
 """KITTI calibration files (``calib_cam_to_cam.txt``, ``calib_velo_to_cam.txt``).
 
 Every line is ``key: values``; numeric values become float64 arrays, others stay strings
-(``calib_time``). Unlike Monodepth2's lenient reader, a malformed line or a missing key raises
-:class:`CalibrationError` naming the file, line and key.
+(``calib_time``). Unlike Monodepth2's lenient reader, a malformed line, a missing key or an
+impossible value (non-finite, a non-positive focal length) raises :class:`CalibrationError` naming
+the file, line and key.
 """
 
 from __future__ import annotations
@@ -65,6 +66,22 @@ def require(data: Mapping[str, object], keys: Iterable[str], path: str | Path, s
             raise CalibrationError(f"{path}: calibration key {key!r} has {np.size(data[key])} values, expected {expected}")
 
 
+def check_values(data: Mapping[str, object], keys: Iterable[str], path: str | Path) -> None:
+    """Raise :class:`CalibrationError` for a non-finite value, a non-positive focal length of a
+    ``P_rect_0x`` or a non-positive image size ``S_rect_0x`` (a zeroed matrix would make the
+    intrinsics singular and every warp non-finite, hours into training)."""
+    for key in keys:
+        values = np.asarray(data[key], dtype=np.float64)
+        if not np.isfinite(values).all():
+            raise CalibrationError(f"{path}: calibration key {key!r} holds non-finite values")
+        if key.startswith("P_rect_"):
+            P = values.reshape(3, 4)
+            if not (P[0, 0] > 0 and P[1, 1] > 0):
+                raise CalibrationError(f"{path}: calibration key {key!r} has focal lengths fx={P[0, 0]:g}, fy={P[1, 1]:g}; both must be positive")
+        if key.startswith("S_rect_") and not (values > 0).all():
+            raise CalibrationError(f"{path}: calibration key {key!r} gives the image size {values.tolist()}; it must be positive")
+
+
 _SIZES = {"R_rect_00": 9, "S_rect_02": 2, "S_rect_03": 2, "P_rect_02": 12, "P_rect_03": 12, "R": 9, "T": 3}
 
 
@@ -74,8 +91,10 @@ def load_calibration(date_dir: str) -> tuple[dict, dict]:
     c2c_path, v2c_path = Path(date_dir) / CAM_TO_CAM, Path(date_dir) / VELO_TO_CAM
     cam_to_cam = read_calib_file(c2c_path)
     require(cam_to_cam, REQUIRED_CAM_TO_CAM, c2c_path, _SIZES)
+    check_values(cam_to_cam, REQUIRED_CAM_TO_CAM, c2c_path)
     velo_to_cam = read_calib_file(v2c_path)
     require(velo_to_cam, REQUIRED_VELO_TO_CAM, v2c_path, _SIZES)
+    check_values(velo_to_cam, REQUIRED_VELO_TO_CAM, v2c_path)
     return cam_to_cam, velo_to_cam
 
 

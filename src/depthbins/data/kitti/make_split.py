@@ -1,4 +1,4 @@
-"""Build Monodepth2-format splits from any KITTI-layout root, and export ``gt_depths.npz``."""
+"""Build Monodepth2-format splits from any KITTI-layout root (ground truth: :mod:`.ground_truth`)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from depthbins.data.errors import DataError
-from depthbins.data.kitti.layout import calib_dir, drive_folders, frames_of, velodyne_path
+from depthbins.data.kitti.layout import drive_folders, frames_of, velodyne_path
 from depthbins.data.kitti.splits import SPLIT_FILES, SplitEntry, write_split_file
-from depthbins.data.kitti.velodyne import generate_depth_map
 
 
 def build_split(
@@ -61,28 +60,3 @@ def write_split_dir(split_dir: str | Path, split: dict[str, list[SplitEntry]]) -
     for stage, entries in split.items():
         if entries:
             write_split_file(split_dir / SPLIT_FILES[stage], entries)
-
-
-def export_gt_depths(root: str | Path, entries: Sequence[SplitEntry], output: str | Path, variant: str = "monodepth2", force: bool = False) -> Path:
-    """Monodepth2's ``export_gt_depth.py``: camera 2, ``vel_depth=True``, one map per test line, saved
-    as an object array under key ``data`` (the test dates have different image sizes)."""
-    output = Path(output)
-    if output.exists() and not force:
-        raise FileExistsError(f"{output} exists; pass force=true to overwrite it")
-    maps = [generate_depth_map(calib_dir(root, e.folder), velodyne_path(root, e.folder, e.frame), 2, True, variant).astype(np.float32) for e in entries]
-    data = np.empty(len(maps), dtype=object)
-    data[:] = maps
-    tmp = output.with_name(output.name + ".tmp.npz")
-    np.savez_compressed(tmp, data=data)
-    tmp.replace(output)
-    return output
-
-
-def load_gt_depths(path: str | Path) -> list[np.ndarray]:
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: ground truth is missing; create it with depthbins-export-gt")
-    with np.load(path, allow_pickle=True) as f:
-        if "data" not in f:
-            raise DataError(f"{path}: expected key 'data', found {list(f.keys())}")
-        return list(f["data"])

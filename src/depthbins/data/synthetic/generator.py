@@ -234,7 +234,8 @@ def _write_drive(args: tuple[SynthConfig, int]) -> list[str]:
 
 def generate_dataset(config: SynthConfig, progress: bool = True) -> Path:
     """Generate the whole tree (calibration, drives, splits, ``gt_depths.npz``); returns the split dir."""
-    from depthbins.data.kitti.make_split import build_split, export_gt_depths, write_split_dir
+    from depthbins.data.kitti.ground_truth import export_gt_depths
+    from depthbins.data.kitti.make_split import build_split, write_split_dir
 
     root = Path(config.root)
     root.mkdir(parents=True, exist_ok=True)
