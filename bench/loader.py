@@ -105,6 +105,26 @@ def main() -> None:
         print(f"{label:26}{t * 1e3:7.1f} ms{(t + jitter_per_sample) * 1e3:13.1f} ms{ratio:14.2f}x")
     print(f"batched colour jitter on the CPU: {jitter_per_sample * 1e3:.1f} ms per sample (B=12, 3 frames; on a GPU it is negligible)")
 
+    # Feeding a GPU: a step ~10x faster than here (10 steps/s at B=12) needs 120 samples/s; the jitter
+    # runs on the GPU, so a worker's rate is 1 / (load time).
+    need = 12 * 10
+    print(f"\nFeeding a GPU at 10 steps/s, B=12 ({need} samples/s); one worker = one process = one core:")
+    print(f"{'':26}{'samples/s/worker':>17}{'workers needed':>16}")
+    for name, t in results.items():
+        label = name if "cache" in name else name + " resampler"
+        print(f"{label:26}{1 / t:>17.1f}{int(np.ceil(need * t)):>16d}")
+    from torch.utils.data import DataLoader
+
+    for workers in (1, 2):
+        ds = KittiRawDataset(root, entries, H, W, is_train=True, resampler="fast")
+        loader = DataLoader(ds, batch_size=12, shuffle=False, num_workers=workers, persistent_workers=False, prefetch_factor=2)
+        it = iter(loader)
+        next(it)
+        t0, n = time.perf_counter(), 0
+        for _ in range(min(6, len(loader) - 1)):
+            n += len(next(it)["index"])
+        print(f"  DataLoader, fast resampler, {workers} worker(s): {n / (time.perf_counter() - t0):.1f} samples/s (this VM has 2 cores)")
+
     print("\nfast vs exact resampling, grey levels (mean / max) over 20 images:")
     diffs = {s: [] for s in range(4)}
     sizes = [(H // 2**s, W // 2**s) for s in range(4)]

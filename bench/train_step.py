@@ -1,10 +1,25 @@
 """Benchmark: one full training step at 416x128 (depth net on frame 0, pose net on (-1,0) and (0,+1),
-warping and all losses at 4 scales, backward, Adam step), for the continuous head, ADDV-32 and
-ADDV-128 at B=4 and 8, plus a Monodepth2-style step (same networks; Monodepth2's per-frame
-back-projection, per-scale identity loss and five-pool SSIM) for a same-machine ratio.
+warping and all losses at 4 scales, backward, Adam step) for the continuous head, ADDV-32 and
+ADDV-128, next to Monodepth2.
 
-Each configuration runs in its own process so its peak resident memory is its own.
-Prints figures; asserts nothing.   Usage: python bench/train_step.py [--steps N] [--batch 4 8]
+Two Monodepth2 yardsticks:
+- **the real one** — Monodepth2's own ``Trainer.process_batch`` + backward + Adam, run by
+  ``../shared/monodepth2-bench/bench_monodepth2.py`` from a checkout at ``$MONODEPTH2_DIR`` (see its
+  README; ``fetch github:nianticlabs/monodepth2`` gives the mirror). Timed in every round, in the
+  same run as depthbins;
+- **the restatement** (``md2-style``) — depthbins' networks with ``tests/reference/monodepth2_ref.py``'s
+  straightforward Monodepth2 losses (per-frame back-projection, per-scale identity loss, five-pool
+  SSIM), for machines without a checkout. The table says how far it is from the real one.
+
+Each configuration runs in its own process (its peak RSS is its own), ``--rounds`` times in a
+rotating order, and the table shows medians over the rounds: this VM's speed drifts by ±10–40 %
+over minutes, so only figures from one run compare. depthbins rows run as ``depthbins-train``
+runs them (allocator tuned, :mod:`depthbins.app.perf`; channels-last networks, ``model.channels_last``);
+``*-untuned`` and ``*+nchw`` rows show what each of the two buys.
+Prints figures; asserts nothing.
+
+    python bench/train_step.py [--batch 8] [--rounds 3] [--steps 4] [--configs ...]
+    MONODEPTH2_DIR=/tmp/monodepth2 python bench/train_step.py
 """
 
 from __future__ import annotations
@@ -17,12 +32,15 @@ import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 H, W = 128, 416
+MD2_BENCH = Path(os.environ.get("MONODEPTH2_BENCH", ROOT.parent / "shared" / "monodepth2-bench" / "bench_monodepth2.py"))
+DEFAULT_CONFIGS = ["md2-real", "md2-style", "continuous", "addv-32", "addv-128", "continuous+nchw", "addv-128+nchw", "continuous-untuned"]
 
 
 def _rss_mib() -> float:
@@ -30,6 +48,12 @@ def _rss_mib() -> float:
 
 
 def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
+    tuned = not config.endswith("-untuned")
+    config = config.removesuffix("-untuned")
+    if tuned and config != "md2-style":
+        from depthbins.app.perf import tune_allocator
+
+        tune_allocator()
     import torch
 
     from depthbins.discretization import AdaptiveBinsHead, ContinuousHead
@@ -39,13 +63,11 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
     from depthbins.networks import DepthNet, PoseNet
 
     torch.manual_seed(0)
-    if config in ("continuous", "monodepth2"):
+    if config in ("continuous", "md2-style"):
         head = ContinuousHead
     else:
         head = functools.partial(AdaptiveBinsHead, num_bins=int(config.split("-")[1]), temperature=0.5)
-    model = DepthPoseModel(DepthNet(head, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective())
-    if channels_last:
-        model = model.to(memory_format=torch.channels_last)
+    model = DepthPoseModel(DepthNet(head, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective(), channels_last=channels_last)
     opt = torch.optim.Adam(model.parameters(), 1e-4)
     Ks, inv_Ks = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
     K = [torch.from_numpy(k)[None].repeat(batch, 1, 1) for k in Ks]
@@ -54,7 +76,7 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
     target = [torch.nn.functional.interpolate(frames[:, 0], scale_factor=1 / 2**s, mode="area") if s else frames[:, 0] for s in range(4)]
     sources = [frames[:, 1:]]
 
-    if config == "monodepth2":
+    if config == "md2-style":
         from tests.reference.monodepth2_ref import monodepth2_losses
 
         colors = {(0, s): target[s] for s in range(4)}
@@ -68,10 +90,7 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
     else:
 
         def step():
-            x0, xs = frames[:, 0], frames[:, 1:]
-            if channels_last:
-                x0 = x0.contiguous(memory_format=torch.channels_last)
-            return model(target, sources, K, x0, xs).losses.loss
+            return model(target, sources, K, frames[:, 0], frames[:, 1:]).losses.loss
 
     base_rss = _rss_mib()
     times = []
@@ -83,21 +102,29 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
         opt.step()
         if i >= 2:
             times.append(time.perf_counter() - t0)
-    return {
-        "config": config + ("+cl" if channels_last else ""),
-        "batch": batch,
-        "median_s": statistics.median(times),
-        "peak_rss_mib": _rss_mib(),
-        "peak_over_model_mib": _rss_mib() - base_rss,
-    }
+    return {"median_s": statistics.median(times), "peak_rss_mib": _rss_mib(), "peak_over_model_mib": _rss_mib() - base_rss, "loss": float(loss)}
+
+
+def run_real_monodepth2(batch: int, steps: int) -> dict | None:
+    if not os.environ.get("MONODEPTH2_DIR") or not MD2_BENCH.is_file():
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "md2.json"
+        p = subprocess.run([sys.executable, str(MD2_BENCH), "--batch-sizes", str(batch), "--steps", str(steps), "--warmup", "2", "--skip-data", "--json", str(out)],
+                           capture_output=True, text=True)
+        if p.returncode or not out.is_file():
+            print(p.stdout[-1500:], p.stderr[-1500:], file=sys.stderr)
+            return None
+        (r,) = json.loads(out.read_text())
+    return {"median_s": r["step_s"]["median"], "peak_rss_mib": r["peak_rss_mib"]}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=5)
-    ap.add_argument("--batch", type=int, nargs="+", default=[4, 8])
-    ap.add_argument("--configs", nargs="+", default=["monodepth2", "continuous", "addv-32", "addv-128"])
-    ap.add_argument("--channels-last", action="store_true", help="also run the channels_last variants")
+    ap.add_argument("--steps", type=int, default=4)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--batch", type=int, nargs="+", default=[8])
+    ap.add_argument("--configs", nargs="+", default=DEFAULT_CONFIGS)
     ap.add_argument("--one", nargs=3, metavar=("CONFIG", "BATCH", "CL"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
@@ -106,28 +133,39 @@ def main() -> None:
         torch.set_num_threads(int(os.environ.get("BENCH_THREADS", os.cpu_count() or 1)))
         print(json.dumps(run_one(args.one[0], int(args.one[1]), args.steps, args.one[2] == "1")))
         return
-    rows = []
-    variants = [False, True] if args.channels_last else [False]
+    configs = list(args.configs)
+    if "md2-real" in configs and run_real_monodepth2(args.batch[0], 1) is None:
+        print("(no real Monodepth2: set MONODEPTH2_DIR to a checkout, see ../shared/monodepth2-bench/README.md)")
+        configs.remove("md2-real")
+    results: dict[tuple[str, int], list[dict]] = {}
     for batch in args.batch:
-        for config in args.configs:
-            for cl in variants:
-                if cl and config == "monodepth2":
-                    continue
-                out = subprocess.run([sys.executable, __file__, "--steps", str(args.steps), "--one", config, str(batch), "1" if cl else "0"], capture_output=True, text=True, cwd=ROOT)
-                if out.returncode:
-                    print(out.stderr[-2000:], file=sys.stderr)
-                    continue
-                rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
-                r = rows[-1]
-                print(f"  {r['config']:<16} B={r['batch']}  step {r['median_s']:.3f} s   peak RSS {r['peak_rss_mib']:.0f} MiB (+{r['peak_over_model_mib']:.0f} over model)", flush=True)
-    print("\nTraining step, 416x128, frames 0/-1/+1, 4 scales, ResNet-18, Adam (median of %d steps)" % args.steps)
-    print(f"{'config':<16} {'B':>2} {'step s':>8} {'vs md2':>7} {'peak MiB':>9} {'vs cont.':>8}")
-    for r in rows:
-        md2 = next((q for q in rows if q["config"] == "monodepth2" and q["batch"] == r["batch"]), None)
-        cont = next((q for q in rows if q["config"] == "continuous" and q["batch"] == r["batch"]), None)
-        ratio = f"{r['median_s'] / md2['median_s']:.2f}x" if md2 else "-"
-        mem = f"{r['peak_rss_mib'] / cont['peak_rss_mib']:.2f}x" if cont else "-"
-        print(f"{r['config']:<16} {r['batch']:>2} {r['median_s']:>8.3f} {ratio:>7} {r['peak_rss_mib']:>9.0f} {mem:>8}")
+        for r in range(args.rounds):
+            order = configs[r % len(configs):] + configs[: r % len(configs)]
+            for config in order:
+                if config == "md2-real":
+                    res = run_real_monodepth2(batch, args.steps)
+                else:
+                    name, cl = config.removesuffix("+nchw"), not config.endswith("+nchw") and config != "md2-style"
+                    out = subprocess.run([sys.executable, __file__, "--steps", str(args.steps), "--one", name, str(batch), "1" if cl else "0"], capture_output=True, text=True, cwd=ROOT)
+                    res = json.loads(out.stdout.strip().splitlines()[-1]) if out.returncode == 0 else None
+                    if res is None:
+                        print(out.stderr[-2000:], file=sys.stderr)
+                if res is not None:
+                    results.setdefault((config, batch), []).append(res)
+                    print(f"  round {r + 1}  {config:<20} B={batch}  step {res['median_s']:.3f} s  peak RSS {res['peak_rss_mib']:.0f} MiB", flush=True)
+    print(f"\nTraining step, {W}x{H}, frames 0/-1/+1, 4 scales, ResNet-18 from scratch, Adam; median over {args.rounds} rounds "
+          f"(each the median of {args.steps} steps after 2 warm-up); load average now {os.getloadavg()[0]:.2f}")
+    print(f"{'config':<20} {'B':>2} {'step s':>8} {'spread':>13} {'vs md2':>7} {'vs md2-style':>12} {'peak MiB':>9} {'vs cont.':>8}")
+    med = {k: statistics.median(x["median_s"] for x in v) for k, v in results.items()}
+    rss = {k: statistics.median(x["peak_rss_mib"] for x in v) for k, v in results.items()}
+    for (config, batch), runs in results.items():
+        times = [x["median_s"] for x in runs]
+        real, style, cont = med.get(("md2-real", batch)), med.get(("md2-style", batch)), rss.get(("continuous", batch))
+        vs_real = f"{med[config, batch] / real:.2f}x" if real else "-"
+        vs_style = f"{med[config, batch] / style:.2f}x" if style else "-"
+        vs_cont = f"{rss[config, batch] / cont:.2f}x" if cont else "-"
+        spread = f"{min(times):.2f}-{max(times):.2f}"
+        print(f"{config:<20} {batch:>2} {med[config, batch]:>8.3f} {spread:>13} {vs_real:>7} {vs_style:>12} {rss[config, batch]:>9.0f} {vs_cont:>8}")
 
 
 if __name__ == "__main__":

@@ -36,9 +36,10 @@ def test_shapes_at_all_scales(strategy, num_bins):
         if strategy == "continuous":
             assert o.prob is None and o.bins is None
         else:
-            assert o.prob.shape == (2, num_bins, h, w)
+            prob = o.probabilities()
+            assert prob.shape == (2, num_bins, h, w)
             assert o.bins.shape == (2, num_bins)
-            torch.testing.assert_close(o.prob.sum(1), torch.ones(2, h, w))
+            torch.testing.assert_close(prob.sum(1), torch.ones(2, h, w))
 
 
 def test_addv_bins_strictly_increasing_with_max_exactly_one():
@@ -72,7 +73,7 @@ def test_smaller_temperature_gives_lower_entropy():
         head = AdaptiveBinsHead(16, num_bins=32, temperature=tau)
         torch.manual_seed(1)
         head.prob.logits.conv.reset_parameters()
-        entropies.append(_entropy(head(feats).prob).item())
+        entropies.append(_entropy(head(feats).probabilities()).item())
     assert entropies[0] > entropies[1] > entropies[2]
 
 
@@ -80,7 +81,7 @@ def test_temperature_is_softmax_of_scaled_logits():
     head = AdaptiveBinsHead(8, num_bins=16, temperature=0.3)
     x = torch.randn(1, 8, 6, 6)
     logits = head.prob.logits(x)
-    torch.testing.assert_close(head(x).prob, torch.softmax(logits / 0.3, 1), atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(head(x).probabilities(), torch.softmax(logits / 0.3, 1), atol=1e-6, rtol=1e-5)
 
 
 def test_gradients_reach_both_addv_components():

@@ -35,3 +35,6 @@ frame_offsets: ${data.frame_offsets}
 seed: ${seed}
 monitor_every_n_steps: ${trainer.log_every_n_steps}
 guard: ${guard}
+# channels-last weights and activations: the same function, 10-20 % faster convolutions on this
+# project's CPU (bench/train_step.py) and the layout tensor cores want under mixed precision
+channels_last: true

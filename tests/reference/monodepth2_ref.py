@@ -25,7 +25,7 @@ def rot_from_axisangle(vec):
     ca, sa = torch.cos(angle), torch.sin(angle)
     C = 1 - ca
     x, y, z = (axis[..., i].unsqueeze(1) for i in range(3))
-    rot = torch.zeros((vec.shape[0], 4, 4), dtype=vec.dtype)
+    rot = torch.zeros((vec.shape[0], 4, 4), dtype=vec.dtype, device=vec.device)
     rot[:, 0, 0] = torch.squeeze(x * x * C + ca)
     rot[:, 0, 1] = torch.squeeze(x * y * C - z * sa)
     rot[:, 0, 2] = torch.squeeze(z * x * C + y * sa)
@@ -40,7 +40,7 @@ def rot_from_axisangle(vec):
 
 
 def get_translation_matrix(t):
-    T = torch.zeros(t.shape[0], 4, 4, dtype=t.dtype)
+    T = torch.zeros(t.shape[0], 4, 4, dtype=t.dtype, device=t.device)
     T[:, 0, 0] = T[:, 1, 1] = T[:, 2, 2] = T[:, 3, 3] = 1
     T[:, :3, 3, None] = t.contiguous().view(-1, 3, 1)
     return T
@@ -66,6 +66,7 @@ class BackprojectDepth(nn.Module):
         self.B = batch_size
 
     def forward(self, depth, inv_K):
+        self.pix, self.ones = self.pix.to(depth.device), self.ones.to(depth.device)  # (bench/gpu.py runs it on a GPU)
         cam = torch.matmul(inv_K[:, :3, :3], self.pix)
         cam = depth.view(self.B, 1, -1) * cam
         return torch.cat([cam, self.ones], 1)
@@ -142,7 +143,7 @@ def monodepth2_losses(disps, colors, Ks, inv_Ks, Ts, frame_ids, height, width, m
         target = colors[(0, 0)]
         rep = torch.cat([compute_reprojection_loss(ssim, preds[f], target) for f in frame_ids[1:]], 1)
         ident = torch.cat([compute_reprojection_loss(ssim, colors[(f, 0)], target) for f in frame_ids[1:]], 1)
-        ident = ident + torch.randn(ident.shape) * 0.00001
+        ident = ident + torch.randn(ident.shape, device=ident.device) * 0.00001
         combined = torch.cat((ident, rep), dim=1)
         to_opt, idxs = torch.min(combined, dim=1)
         selections[scale] = idxs > ident.shape[1] - 1

@@ -47,6 +47,9 @@ def hydra_app(config_name: str) -> Callable:
                 sys.exit(f"depthbins: cannot find {CONFIG_DIR / (config_name + '.yaml')}; install the repository with "
                          "`pip install -e .` or point DEPTHBINS_CONFIG_DIR at its conf/ folder")
             os.environ.setdefault("PROJECT_ROOT", str(CONFIG_DIR.parent))
+            from depthbins.app.perf import tune_allocator
+
+            tune_allocator()
             hydra.main(config_path=str(CONFIG_DIR), config_name=config_name, version_base="1.3")(fn)()
 
         return main

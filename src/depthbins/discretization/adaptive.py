@@ -28,8 +28,10 @@ from depthbins.discretization.base import (
     ProbabilityEstimator,
     _check_bins_and_temperature,
     soft_argmax,
+    use_fused_volume,
 )
 from depthbins.networks.layers import Conv3x3
+from depthbins.precision import float32_region
 
 _ACTIVATIONS = {"none": nn.Identity, "elu": nn.ELU, "relu": nn.ReLU}
 
@@ -98,7 +100,11 @@ class AdaptiveBinsHead(DiscretizationHead):
         self.prob = ProbabilityEstimator(in_channels, num_bins, temperature)
         self.bins = BinsGenerator(in_channels, num_bins, hidden_activation)
 
+    @float32_region
     def forward(self, features: Tensor) -> HeadOutput:
-        prob = self.prob(features)
         bins = self.bins(features)
+        if use_fused_volume(features):
+            disp, volume = self.prob.fused(features, bins)
+            return HeadOutput(disp=disp, bins=bins, volume=volume)
+        prob = self.prob(features)
         return HeadOutput(disp=soft_argmax(prob, bins), prob=prob, bins=bins)

@@ -15,7 +15,9 @@ import torch.nn as nn
 import torch.nn.functional as F
 from torch import Tensor
 
+from depthbins.discretization.volume import Volume, volume_head
 from depthbins.networks.layers import Conv3x3
+from depthbins.precision import float32_region
 
 
 @dataclass
@@ -26,11 +28,21 @@ class HeadOutput:
         disp: ``(B, 1, H, W)`` normalised disparity in ``[0, 1]``.
         prob: ``(B, N, H, W)`` probability volume over the bins (discrete heads), else ``None``.
         bins: ``(B, N)`` representative values in normalised disparity (discrete heads), else ``None``.
+        volume: in training, the fused :class:`~depthbins.discretization.volume.Volume`, which the
+            uniformizing loss takes its occupancy from; ``prob`` is then ``None`` (the volume is
+            never stored whole in training; ``volume.prob()`` computes it for monitors).
     """
 
     disp: Tensor
     prob: Tensor | None = None
     bins: Tensor | None = None
+    volume: Volume | None = None
+
+    def probabilities(self) -> Tensor | None:
+        """``prob``, or in training the fused volume's values (computed now, without gradient)."""
+        if self.prob is None and self.volume is not None:
+            return self.volume.prob()
+        return self.prob
 
 
 def soft_argmax(prob: Tensor, bins: Tensor) -> Tensor:
@@ -54,6 +66,12 @@ def soft_argmax(prob: Tensor, bins: Tensor) -> Tensor:
     if bins.shape != prob.shape[:2]:
         raise ValueError(f"bins {tuple(bins.shape)} do not match prob {tuple(prob.shape)}")
     return torch.einsum("bnhw,bn->bhw", prob, bins).unsqueeze(1)
+
+
+def use_fused_volume(features: Tensor) -> bool:
+    """Training (autograd on): the fused volume of :mod:`depthbins.discretization.volume`.
+    Evaluation takes the plain path (there is no backward to save for)."""
+    return torch.is_grad_enabled() and features.requires_grad
 
 
 def _check_bins_and_temperature(num_bins: int, temperature: float) -> None:
@@ -91,14 +109,27 @@ class ProbabilityEstimator(nn.Module):
         self.logits = Conv3x3(in_channels, num_bins)
         self.temperature = float(temperature)
 
-    def forward(self, features: Tensor) -> Tensor:
-        """``(B, C, H, W)`` → probabilities ``(B, N, H, W)``."""
+    def tempered_conv(self) -> tuple[Tensor, Tensor]:
+        """The logits convolution's ``(weight, bias)`` divided by τ (the same tensors for τ = 1)."""
         conv = self.logits.conv
         inv_tau = 1.0 / self.temperature
         if inv_tau == 1.0:
-            logits = self.logits(features)
-        else:
-            logits = F.conv2d(self.logits.pad(features), conv.weight * inv_tau, conv.bias * inv_tau)
+            return conv.weight, conv.bias
+        return conv.weight * inv_tau, conv.bias * inv_tau
+
+    def tempered_logits(self, features: Tensor) -> Tensor:
+        """``Y / τ`` ``(B, N, H, W)``: the logits with the temperature folded into the convolution."""
+        if self.temperature == 1.0:
+            return self.logits(features)
+        return F.conv2d(self.logits.pad(features), *self.tempered_conv())
+
+    def fused(self, features: Tensor, bins: Tensor) -> tuple[Tensor, Volume]:
+        """Training: ``(disp, Volume)`` through :func:`~depthbins.discretization.volume.volume_head`."""
+        return volume_head(self.logits.pad(features), *self.tempered_conv(), bins)
+
+    def forward(self, features: Tensor) -> Tensor:
+        """``(B, C, H, W)`` → probabilities ``(B, N, H, W)``."""
+        logits = self.tempered_logits(features)
         if logits.is_contiguous(memory_format=torch.channels_last) and not logits.is_contiguous():
             # channels-last (the inference copy): the bins are the innermost dimension, where a
             # softmax is 3x faster than over a strided dim 1; same values, a (B, N, H, W) view
@@ -124,7 +155,12 @@ class DiscreteHead(DiscretizationHead):
     def make_bins(self) -> Tensor:  # pragma: no cover - interface
         raise NotImplementedError
 
+    @float32_region
     def forward(self, features: Tensor) -> HeadOutput:
+        if use_fused_volume(features):
+            bins = self.bin_values.to(features.dtype).expand(features.shape[0], -1)
+            disp, volume = self.prob.fused(features, bins)
+            return HeadOutput(disp=disp, bins=bins, volume=volume)
         prob = self.prob(features)
         bins = self.bin_values.to(prob.dtype).expand(prob.shape[0], -1)
         return HeadOutput(disp=soft_argmax(prob, bins), prob=prob, bins=bins)

@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 
 from depthbins.discretization.base import DiscretizationHead, HeadOutput
+from depthbins.precision import float32_region
 
 
 class ContinuousHead(DiscretizationHead):
@@ -22,6 +23,7 @@ class ContinuousHead(DiscretizationHead):
         self.pad = torch.nn.ReflectionPad2d(1)
         self.conv = torch.nn.Conv2d(int(in_channels), 1, 3)
 
+    @float32_region
     def forward(self, features: Tensor) -> HeadOutput:
         return HeadOutput(disp=torch.sigmoid(self.conv(self.pad(features))))
 

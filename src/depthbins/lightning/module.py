@@ -44,6 +44,7 @@ class DepthModule(L.LightningModule):
     frame_offsets: ``[0, -1, 1]``.
     monitor_every_n_steps: how often the gradient-free monitors (L_u^(i)) are computed.
     guard: the non-finite guard (:mod:`depthbins.lightning.guard`); ``None`` checks nothing.
+    channels_last: train both networks on channels-last tensors (see :class:`~depthbins.model.DepthPoseModel`).
     """
 
     def __init__(
@@ -61,11 +62,12 @@ class DepthModule(L.LightningModule):
         eval_median_scaling: bool = True,
         eval_scale_factor: float = 1.0,
         guard: NonFiniteGuard | None = None,
+        channels_last: bool = False,
     ):
         super().__init__()
         # plain Python values only: checkpoints must load with torch.load(weights_only=True)
         frame_offsets = [int(f) for f in frame_offsets]
-        self.model = DepthPoseModel(depth_net, pose_net, objective, frame_offsets)
+        self.model = DepthPoseModel(depth_net, pose_net, objective, frame_offsets, channels_last=channels_last)
         self.augment = augment
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler

@@ -33,6 +33,7 @@ from depthbins.losses.photometric import IDENTITY_NOISE, min_reprojection, photo
 from depthbins.losses.ssim import TargetStatistics, target_statistics
 from depthbins.losses.smoothness import edge_aware_smoothness, mean_normalise
 from depthbins.losses.uniformizing import NORMS, SCOPES, VARIANTS, mask_to_weights, uniformizing_loss
+from depthbins.precision import float32_region
 
 
 @dataclass
@@ -104,6 +105,7 @@ class SelfSupervisedObjective(nn.Module):
         self.max_depth = max_depth
         self.keep_maps = keep_maps
 
+    @float32_region
     def forward(
         self,
         outputs: Mapping[int, HeadOutput],
@@ -159,16 +161,16 @@ class SelfSupervisedObjective(nn.Module):
             loss = photometric + self.smoothness_weight * smooth / (2**scale)
             terms[f"photometric/{scale}"] = photometric.detach()
             terms[f"smoothness/{scale}"] = smooth.detach()
-            if out.prob is not None:
-                weights = mask_to_weights(valid, out.prob.shape[-2:])
+            if out.prob is not None or out.volume is not None:
+                weights = mask_to_weights(valid, out.disp.shape[-2:])
                 kwargs = dict(norm=self.uniformizing_norm, scope=self.uniformizing_scope)
-                uniform = uniformizing_loss(out.prob, weights, self.uniformizing_variant, **kwargs)
+                uniform = uniformizing_loss(out.prob, weights, self.uniformizing_variant, volume=out.volume, **kwargs)
                 if self.uniformizing_weight:
                     loss = loss + self.uniformizing_weight * uniform
                 terms[f"uniformizing/{scale}"] = uniform.detach()
                 if monitors and self.uniformizing_variant != "i":
                     with torch.no_grad():
-                        terms[f"uniformizing_argmax/{scale}"] = uniformizing_loss(out.prob, weights, "i", **kwargs)
+                        terms[f"uniformizing_argmax/{scale}"] = uniformizing_loss(out.prob, weights, "i", volume=out.volume, **kwargs)
             terms[f"automask_valid/{scale}"] = valid.float().mean().detach()
             terms[f"loss/{scale}"] = loss.detach()
             if self.keep_maps:

@@ -21,16 +21,37 @@ C1 = 0.01**2
 C2 = 0.03**2
 
 
+def _box_sum_3x3(x: Tensor) -> Tensor:
+    """Sum of every 3×3 window, ``(…, H, W) → (…, H − 2, W − 2)``: rows, then columns (4 adds)."""
+    rows = x[..., :-2, :] + x[..., 1:-1, :]
+    rows += x[..., 2:, :]
+    out = rows[..., :-2] + rows[..., 1:-1]
+    out += rows[..., 2:]
+    return out
+
+
+class _BoxMean3x3(torch.autograd.Function):
+    """3×3 mean (valid windows) with its adjoint as the backward: the zero-padded (by 2) gradient
+    through the same box sum. No intermediate is saved."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor) -> Tensor:
+        return _box_sum_3x3(x).mul_(1.0 / 9.0)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> Tensor:
+        return _box_sum_3x3(F.pad(grad, (2, 2, 2, 2))).mul_(1.0 / 9.0)
+
+
 def box_mean_3x3(x: Tensor) -> Tensor:
     """3×3 mean without padding, ``(B, C, H, W) → (B, C, H − 2, W − 2)``.
 
-    The same box mean as Monodepth2's ``AvgPool2d(3, 1)`` (both within 1.6e-7 of the float64 mean),
-    taken as a depthwise convolution with a ``1/9`` kernel: about four times faster forward and
-    backward on the CPU, where the stride-1 ``avg_pool2d`` kernel is slow.
+    The same box mean as Monodepth2's ``AvgPool2d(3, 1)`` (both within 2e-7 of the float64 mean),
+    computed as separable shifted sums with a hand-written adjoint for the backward pass: on the CPU
+    about 3× faster forward and 4× faster backward than ``avg_pool2d`` or a depthwise convolution
+    with a 1/9 kernel (whose oneDNN backward was a quarter of a whole training step).
     """
-    C = x.shape[1]
-    kernel = torch.full((C, 1, 3, 3), 1.0 / 9.0, dtype=x.dtype, device=x.device)
-    return F.conv2d(x, kernel, groups=C)
+    return _BoxMean3x3.apply(x)
 
 
 def _pad(x: Tensor) -> Tensor:

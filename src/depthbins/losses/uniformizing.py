@@ -45,68 +45,91 @@ def mask_to_weights(valid: Tensor, size: tuple[int, int]) -> Tensor:
     return F.avg_pool2d(weights, H // h)
 
 
-def bin_occupancy(prob: Tensor, weights: Tensor | None = None, scope: str = "image") -> Tensor:
+def bin_occupancy(prob: Tensor | None, weights: Tensor | None = None, scope: str = "image", volume=None) -> tuple[Tensor, Tensor]:
     """Weighted mean probability per bin.
 
     Args:
-        prob: ``(B, N, h, w)`` probability volume (or one-hot assignments).
+        prob: ``(B, N, h, w)`` probability volume (or one-hot assignments); ``None`` with ``volume``.
         weights: ``(B, 1, h, w)`` non-negative pixel weights, ``None`` for all pixels.
         scope: ``"image"`` → ``(B, N)``; ``"batch"`` → ``(1, N)``.
+        volume: the head's fused :class:`~depthbins.discretization.volume.Volume` (training); the
+            weighted sums then come from it, with its one-pass backward.
 
     Returns:
-        the occupancy and, as a second value, the total weight per row (``(B,)`` or ``(1,)``).
+        ``(occupancy, total weight per row)`` — ``(B, N)`` and ``(B,)`` (or ``(1, N)``, ``(1,)``).
     """
+    B, N, h, w = volume.shape if volume is not None else prob.shape
+    dtype = volume.x.dtype if volume is not None else prob.dtype
     if weights is None:
-        weights = prob.new_ones(prob.shape[0], 1, *prob.shape[-2:])
-    weights = weights.to(prob.dtype)
-    total = torch.einsum("bnhw,bhw->bn", prob, weights[:, 0])
+        weights = torch.ones(B, 1, h, w, dtype=dtype, device=(volume.x if volume is not None else prob).device)
+    weights = weights.to(dtype)
+    total = volume.weighted_sum(weights) if volume is not None else torch.einsum("bnhw,bhw->bn", prob, weights[:, 0])
     count = weights.sum(dim=(1, 2, 3))
     if scope == "batch":
         total, count = total.sum(0, keepdim=True), count.sum(0, keepdim=True)
     elif scope != "image":
         raise ValueError(f"scope must be one of {SCOPES}, got {scope!r}")
-    return total / count.clamp_min(torch.finfo(prob.dtype).tiny).unsqueeze(1), count
+    return total / count.clamp_min(torch.finfo(dtype).tiny).unsqueeze(1), count
 
 
 def uniformizing_loss(
-    prob: Tensor,
+    prob: Tensor | None,
     valid: Tensor | None = None,
     variant: str = "ii",
     norm: str = "abs",
     scope: str = "image",
+    volume=None,
 ) -> Tensor:
     """Uniformizing loss (scalar).
 
     Args:
-        prob: ``(B, N, h, w)`` probability volume.
+        prob: ``(B, N, h, w)`` probability volume (``None`` when ``volume`` is given).
         valid: ``(B, H, W)`` bool auto-mask (True = kept) at the loss resolution (an integer multiple of
             ``h × w``), or float weights ``(B, 1, h, w)``, or ``None`` for all pixels.
         variant: ``"ii"`` (mean probability, default) or ``"i"`` (argmax counts, no gradient).
         norm: ``"abs"`` (default), ``"squared"`` or ``"l2"`` — see the module docstring.
         scope: ``"image"`` (default) or ``"batch"``.
+        volume: the head's fused volume, if any (see :func:`bin_occupancy`); same value.
     """
     if variant not in VARIANTS:
         raise ValueError(f"uniformizing variant must be one of {VARIANTS}, got {variant!r}")
     if norm not in NORMS:
         raise ValueError(f"uniformizing norm must be one of {NORMS}, got {norm!r}")
-    if prob.dim() != 4:
-        raise ValueError(f"prob must be (B, N, h, w), got {tuple(prob.shape)}")
-    N = prob.shape[1]
+    shape = volume.shape if volume is not None else (tuple(prob.shape) if prob is not None else ())
+    if len(shape) != 4:
+        raise ValueError(f"prob must be (B, N, h, w), got {shape}")
+    N = shape[1]
     if valid is None:
         weights = None
     elif valid.dim() == 3:
-        weights = mask_to_weights(valid, prob.shape[-2:])
+        weights = mask_to_weights(valid, shape[-2:])
     else:
         weights = valid
     if variant == "i":
+        if volume is not None:
+            w = weights if weights is not None else torch.ones(shape[0], 1, *shape[-2:], dtype=volume.x.dtype, device=volume.x.device)
+            count = w.sum(dim=(1, 2, 3))
+            total = volume.argmax_totals(w.to(volume.x.dtype))
+            if scope == "batch":
+                total, count = total.sum(0, keepdim=True), count.sum(0, keepdim=True)
+            return uniformity_penalty(total / count.clamp_min(torch.finfo(total.dtype).tiny).unsqueeze(1), count, norm)
         prob = F.one_hot(prob.detach().argmax(1), N).permute(0, 3, 1, 2).to(prob.dtype)
-    occupancy, count = bin_occupancy(prob, weights, scope)
+    occupancy, count = bin_occupancy(prob, weights, scope, volume)
+    return uniformity_penalty(occupancy, count, norm)
+
+
+def uniformity_penalty(occupancy: Tensor, count: Tensor, norm: str = "abs") -> Tensor:
+    """``Σₙ ‖P_avgⁿ − 1/N‖`` per row of ``occupancy (R, N)``, averaged over the rows whose
+    ``count`` of valid pixels is positive (Eq. 8)."""
+    N = occupancy.shape[1]
     dev = occupancy - 1.0 / N
     if norm == "abs":
         per_row = dev.abs().sum(1)
     elif norm == "squared":
         per_row = dev.square().sum(1)
-    else:
+    elif norm == "l2":
         per_row = torch.linalg.vector_norm(dev, dim=1)
+    else:
+        raise ValueError(f"uniformizing norm must be one of {NORMS}, got {norm!r}")
     has_valid = (count > 0).to(per_row.dtype)
     return (per_row * has_valid).sum() / has_valid.sum().clamp_min(1)

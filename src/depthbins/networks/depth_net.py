@@ -13,6 +13,7 @@ if TYPE_CHECKING:  # the heads import networks.layers; avoid the cycle at run ti
     from depthbins.discretization.base import DiscretizationHead, HeadOutput
 
 from depthbins.geometry.pose import transformation_from_parameters
+from depthbins.precision import float32_region
 from depthbins.networks.depth_decoder import DepthDecoder
 from depthbins.networks.pose_decoder import PoseDecoder
 from depthbins.networks.resnet_encoder import ResnetEncoder
@@ -62,4 +63,10 @@ class PoseNet(nn.Module):
             raise ValueError("offset 0 is the target frame itself")
         pair = (source, target) if offset < 0 else (target, source)
         axisangle, translation = self(*pair)
-        return transformation_from_parameters(axisangle, translation, invert=offset < 0)
+        return _transform(axisangle, translation, offset < 0)
+
+
+@float32_region
+def _transform(axisangle: Tensor, translation: Tensor, invert: bool) -> Tensor:
+    """The 4×4 transform of the pose parameters, in float32 even under mixed precision."""
+    return transformation_from_parameters(axisangle, translation, invert=invert)

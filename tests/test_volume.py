@@ -1,0 +1,140 @@
+"""The fused volume head (logits conv → softmax → soft-argmax → occupancy, one backward, chunked)
+equals the unfused operations."""
+
+from __future__ import annotations
+
+import functools
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from depthbins.discretization import AdaptiveBinsHead, SpacingIncreasingHead, UniformHead
+from depthbins.discretization import volume as volume_module
+from depthbins.discretization.base import soft_argmax
+from depthbins.discretization.volume import volume_head
+from depthbins.losses.uniformizing import bin_occupancy, uniformizing_loss
+
+
+def _inputs(dtype, B=2, N=5, H=4, W=6, C=3, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(B, C, H + 2, W + 2, generator=g, dtype=dtype)  # padded features
+    w = torch.randn(N, C, 3, 3, generator=g, dtype=dtype) * 0.5
+    b = torch.randn(N, generator=g, dtype=dtype) * 0.1
+    bins = torch.rand(B, N, generator=g, dtype=dtype).sort(1).values
+    weights = (torch.rand(B, 1, H, W, generator=g, dtype=dtype) > 0.3).to(dtype) * torch.rand(B, 1, H, W, generator=g, dtype=dtype)
+    gd = torch.randn(B, 1, H, W, generator=g, dtype=dtype)
+    return x, w, b, bins, weights, gd
+
+
+def _fused(x, w, b, bins, weights, scope="image"):
+    disp, volume = volume_head(x, w, b, bins)
+    occ, _ = bin_occupancy(None, weights, scope, volume)
+    return disp, occ
+
+
+def _plain(x, w, b, bins, weights, scope="image"):
+    prob = torch.softmax(F.conv2d(x, w, b), 1)
+    occ, _ = bin_occupancy(prob, weights, scope)
+    return soft_argmax(prob, bins), occ
+
+
+@pytest.fixture(params=[False, True], ids=["one_chunk", "chunk_per_image"])
+def chunking(request, monkeypatch):
+    if request.param:
+        monkeypatch.setattr(volume_module, "CHUNK_BYTES", 1)  # every image its own chunk
+    return request.param
+
+
+@pytest.mark.parametrize("scope", ["image", "batch"])
+def test_gradcheck_float64(scope, chunking):
+    x, w, b, bins, weights, _ = _inputs(torch.float64)
+    args = tuple(t.clone().requires_grad_(True) for t in (x, w, b, bins))
+    assert torch.autograd.gradcheck(lambda *a: _fused(*a, weights, scope), args)
+    assert torch.autograd.gradcheck(lambda *a: _fused(*a, weights, scope)[0], args)  # only the disparity
+    assert torch.autograd.gradcheck(lambda *a: _fused(*a, weights, scope)[1], args)  # only the occupancy
+
+
+@pytest.mark.parametrize("dtype, tol", [(torch.float32, 2e-5), (torch.float64, 1e-11)])
+def test_values_and_gradients_equal_the_unfused_ops(dtype, tol, chunking):
+    x, w, b, bins, weights, gd = _inputs(dtype, B=3, N=32, H=8, W=12, C=8)
+    gocc = torch.randn(3, 32, dtype=dtype)
+    results = []
+    for f in (_fused, _plain):
+        args = tuple(t.clone().requires_grad_(True) for t in (x, w, b, bins))
+        disp, occ = f(*args, weights)
+        ((disp * gd).sum() + (occ * gocc).sum()).backward()
+        results.append((disp.detach(), occ.detach(), *(a.grad for a in args)))
+    for a, b in zip(*results):
+        torch.testing.assert_close(a, b, atol=tol, rtol=tol)
+
+
+@pytest.mark.parametrize("norm", ["abs", "squared", "l2"])
+@pytest.mark.parametrize("variant", ["ii", "i"])
+def test_uniformizing_loss_through_the_volume(norm, variant):
+    x, w, b, bins, weights, _ = _inputs(torch.float64, N=8)
+    x1, x2 = x.clone().requires_grad_(True), x.clone().requires_grad_(True)
+    disp, volume = volume_head(x1, w, b, bins)
+    fused = uniformizing_loss(None, weights, variant, norm=norm, volume=volume) + disp.mean()
+    prob = torch.softmax(F.conv2d(x2, w, b), 1)
+    plain = uniformizing_loss(prob, weights, variant, norm=norm) + soft_argmax(prob, bins).mean()
+    fused.backward()
+    plain.backward()
+    torch.testing.assert_close(fused, plain)
+    torch.testing.assert_close(x1.grad, x2.grad)
+    torch.testing.assert_close(volume.prob(), prob.detach())
+
+
+@pytest.mark.parametrize("make", [functools.partial(UniformHead, num_bins=8, temperature=0.5), functools.partial(SpacingIncreasingHead, num_bins=8),
+                                  functools.partial(AdaptiveBinsHead, num_bins=8, temperature=0.5)], ids=["ud", "sid", "addv"])
+def test_heads_train_through_the_fused_volume_and_evaluate_without(make):
+    torch.manual_seed(0)
+    head = make(16)
+    x = torch.randn(2, 16, 6, 10, requires_grad=True)
+    out = head(x)
+    assert out.volume is not None and out.prob is None
+    with torch.no_grad():
+        plain = head(x)
+    assert plain.volume is None and plain.prob is not None
+    torch.testing.assert_close(out.disp, plain.disp, atol=1e-6, rtol=0)
+    torch.testing.assert_close(out.volume.prob(), plain.prob)
+    ones = torch.ones(2, 1, 6, 10)
+    (out.disp.mean() + uniformizing_loss(None, ones, volume=out.volume)).backward()
+    grads = {n: p.grad.clone() for n, p in head.named_parameters()}
+    x_grad = x.grad.clone()
+    head.zero_grad()
+    x.grad = None
+    prob = head.prob(x)
+    bins = out.bins if not isinstance(head, AdaptiveBinsHead) else head.bins(x)
+    (soft_argmax(prob, bins).mean() + uniformizing_loss(prob, ones)).backward()
+    for n, p in head.named_parameters():
+        torch.testing.assert_close(grads[n], p.grad, atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(x_grad, x.grad, atol=1e-6, rtol=1e-5)
+
+
+def test_channels_last_features_equal_nchw():
+    x, w, b, bins, weights, gd = _inputs(torch.float64, B=2, N=7, H=5, W=6)
+    gocc = torch.randn(2, 7, dtype=torch.float64)
+    out = []
+    for cl in (False, True):
+        xi = (x.contiguous(memory_format=torch.channels_last) if cl else x.clone()).requires_grad_(True)
+        disp, volume = volume_head(xi, w, b, bins)
+        occ, _ = bin_occupancy(None, weights, "image", volume)
+        ((disp * gd).sum() + (occ * gocc).sum()).backward()
+        assert volume.prob().is_contiguous(memory_format=torch.channels_last) == cl
+        out.append((disp.detach(), occ.detach(), xi.grad))
+    for a, b_ in zip(*out):
+        torch.testing.assert_close(a, b_)
+    xi = x.contiguous(memory_format=torch.channels_last).requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda t, bb: _fused(t, w, b, bb, weights), (xi, bins.clone().requires_grad_(True)))
+
+
+def test_no_volume_is_stored_for_the_backward():
+    """What autograd keeps for the fused head: the features, the (small) conv weights, bins and the
+    disparity — never a (B, N, H, W) tensor."""
+    x, w, b, bins, weights, _ = _inputs(torch.float32, B=2, N=64, H=16, W=24, C=4)
+    sizes = []
+    with torch.autograd.graph.saved_tensors_hooks(lambda t: sizes.append(tuple(t.shape)) or t, lambda t: t):
+        disp, volume = volume_head(x.requires_grad_(True), w, b, bins)
+        occ, _ = bin_occupancy(None, weights, "image", volume)
+    assert (2, 64, 16, 24) not in sizes and max(torch.Size(s).numel() for s in sizes) == x.numel()
