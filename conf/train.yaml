@@ -35,3 +35,14 @@ guard:
   _target_: depthbins.lightning.guard.NonFiniteGuard
   nonfinite: stop
   max_consecutive_skips: 25
+# Stalled or collapsed models (constant or pinned disparity, a uniform or one-bin volume), checked at
+# every logging step after the warm-up: warn (log + status.json), stop, or off
+# (src/depthbins/lightning/health.py; thresholds measured in docs/uniformizing.md)
+health:
+  _target_: depthbins.lightning.health.HealthMonitor
+  warmup_steps: 200
+  on_failure: warn
+  min_spread: 0.02
+  max_pinned: 0.5
+  uniform_max_prob: 1.5
+  max_top_bin_share: 0.9

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+import torch
 import yaml
 
 from depthbins.cli.report import main
@@ -88,3 +89,52 @@ def test_killed_stale_unreadable_and_never_started_jobs_are_listed(tmp_path):
     assert jobs["4"].status == jobs["5"].status == "never started"
     md = render(list(jobs.values()), "markdown")
     assert "- 4 (" in md and "never started" in md and "- 1 (" in md and "killed" in md
+
+
+def _seed_job(root, n, overrides, per_image, metric_shift=0.0):
+    """A job with per-image AbsRel values (the other metrics derived)."""
+    import numpy as np
+
+    from depthbins.app.results import write_per_image
+
+    _job(root, n, overrides, {**M, "abs_rel": float(np.mean(per_image)) + metric_shift})
+    errors = torch.tensor([[v, 1.0, 5.0, 0.2, 0.8, 0.9, 0.95] for v in per_image], dtype=torch.float64)
+    write_per_image(root / str(n), (torch.arange(len(per_image)), errors))
+
+
+def test_seeds_are_grouped_and_compared_paired_with_a_bootstrap_interval(tmp_path, capsys):
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    images = rng.uniform(0.1, 0.3, 60)  # per-image difficulty, shared by every run
+    n = 0
+    for seed in range(3):
+        seed_noise = rng.normal(0, 0.003)
+        for strategy, shift in (("continuous", 0.0), ("addv", -0.02), ("ud", 0.0)):
+            values = images + shift + seed_noise + rng.normal(0, 0.002, images.size)
+            _seed_job(tmp_path, n, [f"discretization={strategy}", f"seed={seed}"], values)
+            n += 1
+    jobs = collect(tmp_path)
+    from depthbins.report import render_seeds, seed_rows
+
+    rows = {r.label: r for r in seed_rows(jobs, baseline="discretization=continuous")}
+    assert set(rows) == {"discretization=continuous", "discretization=addv", "discretization=ud"}
+    assert all(r.n == 3 for r in rows.values()) and rows["discretization=continuous"].is_baseline
+    addv, ud = rows["discretization=addv"].versus, rows["discretization=ud"].versus
+    assert addv.seeds == 3 and addv.images == 60
+    assert addv.mean == pytest.approx(-0.02, abs=0.002) and addv.hi < 0 and addv.significant
+    assert ud.lo < 0 < ud.hi and not ud.significant
+    md = render_seeds(jobs, "markdown", baseline="discretization=continuous")
+    assert "| run | seeds | Abs Rel |" in md and "Δ AbsRel vs discretization=continuous" in md
+    line = next(l for l in md.splitlines() if l.startswith("| discretization=addv"))
+    assert " ± " in line and line.rstrip(" |").endswith("✓") and "| 3 |" in line
+    assert "baseline" in next(l for l in md.splitlines() if l.startswith("| discretization=continuous"))
+    assert "✓" not in next(l for l in md.splitlines() if l.startswith("| discretization=ud"))
+    tex = render_seeds(jobs, "latex", baseline="discretization=continuous")
+    assert "\\checkmark" in tex and "$\\pm$" in tex and "\\toprule" in tex
+    rows_csv = render_seeds(jobs, "csv", baseline="discretization=continuous").splitlines()
+    assert rows_csv[0].startswith("label,seeds,abs_rel_mean,abs_rel_std") and len(rows_csv) == 4
+    main([str(tmp_path), "--baseline", "discretization=continuous"])
+    assert "✓" in (tmp_path / "report.md").read_text()
+    with pytest.raises(SystemExit, match="baseline='discretization=nope' matches no row"):
+        main([str(tmp_path), "--baseline", "discretization=nope"])

@@ -4,3 +4,4 @@ _partial_: true
 num_bins: ${bins}
 temperature: ${temperature}
 hidden_activation: none   # literal reading; elu|relu between the bins generator's conv and pooling
+logits_init: default   # zero: an exactly uniform start (docs/uniformizing.md)

@@ -4,3 +4,4 @@ _partial_: true
 num_bins: ${bins}
 temperature: ${temperature}
 endpoints: inclusive
+logits_init: default   # zero: an exactly uniform start (docs/uniformizing.md)

@@ -5,3 +5,4 @@ num_bins: ${bins}
 temperature: ${temperature}
 space: disparity
 endpoints: inclusive      # linspace(0, 1, N); upper = n/N (ADDV with equal widths); center
+logits_init: default   # zero: an exactly uniform start (docs/uniformizing.md)

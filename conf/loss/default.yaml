@@ -4,7 +4,9 @@ ssim_weight: 0.85            # alpha1
 smoothness_weight: 1.0e-3    # alpha2
 uniformizing_weight: 1.0     # alpha3 (0 = no uniformizing; the term is still logged)
 uniformizing_variant: ii     # ii = mean probability (paper's choice); i = argmax counts (no gradient)
-uniformizing_norm: abs       # |.| (the L2 norm of a scalar); squared; l2 = Euclidean norm of the N-vector
+uniformizing_norm: abs       # |.| (the L2 norm of a scalar); squared; l2 = Euclidean norm of the N-vector; smooth_abs
+uniformizing_delta: null     # smooth_abs: |.| rounded within delta of 0 (null = 1/N)
+uniformizing_warmup_steps: 0 # ramp alpha3 from 0 over these steps (0 = the paper's constant alpha3)
 uniformizing_scope: image    # per image (ADDV's bins are per image); batch
 automask: true
 avg_reprojection: false

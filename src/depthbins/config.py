@@ -59,6 +59,9 @@ def validate(cfg: DictConfig) -> None:
     mode = OmegaConf.select(cfg, "guard.nonfinite", default="stop")
     if mode not in ("stop", "skip", "off"):
         raise ConfigError(f"guard.nonfinite={mode!r}: must be stop, skip or off")
+    health = OmegaConf.select(cfg, "health.on_failure", default="warn")
+    if health not in ("warn", "stop", "off"):
+        raise ConfigError(f"health.on_failure={health!r}: must be warn, stop or off")
     batch = data.get("batch_size")
     if not isinstance(batch, int) or batch < 1:
         raise ConfigError(f"data.batch_size={batch!r}: must be a positive integer")

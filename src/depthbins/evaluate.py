@@ -14,7 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 from depthbins.config import ConfigError
 from depthbins.data.errors import DataError
 from depthbins.files import load_torch_file
-from depthbins.app.results import format_table, write_metrics
+from depthbins.app.results import format_table, write_metrics, write_per_image
 
 
 def load_module(ckpt_path: str | Path, map_location="cpu"):
@@ -37,6 +37,9 @@ def load_module(ckpt_path: str | Path, map_location="cpu"):
 
 
 def evaluate_checkpoint(cfg: DictConfig) -> dict[str, float]:
+    from depthbins.app.logs import single_log
+
+    single_log()
     module, train_cfg = load_module(cfg.ckpt_path)
     overrides = [o.split("=")[0] for o in HydraConfig.get().overrides.task]
     if "data" in {o.lstrip("+~") for o in overrides}:  # data=<group>: that config as given
@@ -63,5 +66,6 @@ def evaluate_checkpoint(cfg: DictConfig) -> dict[str, float]:
         out = ckpt.parent / f"{ckpt.stem}.eval_{time.strftime('%Y%m%d_%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
     write_metrics(out, metrics, {"ckpt_path": str(ckpt), "split_dir": str(data_cfg.split_dir), "seconds": seconds})
+    write_per_image(out, module.test_per_image)
     print(f"wrote {out / 'metrics.json'} and metrics.csv")
     return metrics

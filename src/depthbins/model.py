@@ -63,17 +63,19 @@ class DepthPoseModel(nn.Module):
         Ts = [self.pose_net.relative_pose(target_aug, sources_aug[:, i].contiguous(memory_format=layout), f) for i, f in enumerate(self.source_offsets)]
         return torch.stack(Ts, 1)
 
-    def forward(self, target: Sequence[Tensor], sources: Sequence[Tensor], K: Sequence[Tensor], target_aug: Tensor, sources_aug: Tensor, monitors: bool = False) -> StepOutput:
+    def forward(self, target: Sequence[Tensor], sources: Sequence[Tensor], K: Sequence[Tensor], target_aug: Tensor, sources_aug: Tensor, monitors: bool = False,
+                step: int | None = None) -> StepOutput:
         """Args:
         target: per scale ``(B, 3, H/2^s, W/2^s)`` un-augmented target in [0, 1].
         sources: per scale ``(B, S, 3, …)`` un-augmented sources (scale 0 suffices by default).
         K: per scale ``(B, 4, 4)`` intrinsics.
         target_aug, sources_aug: the colour-augmented scale-0 images the networks see.
         monitors: compute the logging-only terms (see :class:`SelfSupervisedObjective`).
+        step: the optimiser step (the objective's α₃ warm-up reads it).
         """
         if self.channels_last:
             target_aug = target_aug.contiguous(memory_format=torch.channels_last)
         heads = self.depth_net(target_aug)
         T = self.poses(target_aug, sources_aug)
-        losses = self.objective(heads, target, sources, T, K, monitors=monitors)
+        losses = self.objective(heads, target, sources, T, K, monitors=monitors, step=step)
         return StepOutput(losses=losses, heads=heads, T=T)

@@ -23,7 +23,7 @@ from depthbins.data.check import read_image_checked
 from depthbins.discretization.uncertainty import bin_std, entropy
 from depthbins.files import WriteError, describe_write_failure
 from depthbins.geometry.disparity import disp_to_depth
-from depthbins.lightning.callbacks import colormap
+from depthbins.plots import colormap
 
 IMAGE_EXTS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
 VIDEO_EXTS = {".mp4", ".avi", ".mov", ".mkv", ".webm"}

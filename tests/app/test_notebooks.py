@@ -37,11 +37,19 @@ def test_notebook_runs(path, artifacts, monkeypatch):
     ckpt, sweep = artifacts
     monkeypatch.setenv("DEPTHBINS_CKPT", str(ckpt))
     monkeypatch.setenv("DEPTHBINS_SWEEP", str(sweep))
-    monkeypatch.setenv("MPLBACKEND", "Agg")
+    monkeypatch.delenv("MPLBACKEND", raising=False)  # Jupyter's inline backend, as a user gets it
     nb = nbformat.read(path, as_version=4)
     NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}).execute()
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.get("output_type") == "error"]
+    figure_cells = [c for c in nb.cells if c.cell_type == "code" and "plt.subplots" in c.source]
+    assert figure_cells
+    for cell in figure_cells:  # every figure is displayed inline, as a PNG
+        assert any("image/png" in o.get("data", {}) for o in cell.get("outputs", [])), cell.source[:80]
+    if path.stem == "bins":  # Fig. 5b: the median-scaled prediction lies on the axis with the ground truth
+        text = "".join(o.get("text", "") for o in outputs)
+        shares = [float(v) for v in text.split("inside the axis: [")[1].split("]")[0].split(",")]
+        assert shares and all(s > 0.9 for s in shares)
     if path.stem == "results":
         text = "".join(str(o.get("data", {}).get("text/markdown", "")) + o.get("text", "") for o in outputs)
         assert "discretization=ud" in text and "failed" in text and "mean AbsRel" in text

@@ -21,6 +21,9 @@ def test_smoke_run_of_each_strategy(strategy, kitti_tree, tmp_path):
     metrics = json.loads((run_dir / "metrics.json").read_text())["metrics"]
     assert {"test/abs_rel", "test/a1", "test/const_abs_rel", "train/loss"} <= set(metrics)
     assert "Eigen evaluation" in out.stdout and "AbsRel" in out.stdout
+    log = out.stdout + out.stderr
+    assert log.count("Seed set to") == 1 and "💡" not in log  # each line once, no third-party tips
+    assert (run_dir / "per_image.csv").read_text().startswith("index,abs_rel,")
     assert (run_dir / "checkpoints" / "last.ckpt").is_file()
     ckpt = torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
     assert ckpt["depthbins_config"]["bins"] == 8 and "KittiDataModule" in ckpt

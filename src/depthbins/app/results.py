@@ -116,6 +116,37 @@ def write_metrics(run_dir: Path, metrics: dict[str, float], extra: dict, merge: 
     return metrics
 
 
+PER_IMAGE_CSV = "per_image.csv"
+
+
+def write_per_image(run_dir: Path, per_image) -> Path | None:
+    """``per_image.csv``: one row per test image (its index in ``test_files.txt`` and the seven
+    errors), for paired comparisons between runs (:mod:`depthbins.report`)."""
+    if per_image is None:
+        return None
+    index, errors = per_image
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    writer.writerow(["index", *METRIC_NAMES])
+    for i, row in zip(index.tolist(), errors.tolist()):
+        writer.writerow([i, *(f"{v:.8g}" for v in row)])
+    path = Path(run_dir) / PER_IMAGE_CSV
+    atomic_write_text(path, buf.getvalue())
+    return path
+
+
+def read_per_image(run_dir: Path) -> dict[int, list[float]] | None:
+    """``{index: [7 errors]}`` from a run's ``per_image.csv`` (``None`` if it has none)."""
+    path = Path(run_dir) / PER_IMAGE_CSV
+    try:
+        rows = list(csv.reader(io.StringIO(path.read_text())))
+    except (OSError, UnicodeDecodeError):
+        return None
+    if not rows or rows[0][:1] != ["index"]:
+        return None
+    return {int(r[0]): [float(v) for v in r[1:]] for r in rows[1:] if r}
+
+
 def format_table(metrics: dict[str, float], prefix: str = "test/") -> str:
     """The seven Eigen metrics as a two-line table, with the median ratio, the constant-depth
     baseline and the image count under it."""

@@ -24,7 +24,8 @@ import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
 from depthbins.app.ddp import multirun_ddp_scope
-from depthbins.app.results import Status, format_table, read_json, write_metrics, METRICS_FILE
+from depthbins.app.logs import single_log
+from depthbins.app.results import METRICS_FILE, Status, format_table, read_json, write_metrics, write_per_image
 from depthbins.app.resume import ApplyResumeOverrides, find_resume_checkpoint, resume_config
 from depthbins.app.rundir import RunLocked, inherited_lock, lock_job_dir
 from depthbins.config import ConfigError, validate
@@ -155,6 +156,7 @@ def train(cfg: DictConfig) -> float | None:
 
     hc = HydraConfig.get()
     run_dir = Path(hc.runtime.output_dir)
+    single_log()
     flag = preemption.install()  # a signal from now on ends the job cleanly
     child = inherited_lock(run_dir)  # a DDP child process of this run: rank 0 keeps the records
     job_lock = None
@@ -202,6 +204,11 @@ def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, fl
             for c in (cfg.get("callbacks") or {}).values()
             if c is not None and "_target_" in c and (loggers or not c._target_.endswith("LearningRateMonitor"))
         ]
+        if cfg.get("health") and cfg.health.get("_target_"):
+            health = hydra.utils.instantiate(cfg.health)
+            if status is not None:
+                health.report = lambda findings: status.update(health=findings)
+            callbacks.append(health)
         callbacks.append(preemption.Preemption(flag))
         if any(restored.values()):
             callbacks.append(ApplyResumeOverrides(**restored))
@@ -224,6 +231,7 @@ def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, fl
             metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/")})
             if trainer.is_global_zero:
                 print("\nEigen evaluation (test split):\n" + format_table(metrics))
+                write_per_image(run_dir, model.test_per_image)
         if trainer.is_global_zero and metrics:
             extra = {"overrides": overrides, "global_step": trainer.global_step}
             metrics = write_metrics(run_dir, metrics, extra, merge=resuming)

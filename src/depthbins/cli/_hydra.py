@@ -13,8 +13,24 @@ from omegaconf import OmegaConf
 
 import depthbins.app.rundir  # noqa: F401  (registers ${depthbins_run_token:} before composition)
 
-#: The repository's ``conf/`` (editable install), or ``$DEPTHBINS_CONFIG_DIR``.
-CONFIG_DIR = Path(os.environ.get("DEPTHBINS_CONFIG_DIR", Path(__file__).resolve().parents[3] / "conf")).resolve()
+def find_config_dir() -> Path:
+    """Where the configs are: ``$DEPTHBINS_CONFIG_DIR``; else the repository's top-level ``conf/``
+    (a source checkout or an editable install, where it is the source); else the copy a wheel
+    ships as package data (``depthbins/conf``, read through ``importlib.resources``). User config
+    folders add to it as usual (``--config-dir``, ``hydra.searchpath``)."""
+    if os.environ.get("DEPTHBINS_CONFIG_DIR"):
+        return Path(os.environ["DEPTHBINS_CONFIG_DIR"]).resolve()
+    checkout = Path(__file__).resolve().parents[3] / "conf"
+    if (checkout / "train.yaml").is_file():
+        return checkout
+    from importlib.resources import files
+
+    packaged = Path(str(files("depthbins").joinpath("conf")))  # an installed wheel is unzipped on disk
+    return packaged.resolve() if (packaged / "train.yaml").is_file() else checkout
+
+
+#: The config folder the entry points compose from (see :func:`find_config_dir`).
+CONFIG_DIR = find_config_dir()
 
 
 def _config_subdir(resume) -> str:
@@ -44,9 +60,10 @@ def hydra_app(config_name: str) -> Callable:
         @functools.wraps(fn)
         def main() -> None:
             if not (CONFIG_DIR / f"{config_name}.yaml").is_file():
-                sys.exit(f"depthbins: cannot find {CONFIG_DIR / (config_name + '.yaml')}; install the repository with "
-                         "`pip install -e .` or point DEPTHBINS_CONFIG_DIR at its conf/ folder")
-            os.environ.setdefault("PROJECT_ROOT", str(CONFIG_DIR.parent))
+                sys.exit(f"depthbins: cannot find {CONFIG_DIR / (config_name + '.yaml')}: this installation has no configs "
+                         "(a wheel ships them as depthbins/conf); reinstall depthbins, or point DEPTHBINS_CONFIG_DIR at a conf/ folder")
+            # logs/ and data/ go under the repository of a checkout, else under the working directory
+            os.environ.setdefault("PROJECT_ROOT", str(CONFIG_DIR.parent) if (CONFIG_DIR.parent / "pyproject.toml").is_file() else os.getcwd())
             from depthbins.app.perf import tune_allocator
 
             tune_allocator()

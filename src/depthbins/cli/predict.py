@@ -46,3 +46,7 @@ def main(cfg: DictConfig) -> None:
     print(f"wrote {written} prediction(s) to {out_dir}")
     if failed:
         sys.exit(f"depthbins-predict: {len(failed)} input(s) could not be read:\n  " + "\n  ".join(failed))
+
+
+if __name__ == "__main__":
+    main()

@@ -90,14 +90,15 @@ class AdaptiveBinsHead(DiscretizationHead):
         num_bins: N ≥ 2 (paper default 32).
         temperature: τ ∈ (0, 1] (paper default 0.5; 1 = no sharpening).
         hidden_activation: activation between the bins generator's conv and pooling (see module doc).
+        logits_init: ``default`` | ``zero`` initialisation of the probability estimator's conv.
     """
 
-    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 0.5, hidden_activation: str = "none"):
+    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 0.5, hidden_activation: str = "none", logits_init: str = "default"):
         super().__init__()
         _check_bins_and_temperature(num_bins, temperature)
         self.num_bins = int(num_bins)
         self.temperature = float(temperature)
-        self.prob = ProbabilityEstimator(in_channels, num_bins, temperature)
+        self.prob = ProbabilityEstimator(in_channels, num_bins, temperature, logits_init)
         self.bins = BinsGenerator(in_channels, num_bins, hidden_activation)
 
     @float32_region

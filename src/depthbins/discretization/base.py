@@ -95,6 +95,11 @@ class DiscretizationHead(nn.Module):
         raise NotImplementedError
 
 
+#: Initialisations of the logits convolution: PyTorch's default (Kaiming-uniform, a nearly uniform
+#: volume) or zeros (an exactly uniform one, whose |·| uniformizing gradient is 0 at the start).
+LOGITS_INITS = ("default", "zero")
+
+
 class ProbabilityEstimator(nn.Module):
     """Probability estimator (paper Sec. 3.2, Eqs. 4 and 11): conv → N logits → softmax(Y / τ).
 
@@ -104,10 +109,15 @@ class ProbabilityEstimator(nn.Module):
     two (the default 0.5) the values are bit-identical too.
     """
 
-    def __init__(self, in_channels: int, num_bins: int, temperature: float = 1.0):
+    def __init__(self, in_channels: int, num_bins: int, temperature: float = 1.0, init: str = "default"):
         super().__init__()
+        if init not in LOGITS_INITS:
+            raise ValueError(f"logits_init must be one of {LOGITS_INITS}, got {init!r}")
         self.logits = Conv3x3(in_channels, num_bins)
         self.temperature = float(temperature)
+        if init == "zero":  # an exactly uniform volume at the start (see docs/uniformizing.md)
+            nn.init.zeros_(self.logits.conv.weight)
+            nn.init.zeros_(self.logits.conv.bias)
 
     def tempered_conv(self) -> tuple[Tensor, Tensor]:
         """The logits convolution's ``(weight, bias)`` divided by τ (the same tensors for τ = 1)."""
@@ -144,12 +154,12 @@ class DiscreteHead(DiscretizationHead):
     moved with it between devices) of shape ``(N,)`` and are returned expanded to ``(B, N)``.
     """
 
-    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 1.0):
+    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 1.0, logits_init: str = "default"):
         super().__init__()
         _check_bins_and_temperature(num_bins, temperature)
         self.num_bins = int(num_bins)
         self.temperature = float(temperature)
-        self.prob = ProbabilityEstimator(in_channels, num_bins, temperature)
+        self.prob = ProbabilityEstimator(in_channels, num_bins, temperature, logits_init)
         self.register_buffer("bin_values", self.make_bins().to(torch.float32), persistent=True)
 
     def make_bins(self) -> Tensor:  # pragma: no cover - interface

@@ -48,9 +48,10 @@ class SpacingIncreasingHead(DiscreteHead):
         endpoints: str = "inclusive",
         min_depth: float = MIN_DEPTH,
         max_depth: float = MAX_DEPTH,
+        logits_init: str = "default",
     ):
         self._bins_args = dict(endpoints=endpoints, min_depth=min_depth, max_depth=max_depth)
-        super().__init__(in_channels, num_bins, temperature)
+        super().__init__(in_channels, num_bins, temperature, logits_init)
 
     def make_bins(self) -> Tensor:
         return sid_bins(self.num_bins, **self._bins_args).to(torch.float32)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import os
 import signal as signal_module
 from pathlib import Path
@@ -14,28 +13,7 @@ from torch.utils.data import default_collate
 
 from depthbins.discretization import sid_bins, ud_bins
 from depthbins.geometry.disparity import disp_to_depth
-
-
-def colormap(disp: np.ndarray, vmax_percentile: float = 95) -> np.ndarray:
-    """Disparity ``(H, W)`` → magma RGB uint8, normalised by its 95th percentile (as Monodepth2)."""
-    import matplotlib
-
-    vmax = np.percentile(disp, vmax_percentile) or 1.0
-    rgba = matplotlib.colormaps["magma"](np.clip(disp / vmax, 0, 1))
-    return (rgba[..., :3] * 255).astype(np.uint8)
-
-
-def figure_to_array(fig) -> np.ndarray:
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
-    plt.close(fig)
-    buf.seek(0)
-    import cv2
-
-    img = cv2.imdecode(np.frombuffer(buf.getvalue(), np.uint8), cv2.IMREAD_COLOR)
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+from depthbins.plots import colormap, disparity_histograms, figure_to_array, plot_disparity_histograms
 
 
 def log_images(trainer: L.Trainer, images: dict[str, np.ndarray], step: int) -> None:
@@ -111,15 +89,9 @@ class DepthVisualizer(L.Callback):
             images[f"disparity/{i}"] = np.concatenate([rgb, colormap(disp[i])], 0)
         objective = pl_module.model.objective
         scaled, _ = disp_to_depth(head.disp, objective.min_depth, objective.max_depth)
-        fig, ax = plt.subplots(figsize=(5, 3))
-        for i in range(len(disp)):
-            ax.hist(scaled[i].flatten().cpu().numpy(), bins=64, range=(0, 0.6), histtype="step", label=f"pred {i}")
-            if "depth_gt" in batch:
-                gt = batch["depth_gt"][i, 0].numpy()
-                ax.hist(1 / gt[gt > 0], bins=64, range=(0, 0.6), histtype="step", linestyle="--", label=f"GT {i}")
-        ax.set_xlabel("disparity (1/m)")
-        ax.legend(fontsize=6)
-        images["histogram/disparity"] = figure_to_array(fig)
+        if "depth_gt" in batch:  # Fig. 5b: the prediction median-scaled to the ground truth, one axis for both
+            hist = disparity_histograms(scaled[:, 0].cpu().numpy(), batch["depth_gt"][:, 0].numpy())
+            images["histogram/disparity"] = figure_to_array(plot_disparity_histograms(hist))
         if head.bins is not None:
             N = head.bins.shape[1]
             fig, ax = plt.subplots(figsize=(5, 3))

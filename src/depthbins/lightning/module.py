@@ -23,6 +23,7 @@ from depthbins.geometry.disparity import disp_to_depth
 from depthbins.lightning.guard import NonFiniteGuard
 from depthbins.losses.objective import SelfSupervisedObjective
 from depthbins.metrics.depth_errors import batch_post_process_disparity
+from depthbins.metrics.health import head_health
 from depthbins.metrics.kitti_metric import EigenDepthMetric
 from depthbins.model import DepthPoseModel
 from depthbins.networks.depth_net import DepthNet, PoseNet
@@ -76,8 +77,10 @@ class DepthModule(L.LightningModule):
         self.monitor_every_n_steps = monitor_every_n_steps
         self.guard = guard
         self._skip_update = False
+        self.last_health: dict | None = None  # health numbers of the last logging step
         self.val_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor)
-        self.test_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor)
+        self.test_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor, per_image=True)
+        self.test_per_image: tuple[Tensor, Tensor] | None = None  # (indices, errors) of the last test run
         self.hydra_config: dict | None = None  # set by the entry point; stored in checkpoints
         self.post_process = False  # set by depthbins-eval post_process=true
         self.fast_inference = True  # test/predict on an inference_copy (depthbins-eval fast_inference=false)
@@ -146,7 +149,7 @@ class DepthModule(L.LightningModule):
         with self.step_rng():
             frames = torch.cat([target[0][:, None], sources[0]], 1)
             seen = self.augment(frames) if self.augment is not None else frames
-            out = self.model(target, sources, K, seen[:, 0], seen[:, 1:], monitors=monitors)
+            out = self.model(target, sources, K, seen[:, 0], seen[:, 1:], monitors=monitors, step=self.global_step)
         terms = {k: v for k, v in out.losses.terms.items() if not k.startswith("grid_nonfinite/")}
         if self.guard is not None and not self.guard.check_loss(out.losses.loss, out.losses.terms, self.global_step, self.model.named_parameters(), self._agree):
             return self._skip_step()
@@ -157,6 +160,10 @@ class DepthModule(L.LightningModule):
             self.log("train/skipped_steps", float(self.guard.skipped), batch_size=B)
         if self.temperature is not None:
             self.log("train/temperature", float(self.temperature), batch_size=B)
+        if monitors:  # volume and disparity health (depthbins.metrics.health), read by the HealthMonitor
+            stats = head_health(out.heads[min(out.heads)])
+            self.last_health = {"step": self.global_step, "num_bins": getattr(self.depth_net.decoder.head(0), "num_bins", None), **stats}
+            self.log_dict({f"health/{k}": v for k, v in stats.items()}, batch_size=B)
         return out.losses.loss
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
@@ -182,7 +189,7 @@ class DepthModule(L.LightningModule):
             flipped, _ = disp_to_depth(self.predict_disp(image.flip(-1)), objective.min_depth, objective.max_depth)
             scaled = batch_post_process_disparity(scaled[:, 0], flipped[:, 0].flip(-1))[:, None]
         gts = self.trainer.datamodule.gt_depths
-        self.test_metric.update(scaled, [torch.from_numpy(np.asarray(gts[int(i)], dtype=np.float32)) for i in batch["index"]])
+        self.test_metric.update(scaled, [torch.from_numpy(np.asarray(gts[int(i)], dtype=np.float32)) for i in batch["index"]], batch["index"])
 
     def on_test_start(self) -> None:
         self.drop_inference_net()
@@ -198,6 +205,7 @@ class DepthModule(L.LightningModule):
 
     def on_test_epoch_end(self) -> None:
         self.log_dict({f"test/{k}": v.float() for k, v in self.test_metric.compute().items()})
+        self.test_per_image = self.test_metric.per_image()
         self.test_metric.reset()
 
     # ------------------------------------------------------------------ optimisation

@@ -44,6 +44,9 @@ class LossOutput:
     loss: Tensor
     terms: dict[str, Tensor] = field(default_factory=dict)
     maps: dict[str, Tensor] = field(default_factory=dict)
+    #: the loss split into its parts, with their gradients (``photometric`` = L_p + α₂ L_smooth,
+    #: ``uniformizing`` = α₃ L_u, each averaged over scales; they sum to ``loss``)
+    parts: dict[str, Tensor] = field(default_factory=dict)
 
 
 class SelfSupervisedObjective(nn.Module):
@@ -53,8 +56,10 @@ class SelfSupervisedObjective(nn.Module):
         ssim_weight: α₁ (0.85).
         smoothness_weight: α₂ (1e-3).
         uniformizing_weight: α₃ (1.0); 0 disables the term (it is still logged for discrete heads).
-        uniformizing_variant / uniformizing_norm / uniformizing_scope: see
+        uniformizing_variant / uniformizing_norm / uniformizing_scope / uniformizing_delta: see
             :mod:`depthbins.losses.uniformizing`.
+        uniformizing_warmup_steps: ramp α₃ linearly from 0 to its value over the first steps
+            (0 = the paper's constant α₃; ``docs/uniformizing.md`` measures why a ramp helps).
         automask: Monodepth2's auto-masking (off = ``disable_automasking``).
         avg_reprojection: average instead of minimum over sources.
         v1_multiscale: compute each scale's losses at that scale's resolution (Monodepth2 option).
@@ -72,6 +77,8 @@ class SelfSupervisedObjective(nn.Module):
         uniformizing_variant: str = "ii",
         uniformizing_norm: str = "abs",
         uniformizing_scope: str = "image",
+        uniformizing_delta: float | None = None,
+        uniformizing_warmup_steps: int = 0,
         automask: bool = True,
         avg_reprojection: bool = False,
         v1_multiscale: bool = False,
@@ -96,6 +103,10 @@ class SelfSupervisedObjective(nn.Module):
         self.uniformizing_variant = uniformizing_variant
         self.uniformizing_norm = uniformizing_norm
         self.uniformizing_scope = uniformizing_scope
+        self.uniformizing_delta = uniformizing_delta
+        if uniformizing_warmup_steps < 0:
+            raise ValueError(f"loss.uniformizing_warmup_steps must be >= 0, got {uniformizing_warmup_steps}")
+        self.uniformizing_warmup_steps = int(uniformizing_warmup_steps)
         self.automask = automask
         self.avg_reprojection = avg_reprojection
         self.v1_multiscale = v1_multiscale
@@ -114,6 +125,7 @@ class SelfSupervisedObjective(nn.Module):
         T: Tensor,
         K: Sequence[Tensor],
         monitors: bool = False,
+        step: int | None = None,
     ) -> LossOutput:
         """Args:
         outputs: ``{scale: HeadOutput}`` from the depth net.
@@ -124,11 +136,14 @@ class SelfSupervisedObjective(nn.Module):
         K: per scale, ``(B, 4, 4)`` intrinsics.
         monitors: also compute ``uniformizing_argmax/{s}`` (the gradient-free L_u^(i)); an argmax
             over the volume, so only at logging steps.
+        step: the optimiser step (for ``uniformizing_warmup_steps``; ``None`` = after the warm-up).
         """
         scales = sorted(outputs)
         terms: dict[str, Tensor] = {}
         maps: dict[str, Tensor] = {}
         total = 0.0
+        parts = {"photometric": 0.0, "uniformizing": 0.0}
+        alpha3 = self.uniformizing_weight * self.uniformizing_ramp(step)
         # Everything that depends only on the resolution, not on the scale's disparity, once per step:
         identity_cache: dict[int, Tensor] = {}
         rays_cache: dict[int, Tensor] = {}
@@ -161,12 +176,14 @@ class SelfSupervisedObjective(nn.Module):
             loss = photometric + self.smoothness_weight * smooth / (2**scale)
             terms[f"photometric/{scale}"] = photometric.detach()
             terms[f"smoothness/{scale}"] = smooth.detach()
+            parts["photometric"] = parts["photometric"] + loss
             if out.prob is not None or out.volume is not None:
                 weights = mask_to_weights(valid, out.disp.shape[-2:])
-                kwargs = dict(norm=self.uniformizing_norm, scope=self.uniformizing_scope)
+                kwargs = dict(norm=self.uniformizing_norm, scope=self.uniformizing_scope, delta=self.uniformizing_delta)
                 uniform = uniformizing_loss(out.prob, weights, self.uniformizing_variant, volume=out.volume, **kwargs)
-                if self.uniformizing_weight:
-                    loss = loss + self.uniformizing_weight * uniform
+                if alpha3:
+                    loss = loss + alpha3 * uniform
+                    parts["uniformizing"] = parts["uniformizing"] + alpha3 * uniform
                 terms[f"uniformizing/{scale}"] = uniform.detach()
                 if monitors and self.uniformizing_variant != "i":
                     with torch.no_grad():
@@ -178,4 +195,13 @@ class SelfSupervisedObjective(nn.Module):
                 maps[f"warped/{scale}"] = warped.detach()
             total = total + loss
         total = total / len(scales)
-        return LossOutput(loss=total, terms=terms, maps=maps)
+        if self.uniformizing_warmup_steps:
+            terms["uniformizing_weight"] = torch.tensor(float(alpha3))
+        parts = {k: v / len(scales) for k, v in parts.items() if isinstance(v, Tensor)}
+        return LossOutput(loss=total, terms=terms, maps=maps, parts=parts)
+
+    def uniformizing_ramp(self, step: int | None) -> float:
+        """The factor on α₃ at ``step``: ``min(1, step / warmup)`` (1 without a warm-up)."""
+        if not self.uniformizing_warmup_steps or step is None:
+            return 1.0
+        return min(1.0, max(0, int(step)) / self.uniformizing_warmup_steps)

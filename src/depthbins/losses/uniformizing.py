@@ -15,7 +15,9 @@ each coarse pixel) — exactly the masked mean of the volume upsampled with near
 
 The paper writes ‖·‖ and calls it "the L2 norm". Applied to the scalar ``P_avgⁿ − 1/N`` that is
 ``|·|``: ``norm="abs"`` is that literal reading and the default. ``norm="squared"`` sums squares;
-``norm="l2"`` reads it as the Euclidean norm of the whole N-vector.
+``norm="l2"`` reads it as the Euclidean norm of the whole N-vector; ``norm="smooth_abs"`` is ``|·|``
+rounded off within ``delta`` of 0 (Huber: ``x²/(2δ) + δ/2`` there, default ``δ = 1/N``), so that a
+near-uniform volume is not held in place by a constant force (``docs/uniformizing.md``).
 
 Scope: the bins of ADDV are per image, so the average is taken per image and the loss is averaged
 over the images that have valid pixels (``scope="image"``, default); ``scope="batch"`` pools the valid
@@ -29,7 +31,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 VARIANTS = ("i", "ii")
-NORMS = ("abs", "squared", "l2")
+NORMS = ("abs", "squared", "l2", "smooth_abs")
 SCOPES = ("image", "batch")
 
 
@@ -79,6 +81,7 @@ def uniformizing_loss(
     norm: str = "abs",
     scope: str = "image",
     volume=None,
+    delta: float | None = None,
 ) -> Tensor:
     """Uniformizing loss (scalar).
 
@@ -90,6 +93,7 @@ def uniformizing_loss(
         norm: ``"abs"`` (default), ``"squared"`` or ``"l2"`` — see the module docstring.
         scope: ``"image"`` (default) or ``"batch"``.
         volume: the head's fused volume, if any (see :func:`bin_occupancy`); same value.
+        delta: the rounding width of ``norm="smooth_abs"`` (default ``1/N``).
     """
     if variant not in VARIANTS:
         raise ValueError(f"uniformizing variant must be one of {VARIANTS}, got {variant!r}")
@@ -112,13 +116,13 @@ def uniformizing_loss(
             total = volume.argmax_totals(w.to(volume.x.dtype))
             if scope == "batch":
                 total, count = total.sum(0, keepdim=True), count.sum(0, keepdim=True)
-            return uniformity_penalty(total / count.clamp_min(torch.finfo(total.dtype).tiny).unsqueeze(1), count, norm)
+            return uniformity_penalty(total / count.clamp_min(torch.finfo(total.dtype).tiny).unsqueeze(1), count, norm, delta)
         prob = F.one_hot(prob.detach().argmax(1), N).permute(0, 3, 1, 2).to(prob.dtype)
     occupancy, count = bin_occupancy(prob, weights, scope, volume)
-    return uniformity_penalty(occupancy, count, norm)
+    return uniformity_penalty(occupancy, count, norm, delta)
 
 
-def uniformity_penalty(occupancy: Tensor, count: Tensor, norm: str = "abs") -> Tensor:
+def uniformity_penalty(occupancy: Tensor, count: Tensor, norm: str = "abs", delta: float | None = None) -> Tensor:
     """``Σₙ ‖P_avgⁿ − 1/N‖`` per row of ``occupancy (R, N)``, averaged over the rows whose
     ``count`` of valid pixels is positive (Eq. 8)."""
     N = occupancy.shape[1]
@@ -129,6 +133,10 @@ def uniformity_penalty(occupancy: Tensor, count: Tensor, norm: str = "abs") -> T
         per_row = dev.square().sum(1)
     elif norm == "l2":
         per_row = torch.linalg.vector_norm(dev, dim=1)
+    elif norm == "smooth_abs":
+        d = float(delta) if delta else 1.0 / N
+        a = dev.abs()
+        per_row = torch.where(a < d, a.square() / (2 * d) + d / 2, a).sum(1)
     else:
         raise ValueError(f"uniformizing norm must be one of {NORMS}, got {norm!r}")
     has_valid = (count > 0).to(per_row.dtype)

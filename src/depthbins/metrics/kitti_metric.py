@@ -24,19 +24,26 @@ class EigenDepthMetric(Metric):
     full_state_update = False
     higher_is_better = None
 
-    def __init__(self, median_scaling: bool = True, scale_factor: float = 1.0, crop: str = "garg", **kwargs):
+    def __init__(self, median_scaling: bool = True, scale_factor: float = 1.0, crop: str = "garg", per_image: bool = False, **kwargs):
         super().__init__(**kwargs)
         self.median_scaling, self.scale_factor, self.crop = median_scaling, scale_factor, crop
+        self.keep_per_image = per_image
+        if per_image:  # the rows of every image, for paired comparisons between runs (depthbins-report)
+            self.add_state("image_index", default=[], dist_reduce_fx="cat")
+            self.add_state("image_errors", default=[], dist_reduce_fx="cat")
         self.add_state("error_sum", default=torch.zeros(len(METRIC_NAMES), dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("const_sum", default=torch.zeros(len(METRIC_NAMES), dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("count", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("ratio_sum", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("ratio_sq_sum", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
 
-    def update(self, pred_disp: Tensor, gt_depths: Sequence[Tensor] | Tensor) -> None:
+    def update(self, pred_disp: Tensor, gt_depths: Sequence[Tensor] | Tensor, indices: Sequence[int] | Tensor | None = None) -> None:
+        """``indices``: the images' positions in the test list (kept with ``per_image=True``)."""
         if pred_disp.dim() == 4:
             pred_disp = pred_disp[:, 0]
-        for disp, gt in zip(pred_disp, gt_depths):
+        if indices is None:
+            indices = [-1] * len(pred_disp)
+        for disp, gt, image in zip(pred_disp, gt_depths, indices):
             gt = torch.as_tensor(gt, device=disp.device)
             if gt.dim() == 3:
                 gt = gt[0]
@@ -45,11 +52,26 @@ class EigenDepthMetric(Metric):
             if out is None:
                 continue
             errors, ratio = out
+            if self.keep_per_image:
+                self.image_index.append(torch.as_tensor([int(image)], device=errors.device))
+                self.image_errors.append(errors[None])
             self.error_sum += errors
             self.const_sum += constant_depth_errors(gt, self.crop, index=index)
             self.count += 1
             self.ratio_sum += ratio
             self.ratio_sq_sum += ratio**2
+
+    def per_image(self) -> tuple[Tensor, Tensor]:
+        """``(indices (M,), errors (M, 7))`` of the images seen (``per_image=True``), sorted by index."""
+        if not self.keep_per_image:
+            raise RuntimeError("EigenDepthMetric(per_image=True) keeps the per-image rows")
+        index, errors = self.image_index, self.image_errors
+        if isinstance(index, list):
+            if not index:
+                return torch.zeros(0, dtype=torch.long), torch.zeros(0, len(METRIC_NAMES), dtype=torch.float64)
+            index, errors = torch.cat(index), torch.cat(errors)
+        order = index.argsort()
+        return index[order].cpu(), errors[order].cpu()
 
     def compute(self) -> dict[str, Tensor]:
         n = self.count.clamp_min(1)

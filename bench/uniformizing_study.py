@@ -1,0 +1,136 @@
+"""Why a volume stalls: a short from-scratch training run that records, every few steps, the
+gradients of the photometric part (L_p + α₂ L_smooth) and of the uniformizing part (α₃ L_u) at the
+scale-0 probability estimator's logits convolution (its bias gradient is the sum over pixels of the
+logit gradients — the coherent push an optimiser sees), the cosine between them, the size of Adam's
+update of that bias, and the head's health (:mod:`depthbins.metrics.health`); then the Eigen
+metrics on the test split against the constant-depth predictor.
+
+The numbers and curves of ``docs/uniformizing.md`` come from this script (the command lines are in
+the document). It is a plain loop over depthbins' own parts (the DataModule, DepthPoseModel, the
+objective, Adam, the batched colour jitter), not the Lightning job, so that the gradients of the two
+parts can be taken separately on the same step.
+
+    python bench/uniformizing_study.py --norm abs --steps 300 --out docs/data/abs.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data-root", default=str(ROOT / "data" / "synthetic_kitti"))
+    ap.add_argument("--size", default="64x192")
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--strategy", default="addv", choices=["addv", "ud", "sid", "continuous"])
+    ap.add_argument("--bins", type=int, default=32)
+    ap.add_argument("--tau", type=float, default=0.5)
+    ap.add_argument("--norm", default="abs")
+    ap.add_argument("--delta", type=float, default=None)
+    ap.add_argument("--alpha3", type=float, default=1.0)
+    ap.add_argument("--alpha3-warmup", type=int, default=0)
+    ap.add_argument("--logits-init", default="default")
+    ap.add_argument("--lr", type=float, default=1e-4)
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--every", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--test-images", type=int, default=40)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+
+    import torch
+
+    from depthbins.app.perf import tune_allocator
+    from depthbins.data.augment import FrameColorJitter
+    from depthbins.data.datamodule import KittiDataModule
+    from depthbins.discretization import AdaptiveBinsHead, ContinuousHead, SpacingIncreasingHead, UniformHead
+    from depthbins.geometry.disparity import disp_to_depth
+    from depthbins.lightning.module import DepthModule
+    from depthbins.losses import SelfSupervisedObjective
+    from depthbins.metrics.health import head_health
+    from depthbins.metrics.kitti_metric import EigenDepthMetric
+    from depthbins.model import DepthPoseModel
+    from depthbins.networks import DepthNet, PoseNet
+
+    tune_allocator()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    H, W = (int(v) for v in args.size.split("x"))
+    root = Path(args.data_root)
+    dm = KittiDataModule(str(root), str(root / "splits"), H, W, batch_size=args.batch, num_workers=0, resampler="fast", seed=args.seed, val_depth_gt=False)
+    dm.setup("fit")
+    dm.setup("test")
+    if args.strategy == "continuous":
+        head = ContinuousHead
+    else:
+        cls = {"addv": AdaptiveBinsHead, "ud": UniformHead, "sid": SpacingIncreasingHead}[args.strategy]
+        head = functools.partial(cls, num_bins=args.bins, temperature=args.tau, logits_init=args.logits_init)
+    objective = SelfSupervisedObjective(uniformizing_weight=args.alpha3, uniformizing_norm=args.norm, uniformizing_delta=args.delta,
+                                        uniformizing_warmup_steps=args.alpha3_warmup)
+    model = DepthPoseModel(DepthNet(head, pretrained=False), PoseNet(pretrained=False), objective, channels_last=True)
+    opt = torch.optim.Adam(model.parameters(), args.lr)
+    jitter = FrameColorJitter()
+    head0 = model.depth_net.decoder.head(0)
+    conv = head0.prob.logits.conv if hasattr(head0, "prob") else head0.conv
+    records, step, t0 = [], 0, time.time()
+    while step < args.steps:
+        for batch in dm.train_dataloader():
+            if step >= args.steps:
+                break
+            target, sources, K = DepthModule.unpack(batch)
+            frames = torch.cat([target[0][:, None], sources[0]], 1)
+            seen = jitter(frames)
+            out = model(target, sources, K, seen[:, 0], seen[:, 1:], step=step)
+            record = None
+            if step % args.every == 0 or step == args.steps - 1:
+                record = {"step": step, "loss": float(out.losses.loss), **{f"health/{k}": v for k, v in head_health(out.heads[0]).items()}}
+                for name, part in out.losses.parts.items():
+                    record[f"part/{name}"] = float(part)
+                    if part.requires_grad:
+                        gw, gb = torch.autograd.grad(part, [conv.weight, conv.bias], retain_graph=True, allow_unused=True)
+                        record[f"grad_w/{name}"] = float(gw.norm()) if gw is not None else 0.0
+                        record[f"grad_b/{name}"] = float(gb.norm()) if gb is not None else 0.0
+                        record[f"_gb/{name}"] = gb.detach().clone() if gb is not None else None
+                gp, gu = record.pop("_gb/photometric", None), record.pop("_gb/uniformizing", None)
+                if gp is not None and gu is not None:
+                    record["cos_b"] = float(torch.nn.functional.cosine_similarity(gp.flatten(), gu.flatten(), dim=0))
+                bias_before = conv.bias.detach().clone()
+            opt.zero_grad(set_to_none=True)
+            out.losses.loss.backward()
+            opt.step()
+            if record is not None:
+                record["adam_step_b"] = float((conv.bias.detach() - bias_before).norm())
+                records.append(record)
+                h = record
+                print(f"step {step:4d} loss {h['loss']:.4f} spread {h['health/disp_spread']:.3f} max_p {h.get('health/max_prob', float('nan')):.3f} "
+                      f"|g_b| p {h.get('grad_b/photometric', 0):.2e} u {h.get('grad_b/uniformizing', 0):.2e} cos {h.get('cos_b', float('nan')):+.2f} "
+                      f"({time.time() - t0:.0f} s)", flush=True)
+            step += 1
+    model.eval()
+    metric = EigenDepthMetric()
+    with torch.no_grad():
+        for i in range(min(args.test_images, len(dm.test_set))):
+            item = dm.test_set[i]
+            disp = model.depth_net(item["image"][None].float() / 255, scales=(0,))[0].disp
+            scaled, _ = disp_to_depth(disp, 0.1, 100.0)
+            metric.update(scaled, [torch.as_tensor(dm.gt_depths[i])])
+    result = {k: float(v) for k, v in metric.compute().items()}
+    print(f"test AbsRel {result['abs_rel']:.3f} (constant-depth {result['const_abs_rel']:.3f}, ratio {result['abs_rel'] / result['const_abs_rel']:.2f}), "
+          f"RMSE {result['rmse']:.2f}, d1 {result['a1']:.3f}")
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps({"args": vars(args), "records": records, "test": result, "seconds": time.time() - t0}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

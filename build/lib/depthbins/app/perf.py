@@ -1,0 +1,47 @@
+"""Process-level speed settings the entry points apply before any tensor exists.
+
+**The allocator (glibc, Linux).** A training step allocates and frees hundreds of tensors of
+1–300 MB. glibc returns every block above its mmap threshold to the kernel when it is freed, and
+trims the heap's top eagerly, so the next step's tensors of the same size come back as fresh pages,
+each one a page fault on first touch. On this project's 2-core VM that cost 10–25 % of a CPU
+training step (``bench/train_step.py`` measures it: rows ``*-untuned``). :func:`tune_allocator`
+raises the mmap threshold to glibc's maximum (32 MiB; larger tensors still come from mmap) and the
+trim threshold to 1 GiB, so freed memory is kept for reuse. Peak memory is unchanged (the memory
+is reused, not added); the resident set stays at its peak between steps instead of shrinking.
+``DEPTHBINS_TUNE_MALLOC=0`` turns it off. Elsewhere (macOS, musl, Windows) it does nothing.
+
+For more, ``GLIBC_TUNABLES=glibc.malloc.hugetlb=1`` (transparent huge pages for the heap) can be set
+in the environment before Python starts.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import sys
+
+M_TRIM_THRESHOLD = -1
+M_MMAP_THRESHOLD = -3
+MMAP_THRESHOLD = 32 * 2**20  # glibc's upper limit for M_MMAP_THRESHOLD on 64-bit
+TRIM_THRESHOLD = 2**30
+
+_applied: bool | None = None
+
+
+def tune_allocator() -> bool:
+    """Apply the glibc settings once per process; True if they are in effect."""
+    global _applied
+    if _applied is not None:
+        return _applied
+    _applied = False
+    if os.environ.get("DEPTHBINS_TUNE_MALLOC", "1") == "0" or not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    _applied = bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+    return _applied

@@ -1,0 +1,232 @@
+"""One run per directory: the run lock, unique default directories, and the checks a directory must
+pass before Hydra writes anything into it.
+
+**The lock.** ``<dir>/.depthbins.lock`` holds the holder's pid, host, start time and command, and is
+held with ``fcntl.flock`` for the life of the process. The kernel releases a flock when its process
+ends, however it ends (SIGKILL, OOM killer, a crashed node's lease on NFSv4), so a stale lock
+recovers by itself: the next run simply acquires it. The file is never deleted (deleting a lock
+file other processes may have opened is the classic lock race); whether it is *held* is the truth.
+A second process that finds it held is refused with a message naming the holder.
+
+DDP children of a run (Lightning starts them with the parent's run directory) inherit
+``DEPTHBINS_RUN_LOCK`` from the parent and are let in: they are the same run.
+
+**When.** :class:`RunDirCallback` is a Hydra callback (``conf/hydra/default.yaml``). For a single
+run it acts in ``on_run_start`` — after composition, before Hydra creates the directory, opens the
+log file or writes ``.hydra/`` — and refuses (exit 1, nothing written):
+
+- a directory another live process holds;
+- a new run into a directory that already holds a depthbins run (its ``.hydra/config.yaml``,
+  checkpoints or status), which would overwrite its config and results; ``resume=<dir>`` continues it;
+- ``resume=<dir>`` where ``<dir>`` is not a run directory.
+
+A multirun locks its sweep directory in ``on_multirun_start`` (and refuses a sweep directory that
+already holds a sweep); each job locks its own directory when it starts (:func:`lock_job_dir`, from
+the job itself, so that a conflict fails that job and the sweep goes on).
+
+**Unique defaults.** ``${depthbins_run_token:}`` is four random hex digits drawn once per process;
+the default directories are ``<time>_<token>``, so two launches in the same second (a job array,
+two terminals) get two directories.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import secrets
+import socket
+import sys
+import time
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger("depthbins")
+
+LOCK_FILE = ".depthbins.lock"
+LOCK_ENV = "DEPTHBINS_RUN_LOCK"
+_TOKEN = secrets.token_hex(2)
+
+
+def run_token() -> str:
+    """Four hex digits, the same for the whole process (so every reference to the run directory agrees)."""
+    return _TOKEN
+
+
+if not OmegaConf.has_resolver("depthbins_run_token"):
+    OmegaConf.register_new_resolver("depthbins_run_token", run_token)
+
+
+class RunLocked(RuntimeError):
+    """Another live process holds the directory."""
+
+
+class RunLock:
+    """An exclusive, process-lifetime lock on a run (or sweep) directory; see the module docstring."""
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder).resolve()
+        self.path = self.folder / LOCK_FILE
+        self._fd: int | None = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def acquire(self, claim: bool = True) -> RunLock:
+        """Take the lock (:class:`RunLocked` if another process holds it). ``claim=False`` leaves
+        the file's holder record alone until :meth:`claim` (so a refusal after further checks writes
+        nothing)."""
+        import fcntl
+
+        self.folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = describe_holder(read_holder(self.path))
+            os.close(fd)
+            raise RunLocked(f"{self.folder} is in use by another depthbins process ({holder}); wait for it to end, "
+                            "or choose another directory (hydra.run.dir=… / hydra.sweep.dir=…)") from None
+        self._fd = fd
+        if claim:
+            self.claim()
+        return self
+
+    def claim(self) -> None:
+        """Record this process as the holder (pid, host, start, command) and export the token for
+        DDP children."""
+        fd = self._fd
+        info = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.time(), "token": _TOKEN,
+                "command": " ".join(Path(sys.argv[0]).name.split() + sys.argv[1:])[:500]}
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
+        os.environ[LOCK_ENV] = f"{self.folder}|{_TOKEN}"
+
+    def release(self) -> None:
+        if self._fd is None:
+            return
+        import fcntl
+
+        fcntl.flock(self._fd, fcntl.LOCK_UN)
+        os.close(self._fd)
+        self._fd = None
+        if os.environ.get(LOCK_ENV, "").startswith(f"{self.folder}|"):
+            os.environ.pop(LOCK_ENV, None)
+
+    def __enter__(self) -> RunLock:
+        return self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def read_holder(path: Path) -> dict:
+    try:
+        return json.loads(Path(path).read_text() or "{}")
+    except (OSError, ValueError):
+        return {}
+
+
+def describe_holder(info: dict) -> str:
+    if not info:
+        return "holder unknown"
+    when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(info["started"])) if "started" in info else "?"
+    command = f": {info['command']}" if info.get("command") else ""
+    return f"pid {info.get('pid', '?')} on {info.get('host', '?')}, since {when}{command}"
+
+
+def inherited_lock(folder: Path) -> bool:
+    """True in a DDP child whose parent holds ``folder``'s lock (the same run); False in the
+    holder itself and in unrelated processes."""
+    value = os.environ.get(LOCK_ENV, "")
+    held_folder, _, token = value.rpartition("|")
+    if not held_folder or Path(held_folder) != Path(folder).resolve():
+        return False
+    holder = read_holder(Path(held_folder) / LOCK_FILE)
+    return holder.get("token") == token and holder.get("pid") != os.getpid()
+
+
+def holds_a_run(folder: Path) -> str | None:
+    """What in ``folder`` shows that a depthbins run already lives there (``None`` if nothing)."""
+    for marker in (".hydra/config.yaml", "status.json", "metrics.json"):
+        if (folder / marker).is_file():
+            return marker
+    checkpoints = folder / "checkpoints"
+    if checkpoints.is_dir() and any(checkpoints.glob("*.ckpt")):
+        return "checkpoints/"
+    return None
+
+
+def _fail(message: str) -> None:
+    """Refuse before anything is written: the message on stderr, exit status 1."""
+    print(f"depthbins: {message}", file=sys.stderr)
+    sys.exit(1)
+
+
+def _take(folder: Path, occupied, advice: str) -> RunLock:
+    """Lock ``folder`` or exit: held by a live process (named), or ``occupied()`` names what is
+    already there. The holder record is written only once both checks pass."""
+    try:  # first the lock: a live holder is the more useful thing to name
+        lock = RunLock(folder).acquire(claim=False)
+    except RunLocked as err:
+        _fail(str(err))
+    marker = occupied()
+    if marker is not None:
+        lock.release()
+        _fail(f"{folder} already holds a {'sweep' if marker == 'multirun.yaml' else 'run'} ({marker}); {advice}")
+    lock.claim()
+    return lock
+
+
+try:
+    from hydra.experimental.callback import Callback as _HydraCallback
+except ImportError:  # pragma: no cover - hydra < 1.1
+    _HydraCallback = object
+
+
+class RunDirCallback(_HydraCallback):
+    """The Hydra side of the lock (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self.run_lock: RunLock | None = None
+        self.sweep_lock: RunLock | None = None
+        self.job_lock: RunLock | None = None
+
+    # single runs ---------------------------------------------------------------------------
+    def on_run_start(self, config: DictConfig, **kwargs) -> None:
+        run_dir = Path(str(config.hydra.run.dir)).resolve()
+        if inherited_lock(run_dir):
+            return
+        resume = OmegaConf.select(config, "resume", default=None)
+        if resume not in (None, "", "None", "null"):
+            if not (Path(str(resume)) / ".hydra" / "config.yaml").is_file():
+                _fail(f"resume={resume}: {Path(str(resume)) / '.hydra' / 'config.yaml'} is missing, so this is not a depthbins run "
+                      "directory (resume= takes the folder that holds .hydra/, checkpoints/ and status.json); nothing was written")
+        new_run = resume in (None, "", "None", "null") and OmegaConf.select(config, "task_name", default=None) == "train"
+        self.run_lock = _take(run_dir, lambda: holds_a_run(run_dir) if new_run else None,
+                              f"a new run would overwrite its config and results. Continue it with resume={run_dir}, or choose another hydra.run.dir")
+
+    def on_run_end(self, config: DictConfig, **kwargs) -> None:
+        if self.run_lock is not None:
+            self.run_lock.release()
+            self.run_lock = None
+
+    # multiruns -----------------------------------------------------------------------------
+    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        sweep_dir = Path(str(config.hydra.sweep.dir)).resolve()
+        self.sweep_lock = _take(sweep_dir, lambda: "multirun.yaml" if (sweep_dir / "multirun.yaml").is_file() else None,
+                                "a new sweep would overwrite its jobs. Choose another hydra.sweep.dir")
+
+    def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
+        if self.sweep_lock is not None:
+            self.sweep_lock.release()
+            self.sweep_lock = None
+
+
+def lock_job_dir(job_dir: Path) -> RunLock | None:
+    """The lock of a multirun job's directory (``None`` in a DDP child of that job)."""
+    if inherited_lock(job_dir):
+        return None
+    return RunLock(job_dir).acquire()

@@ -1,0 +1,242 @@
+"""One training job: build everything from the config, fit, test, record the result.
+
+The console entry point (:mod:`depthbins.cli.train`) hands the composed config to :func:`train`.
+What keeps a long run safe lives in its own modules: the run-directory lock
+(:mod:`depthbins.app.rundir`), resume (:mod:`depthbins.app.resume`), the result files
+(:mod:`depthbins.app.results`), pre-emption (:mod:`depthbins.lightning.preemption`), the
+non-finite guard (:mod:`depthbins.lightning.guard`) and the checkpoints
+(:mod:`depthbins.lightning.checkpointing`).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+import time
+import traceback
+import warnings
+from contextlib import contextmanager
+from pathlib import Path
+
+import hydra
+import lightning as L
+from omegaconf import DictConfig, OmegaConf
+
+from depthbins.app.ddp import multirun_ddp_scope
+from depthbins.app.logs import single_log
+from depthbins.app.results import METRICS_FILE, Status, format_table, read_json, write_metrics, write_per_image
+from depthbins.app.resume import ApplyResumeOverrides, find_resume_checkpoint, resume_config
+from depthbins.app.rundir import RunLocked, inherited_lock, lock_job_dir
+from depthbins.config import ConfigError, validate
+from depthbins.files import load_torch_file
+from depthbins.lightning import preemption
+from depthbins.lightning.checkpointing import AtomicCheckpointIO
+from depthbins.metrics.depth_errors import METRIC_NAMES
+
+log = logging.getLogger("depthbins")
+
+# Resumption mid-epoch goes through the DataModule's state (sampler position), which this warning of
+# Lightning's does not know about.
+warnings.filterwarnings("ignore", message=".*your dataloader is not resumable.*")
+
+WANDB_ID_FILE = "wandb_run_id.txt"
+WANDB_TIMEOUT_S = 3.0
+
+
+# ---------------------------------------------------------------------------- loggers
+def wandb_unreachable(timeout: float = WANDB_TIMEOUT_S) -> str | None:
+    """Why an online wandb run could not start here (``None``: it can): no API key, or the server
+    (``WANDB_BASE_URL``, default api.wandb.ai) does not answer within ``timeout`` seconds."""
+    import socket
+    from urllib.parse import urlparse
+
+    url = urlparse(os.environ.get("WANDB_BASE_URL", "https://api.wandb.ai"))
+    host, port = url.hostname or "api.wandb.ai", url.port or (443 if url.scheme == "https" else 80)
+    if not os.environ.get("WANDB_API_KEY"):
+        try:
+            import netrc
+
+            if netrc.netrc().authenticators(host) is None:
+                return f"no wandb API key for {host} (WANDB_API_KEY or `wandb login`)"
+        except (FileNotFoundError, netrc.NetrcParseError, OSError):
+            return f"no wandb API key for {host} (WANDB_API_KEY or `wandb login`)"
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as err:
+        return f"{host}:{port} is unreachable ({err or 'timed out'} within {timeout:.0f} s)"
+    return None
+
+
+def build_loggers(cfg: DictConfig, run_dir: Path) -> list:
+    loggers = []
+    for name, conf in (cfg.get("logger") or {}).items():
+        if conf is None or "_target_" not in conf:
+            continue
+        if conf._target_.endswith("WandbLogger"):
+            id_file = run_dir / WANDB_ID_FILE
+            if id_file.is_file():
+                run_id = id_file.read_text().strip()
+            else:
+                import uuid
+
+                run_id = uuid.uuid4().hex[:8]  # wandb run ids: short lowercase alphanumerics
+                id_file.write_text(run_id + "\n")
+            extra = {}
+            if str(conf.get("mode", "online")) == "online":
+                why = wandb_unreachable()
+                if why is not None:
+                    log.warning("wandb: %s; logging offline instead (upload later with `wandb sync %s/wandb/offline-run-*`)", why, run_dir)
+                    extra["mode"] = "offline"
+            loggers.append(hydra.utils.instantiate(conf, id=run_id, resume="allow", **extra))
+        elif conf._target_.endswith("CSVLogger") and cfg.get("resume"):
+            # Lightning's CSVLogger would delete the earlier metrics.csv: a resumed run writes its own
+            loggers.append(hydra.utils.instantiate(conf, version=f"resumed_{time.strftime('%Y-%m-%d_%H-%M-%S')}"))
+        else:
+            loggers.append(hydra.utils.instantiate(conf))
+    return loggers
+
+
+def close_loggers(exit_code: int = 0) -> None:
+    """Finish the wandb run (if any) so the next job of a sweep starts its own."""
+    if "wandb" in sys.modules:
+        import wandb
+
+        if wandb.run is not None:
+            wandb.finish(exit_code=exit_code)
+
+
+# ---------------------------------------------------------------------------- the job's record
+@contextmanager
+def task_wrapper(status: Status | None):
+    """Record the job's end in ``status.json`` (``completed``, ``failed`` with the error, or
+    ``interrupted`` by a signal); always close the trackers. ``status=None`` (a DDP child) records
+    nothing."""
+    if status is not None:
+        status.start_heartbeat()
+    code = 0
+    try:
+        yield status
+        if status is not None:
+            status.update(status="completed")
+    except preemption.Preempted as err:
+        code = err.code
+        if status is not None:
+            status.update(status="interrupted", signal=err.signal_name, error=str(err), checkpoint=err.checkpoint, global_step=err.step)
+        log.error("job interrupted: %s; continue it with resume=%s", err, status.path.parent if status else "<run dir>")
+        raise
+    except BaseException as err:
+        code = 1
+        if preemption.FLAG.signum is not None:  # Lightning's SIGTERMException, a KeyboardInterrupt…
+            wrapped = preemption.Preempted(preemption.FLAG.signum)
+            if status is not None:
+                status.update(status="interrupted", signal=wrapped.signal_name, error=str(wrapped))
+            log.error("job interrupted: %s", wrapped)
+            raise wrapped from err
+        if status is not None:
+            status.update(status="failed", error=f"{type(err).__name__}: {err}", traceback=traceback.format_exc())
+        log.error("job failed: %s: %s", type(err).__name__, err)
+        raise
+    finally:
+        if status is not None:
+            status.stop_heartbeat()
+            status.data["seconds"] = round(time.time() - status.data["started"], 1)
+            try:
+                status.update()
+            except OSError as err:
+                log.error("%s", err)
+        close_loggers(code)
+
+
+# ---------------------------------------------------------------------------- the job
+def train(cfg: DictConfig) -> float | None:
+    """Fit (and test) one configuration; returns ``cfg.optimized_metric`` for sweepers."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    hc = HydraConfig.get()
+    run_dir = Path(hc.runtime.output_dir)
+    single_log()
+    flag = preemption.install()  # a signal from now on ends the job cleanly
+    child = inherited_lock(run_dir)  # a DDP child process of this run: rank 0 keeps the records
+    job_lock = None
+    if hc.mode == RunMode.MULTIRUN and not child:
+        try:
+            job_lock = lock_job_dir(run_dir)
+        except RunLocked as err:
+            raise ConfigError(str(err)) from None
+    try:
+        return _train(cfg, run_dir, list(hc.overrides.task), child, flag)
+    finally:
+        if job_lock is not None:
+            job_lock.release()
+
+
+def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, flag) -> float | None:
+    resuming = bool(cfg.get("resume"))
+    restored: dict = {}
+    if resuming:  # refused resumes leave the run's own status and results untouched
+        cfg, restored = resume_config(cfg, Path(cfg.resume), overrides)
+        validate(cfg)
+    status = None if child else Status(run_dir, resumed=resuming or None, overrides=overrides)
+    with task_wrapper(status), multirun_ddp_scope():
+        if not resuming:
+            validate(cfg)
+        ckpt_path = start_step = None
+        if resuming:
+            ckpt_path, notes = find_resume_checkpoint(run_dir)
+            for note in notes:
+                log.warning("resume: %s", note)
+            if ckpt_path is None:
+                log.warning("resume: %s has no intact full-state checkpoint; the run starts again from step 0", run_dir / "checkpoints")
+            else:
+                start_step = int(load_torch_file(ckpt_path, mmap=True).get("global_step", 0))
+                log.info("resuming %s from %s (step %d)", run_dir, ckpt_path.name, start_step)
+            if status is not None:
+                status.update(resumed_from=str(ckpt_path) if ckpt_path else None, resumed_at_step=start_step)
+        L.seed_everything(cfg.seed, workers=True)
+        datamodule = hydra.utils.instantiate(cfg.data)
+        model = hydra.utils.instantiate(cfg.model)
+        model.hydra_config = OmegaConf.to_container(cfg, resolve=True)
+        loggers = build_loggers(cfg, run_dir)
+        callbacks = [
+            hydra.utils.instantiate(c)
+            for c in (cfg.get("callbacks") or {}).values()
+            if c is not None and "_target_" in c and (loggers or not c._target_.endswith("LearningRateMonitor"))
+        ]
+        if cfg.get("health") and cfg.health.get("_target_"):
+            health = hydra.utils.instantiate(cfg.health)
+            if status is not None:
+                health.report = lambda findings: status.update(health=findings)
+            callbacks.append(health)
+        callbacks.append(preemption.Preemption(flag))
+        if any(restored.values()):
+            callbacks.append(ApplyResumeOverrides(**restored))
+        trainer: L.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, plugins=[AtomicCheckpointIO()])
+        if status is not None:
+            status.step_source = lambda: trainer.global_step
+        if cfg.get("ckpt_path") and not ckpt_path:
+            model.load_state_dict(load_torch_file(cfg.ckpt_path, "checkpoint")["state_dict"])
+        if cfg.get("train", True):
+            trainer.fit(model, datamodule=datamodule, ckpt_path=str(ckpt_path) if ckpt_path else None)
+        trained = start_step is None or trainer.global_step > start_step
+        if not trained:
+            log.warning("resume: nothing to train — the run is at step %d and trainer.max_epochs=%s / trainer.max_steps=%s are reached; "
+                        "pass larger ones to extend it", trainer.global_step, cfg.trainer.max_epochs, cfg.trainer.max_steps)
+        metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith(("val/", "train/loss"))} if trained else {}
+        earlier, _ = read_json(run_dir / METRICS_FILE)
+        has_test = bool(earlier and any(k.startswith("test/") for k in earlier.get("metrics", {})))
+        if cfg.get("test") and (Path(cfg.data.split_dir) / "test_files.txt").is_file() and (trained or not has_test):
+            trainer.test(model, datamodule=datamodule)
+            metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/")})
+            if trainer.is_global_zero:
+                print("\nEigen evaluation (test split):\n" + format_table(metrics))
+                write_per_image(run_dir, model.test_per_image)
+        if trainer.is_global_zero and metrics:
+            extra = {"overrides": overrides, "global_step": trainer.global_step}
+            metrics = write_metrics(run_dir, metrics, extra, merge=resuming)
+        elif earlier:
+            metrics = earlier.get("metrics", {})
+        if status is not None:
+            status["metrics"] = {k: metrics[k] for k in metrics if k.startswith("test/") and k[5:] in METRIC_NAMES}
+    return metrics.get(cfg.get("optimized_metric") or "")

@@ -1,0 +1,47 @@
+"""``depthbins-export-gt``: write ``gt_depths.npz`` (plain arrays, no pickles) for ``test_files.txt`` into
+``data.split_dir``, as Monodepth2's ``export_gt_depth.py`` (camera 2, Velodyne forward depth).
+
+    depthbins-export-gt data=kitti data.root=/data/kitti_raw data.split_dir=/data/splits/eigen
+    depthbins-export-gt … variant=corrected      # standard duplicate handling
+    depthbins-export-gt … gt_source=improved improved_dir=/data/data_depth_annotated
+An existing file is never replaced without force=true.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+from depthbins.cli._hydra import hydra_app
+
+
+@hydra_app("data_tool")
+def main(cfg: DictConfig) -> None:
+    from depthbins.data.errors import DataError
+    from depthbins.data.kitti.ground_truth import export_gt_depths, save_gt_depths
+    from depthbins.data.kitti.splits import read_split_file, split_path
+    from depthbins.data.kitti.velodyne import load_improved_depth_png
+
+    split_dir = Path(cfg.data.split_dir)
+    output = split_dir / "gt_depths.npz"
+    try:
+        entries = read_split_file(split_path(split_dir, "test"))
+        t0 = time.perf_counter()
+        if cfg.get("gt_source", "velodyne") == "improved":
+            if output.exists() and not cfg.force:
+                raise FileExistsError(f"{output} exists; pass force=true to overwrite it")
+            base = Path(cfg.improved_dir)
+            maps = [load_improved_depth_png(base / e.folder.split("/")[1] / "proj_depth" / "groundtruth" / "image_02" / f"{e.frame:010d}.png") for e in entries]
+            save_gt_depths(maps, output, force=True)
+        else:
+            export_gt_depths(cfg.data.root, entries, output, cfg.variant, cfg.force)
+    except (DataError, FileExistsError, OSError) as err:
+        sys.exit(f"depthbins-export-gt: {err}")
+    print(f"wrote {output}: {len(entries)} depth maps ({time.perf_counter() - t0:.1f} s)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,8 @@
+# UD: fixed bins uniform in normalised disparity (space=depth: uniform in metres, DORN's UD).
+_target_: depthbins.discretization.UniformHead
+_partial_: true
+num_bins: ${bins}
+temperature: ${temperature}
+space: disparity
+endpoints: inclusive      # linspace(0, 1, N); upper = n/N (ADDV with equal widths); center
+logits_init: default   # zero: an exactly uniform start (docs/uniformizing.md)

@@ -1,0 +1,16 @@
+# depthbins-eval ckpt_path=<file.ckpt> [data=kitti data.root=… data.split_dir=…]
+defaults:
+  - _self_
+  - paths: default
+  - hydra: default
+  - data: synthetic
+  - override hydra/job_logging: none
+
+task_name: eval
+seed: 0
+ckpt_path: ???
+post_process: false       # Monodepth2's flip post-processing
+median_scaling: true
+scale_factor: 1.0         # 5.4 for stereo-trained models (with median_scaling=false)
+fast_inference: true      # BatchNorm folded + channels-last copy of the depth net: same outputs (1e-6), faster
+precision: 32-true        # bf16-mixed: faster on CPUs/GPUs with bf16 units; the metrics move by bf16 round-off

@@ -1,0 +1,1 @@
+# no experiment tracker (plots go to <run dir>/plots)

@@ -1,0 +1,3 @@
+defaults:
+  - default
+uniformizing_weight: 0.0

@@ -1,0 +1,40 @@
+# The LightningModule and what it holds. ImageNet weights are off for the offline main job; the
+# paper's experiment files turn them on.
+_target_: depthbins.lightning.module.DepthModule
+depth_net:
+  _target_: depthbins.networks.DepthNet
+  head: ${discretization}
+  num_layers: 18
+  pretrained: false
+  scales: [0, 1, 2, 3]
+  weights_path: null
+pose_net:
+  _target_: depthbins.networks.PoseNet
+  num_layers: ${model.depth_net.num_layers}
+  pretrained: ${model.depth_net.pretrained}
+  weights_path: ${model.depth_net.weights_path}
+objective: ${loss}
+optimizer:
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: 1.0e-4
+scheduler:
+  _target_: torch.optim.lr_scheduler.MultiStepLR
+  _partial_: true
+  milestones: [15]           # 1e-4 -> 1e-5 after 15 epochs (paper)
+  gamma: 0.1
+step_lr_at_epoch_start: false  # true: Monodepth2 on current torch (drops after 14)
+augment:
+  _target_: depthbins.data.augment.FrameColorJitter
+  brightness: 0.2
+  contrast: 0.2
+  saturation: 0.2
+  hue: 0.1
+  p: 0.5
+frame_offsets: ${data.frame_offsets}
+seed: ${seed}
+monitor_every_n_steps: ${trainer.log_every_n_steps}
+guard: ${guard}
+# channels-last weights and activations: the same function, 10-20 % faster convolutions on this
+# project's CPU (bench/train_step.py) and the layout tensor cores want under mixed precision
+channels_last: true

@@ -1,0 +1,48 @@
+# depthbins-train: the main job by default (synthetic KITTI-format data, ADDV-32, a few CPU
+# minutes); the paper's runs are experiment files:  depthbins-train data=kitti … experiment=t1_addv32
+defaults:
+  - _self_
+  - paths: default
+  - hydra: default
+  - data: synthetic
+  - discretization: addv
+  - loss: default
+  - model: default
+  - trainer: default
+  - logger: wandb
+  - callbacks: default
+  - experiment: main        # the offline main job; experiment=t1_* etc. for the paper
+  - hparams_search: null
+  - debug: null
+
+task_name: train
+tags: []
+seed: 0
+# One number, one place: every head and plot reads these two.
+bins: 32
+temperature: 0.5
+# Continue a run: resume=<its run directory>. Same directory, same checkpoints folder, same wandb
+# run id; the run's own saved config is used (simple key=value overrides may extend it, e.g.
+# trainer.max_epochs=30).
+resume: null
+ckpt_path: null          # start from these weights (a fresh run, not a resume)
+train: true
+test: true
+optimized_metric: test/abs_rel   # returned to sweepers (Optuna)
+# NaN/Inf in the loss, a gradient or the warping grid: stop (default) with the step and the term
+# named, skip the step, or off (src/depthbins/lightning/guard.py)
+guard:
+  _target_: depthbins.lightning.guard.NonFiniteGuard
+  nonfinite: stop
+  max_consecutive_skips: 25
+# Stalled or collapsed models (constant or pinned disparity, a uniform or one-bin volume), checked at
+# every logging step after the warm-up: warn (log + status.json), stop, or off
+# (src/depthbins/lightning/health.py; thresholds measured in docs/uniformizing.md)
+health:
+  _target_: depthbins.lightning.health.HealthMonitor
+  warmup_steps: 200
+  on_failure: warn
+  min_spread: 0.02
+  max_pinned: 0.5
+  uniform_max_prob: 1.5
+  max_top_bin_share: 0.9

@@ -1,0 +1,67 @@
+"""Validation of a composed run configuration, before anything expensive starts.
+
+Every error names the offending key and says what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from depthbins.discretization import STRATEGIES
+
+
+class ConfigError(ValueError):
+    """A configuration value is invalid."""
+
+
+_KNOWN_TARGETS = {f"{cls.__module__}.{cls.__name__}" for cls in STRATEGIES.values()} | {
+    f"depthbins.discretization.{cls.__name__}" for cls in STRATEGIES.values()
+}
+
+
+def validate(cfg: DictConfig) -> None:
+    """Raise :class:`ConfigError` for the first invalid value of a training configuration."""
+    seed = cfg.get("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"seed={seed!r}: the seed must be a non-negative integer")
+    bins = cfg.get("bins")
+    if isinstance(bins, bool) or not isinstance(bins, int) or bins < 2:
+        raise ConfigError(f"bins={bins!r}: the number of bins must be an integer >= 2")
+    tau = cfg.get("temperature")
+    if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not 0 < float(tau) <= 1:
+        raise ConfigError(f"temperature={tau!r}: tau must lie in (0, 1] (1 = no sharpening)")
+    target = OmegaConf.select(cfg, "discretization._target_")
+    if target not in _KNOWN_TARGETS:
+        names = ", ".join(STRATEGIES)
+        raise ConfigError(f"discretization._target_={target!r} is not a known strategy (choose discretization= one of {names})")
+    data = cfg.data
+    for key in ("height", "width"):
+        value = data.get(key)
+        if not isinstance(value, int) or value <= 0 or value % 32:
+            raise ConfigError(f"data.{key}={value!r}: the resolution must be a positive multiple of 32 (the encoder downsamples 5 times)")
+    offsets = list(data.get("frame_offsets") or [])
+    if 0 not in offsets or len(offsets) < 2 or len(set(offsets)) != len(offsets) or not all(isinstance(f, int) for f in offsets):
+        raise ConfigError(f"data.frame_offsets={offsets!r}: must be distinct integers including 0 and at least one source frame")
+    if not data.get("synth"):
+        for key in ("root", "split_dir"):
+            value = OmegaConf.select(data, key)
+            if value is None or not Path(str(value)).exists():
+                raise ConfigError(f"data.{key}={value!r} does not exist")
+    layers = OmegaConf.select(cfg, "model.depth_net.num_layers")
+    if layers not in (18, 34, 50):
+        raise ConfigError(f"model.depth_net.num_layers={layers!r}: ResNet depth must be 18, 34 or 50")
+    lr = OmegaConf.select(cfg, "model.optimizer.lr", default=None)
+    if lr is not None and (isinstance(lr, bool) or not isinstance(lr, (int, float)) or not math.isfinite(lr) or lr <= 0):
+        raise ConfigError(f"model.optimizer.lr={lr!r}: the learning rate must be a finite positive number")
+    mode = OmegaConf.select(cfg, "guard.nonfinite", default="stop")
+    if mode not in ("stop", "skip", "off"):
+        raise ConfigError(f"guard.nonfinite={mode!r}: must be stop, skip or off")
+    health = OmegaConf.select(cfg, "health.on_failure", default="warn")
+    if health not in ("warn", "stop", "off"):
+        raise ConfigError(f"health.on_failure={health!r}: must be warn, stop or off")
+    batch = data.get("batch_size")
+    if not isinstance(batch, int) or batch < 1:
+        raise ConfigError(f"data.batch_size={batch!r}: must be a positive integer")

@@ -1,0 +1,201 @@
+"""KITTI raw triplets: a target frame, its neighbours, K per scale (Monodepth2's ``KITTIRAWDataset``).
+
+A sample (:class:`TripletSample`) holds uint8 images — four times less to copy between processes
+and to the device than float — that the LightningModule converts and jitters on the device.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TypedDict
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch.utils.data import Dataset
+
+from depthbins.data.cache import PyramidCache, cached_pyramid
+from depthbins.data.errors import DataError
+from depthbins.data.kitti.calibration import image_size, load_calibration, normalised_intrinsics
+from depthbins.data.kitti.layout import calib_dir, camera_of, image_path, velodyne_path
+from depthbins.data.kitti.splits import SplitEntry
+from depthbins.data.kitti.velodyne import generate_depth_map
+from depthbins.data.resample import load_pyramid
+from depthbins.geometry.camera import DEFAULT_NORMALISED_K, scale_intrinsics
+
+INTRINSICS = ("averaged", "per_drive")
+
+
+class TripletSample(TypedDict, total=False):
+    """``target``: per scale ``(3, H/2^s, W/2^s)`` uint8; ``sources``: per source scale ``(S, 3, h, w)``
+    uint8 (scale 0 only unless all scales are asked for); ``K``/``inv_K``: ``(num_scales, 4, 4)``;
+    ``flip``: bool; ``index``: int; ``depth_gt``: ``(1, h_gt, w_gt)`` float32 when asked for."""
+
+    target: list[Tensor]
+    sources: list[Tensor]
+    K: Tensor
+    inv_K: Tensor
+    flip: Tensor
+    index: int
+    depth_gt: Tensor
+
+
+def _chw(img: np.ndarray) -> Tensor:
+    return torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)))
+
+
+class KittiRawDataset(Dataset):
+    """Args:
+    root: KITTI raw root.
+    entries: split lines.
+    height, width: training resolution (scale 0).
+    frame_offsets: e.g. ``(0, -1, 1)``; 0 first.
+    num_scales: pyramid levels for the target (and K).
+    source_scales: pyramid levels needed for the sources (``(0,)`` unless ``v1_multiscale``).
+    is_train: random horizontal flips (p = 0.5).
+    img_ext: ``jpg`` (Monodepth2's converted images) or ``png`` (KITTI's originals).
+    resampler: ``exact`` or ``fast`` (:mod:`depthbins.data.resample`).
+    intrinsics: ``averaged`` (Monodepth2's K, default) or ``per_drive`` (from ``P_rect_02/03``).
+    depth_gt_shape: if set, each sample carries the Velodyne depth map resized (nearest) to this
+        ``(H, W)`` — Monodepth2's validation depth (it uses 375×1242).
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        entries: Sequence[SplitEntry],
+        height: int = 128,
+        width: int = 416,
+        frame_offsets: Sequence[int] = (0, -1, 1),
+        num_scales: int = 4,
+        source_scales: Sequence[int] = (0,),
+        is_train: bool = False,
+        img_ext: str = "jpg",
+        resampler: str = "exact",
+        intrinsics: str = "averaged",
+        depth_gt_shape: tuple[int, int] | None = None,
+        seed: int = 0,
+        cache_dir: str | Path | None = None,
+    ):
+        if intrinsics not in INTRINSICS:
+            raise ValueError(f"data.intrinsics must be one of {INTRINSICS}, got {intrinsics!r}")
+        if list(frame_offsets)[:1] != [0]:
+            raise ValueError(f"data.frame_offsets must start with 0, got {list(frame_offsets)}")
+        self.root = Path(root)
+        self.entries = list(entries)
+        self.height, self.width = int(height), int(width)
+        self.frame_offsets = [int(f) for f in frame_offsets]
+        self.num_scales = num_scales
+        self.source_scales = tuple(source_scales)
+        self.is_train = is_train
+        self.img_ext = img_ext
+        self.resampler = resampler
+        self.intrinsics = intrinsics
+        self.depth_gt_shape = tuple(depth_gt_shape) if depth_gt_shape else None
+        self.sizes = [(self.height // 2**s, self.width // 2**s) for s in range(num_scales)]
+        self.seed = int(seed)
+        self._averaged = scale_intrinsics(DEFAULT_NORMALISED_K, self.width, self.height, num_scales)
+        self.cache = PyramidCache(cache_dir) if cache_dir else None
+
+    def load_frame(self, entry: SplitEntry, offset: int, sizes: list[tuple[int, int]], flip: bool, native: tuple[int, int]) -> list[np.ndarray]:
+        """The resized pyramid of frame ``entry.frame + offset`` at ``sizes`` (a prefix of
+        :attr:`sizes`: the chained pyramid's first scales do not depend on the later ones, so with
+        a cache the full pyramid is stored once and serves targets and sources alike)."""
+        path = image_path(self.root, entry.folder, entry.frame + offset, entry.side, self.img_ext)
+        if self.cache is None or sizes != self.sizes[: len(sizes)]:
+            return load_pyramid(path, sizes, self.resampler, flip, native)
+        return cached_pyramid(self.cache, path, self.sizes, self.resampler, flip, native)[: len(sizes)]
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def flip_for(self, index: int) -> bool:
+        """Horizontal flip (p = 0.5) as a pure function of (seed, epoch, line): ``index`` may be an
+        epoch-tagged index ``epoch · len + line`` (see :class:`~depthbins.data.datamodule.EpochSampler`),
+        so a resumed run draws the same flips as an uninterrupted one, whatever the workers."""
+        if not self.is_train:
+            return False
+        epoch, line = divmod(int(index), len(self.entries))
+        return bool(np.random.default_rng([self.seed, epoch, line]).random() > 0.5)
+
+    def _native_shape(self, entry: SplitEntry) -> tuple[int, int]:
+        cam_to_cam, _ = load_calibration(str(calib_dir(self.root, entry.folder)))
+        return image_size(cam_to_cam, camera_of(entry.side))
+
+    def intrinsics_for(self, entry: SplitEntry, flip: bool) -> tuple[np.ndarray, np.ndarray]:
+        if self.intrinsics == "averaged":
+            Ks, inv_Ks = self._averaged  # cx = 0.5: unchanged by a flip
+        else:
+            cam_to_cam, _ = load_calibration(str(calib_dir(self.root, entry.folder)))
+            K = normalised_intrinsics(cam_to_cam, camera_of(entry.side))
+            if flip:
+                K[0, 2] = 1.0 - K[0, 2]
+            Ks, inv_Ks = scale_intrinsics(K, self.width, self.height, self.num_scales)
+        return np.stack(Ks), np.stack(inv_Ks)
+
+    def __getitem__(self, index: int) -> TripletSample:
+        flip = self.flip_for(index)
+        index = int(index) % len(self.entries)
+        entry = self.entries[index]
+        native = self._native_shape(entry)
+        target = self.load_frame(entry, 0, self.sizes, flip, native)
+        sources = []
+        if len(self.frame_offsets) > 1:
+            src_sizes = [self.sizes[s] for s in self.source_scales]
+            per_frame = [self.load_frame(entry, f, src_sizes, flip, native) for f in self.frame_offsets[1:]]
+            sources = [torch.stack([_chw(p[k]) for p in per_frame]) for k in range(len(src_sizes))]
+        K, inv_K = self.intrinsics_for(entry, flip)
+        sample: TripletSample = {
+            "target": [_chw(t) for t in target],
+            "sources": sources,
+            "K": torch.from_numpy(K),
+            "inv_K": torch.from_numpy(inv_K),
+            "flip": torch.tensor(flip),
+            "index": index,
+        }
+        if self.depth_gt_shape is not None:
+            sample["depth_gt"] = torch.from_numpy(self.depth_gt(entry, flip))[None]
+        return sample
+
+    def depth_gt(self, entry: SplitEntry, flip: bool = False) -> np.ndarray:
+        """Velodyne depth at ``depth_gt_shape`` (nearest resize), float32."""
+        import cv2
+
+        velo = velodyne_path(self.root, entry.folder, entry.frame)
+        depth = generate_depth_map(calib_dir(self.root, entry.folder), velo, camera_of(entry.side), vel_depth=True)
+        h, w = self.depth_gt_shape
+        depth = cv2.resize(depth.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
+        return np.ascontiguousarray(depth[:, ::-1]) if flip else depth
+
+
+class KittiTestDataset(Dataset):
+    """Single frames of a test list (no neighbours): ``{"image": (3, H, W) uint8, "index": int}``."""
+
+    def __init__(self, root: str | Path, entries: Sequence[SplitEntry], height: int, width: int, img_ext: str = "jpg", resampler: str = "exact", cache_dir: str | Path | None = None):
+        self.root, self.entries = Path(root), list(entries)
+        self.size, self.img_ext, self.resampler = (int(height), int(width)), img_ext, resampler
+        self.cache = PyramidCache(cache_dir) if cache_dir else None
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def __getitem__(self, index: int) -> dict:
+        e = self.entries[index]
+        path = image_path(self.root, e.folder, e.frame, e.side, self.img_ext)
+        (img,) = cached_pyramid(self.cache, path, [self.size], self.resampler)
+        return {"image": _chw(img), "index": index}
+
+
+def check_entries_exist(root: str | Path, entries: Sequence[SplitEntry], offsets: Sequence[int], img_ext: str, source: str) -> None:
+    """Cheap existence check of every image a split needs; raises one :class:`DataError` listing them."""
+    missing = []
+    for number, e in enumerate(entries, 1):
+        for f in offsets:
+            p = image_path(root, e.folder, e.frame + f, e.side, img_ext)
+            if not p.is_file():
+                what = "frame" if f == 0 else f"neighbour {f:+d}"
+                missing.append(f"{source}:{number}: {what} {p} is missing")
+    if missing:
+        more = f"\n  … and {len(missing) - 20} more" if len(missing) > 20 else ""
+        raise DataError(f"{len(missing)} image(s) named by {source} are missing:\n  " + "\n  ".join(missing[:20]) + more + "\nRun depthbins-check-data for a full report.")

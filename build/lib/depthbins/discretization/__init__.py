@@ -1,0 +1,42 @@
+"""Output heads of the depth decoder: one module per discretisation strategy.
+
+=================  ==============================================  =====================
+strategy           module                                          paper
+=================  ==============================================  =====================
+``continuous``     :mod:`~depthbins.discretization.continuous`     Monodepth2 baseline
+``ud``             :mod:`~depthbins.discretization.uniform`        UD (Table 1)
+``sid``            :mod:`~depthbins.discretization.spacing_increasing`  SID (Table 1)
+``addv``           :mod:`~depthbins.discretization.adaptive`       ADDV, Sec. 3.2, Eq. 11
+=================  ==============================================  =====================
+
+All heads map decoder features ``(B, C, H, W)`` to a :class:`HeadOutput` whose ``disp`` is the
+normalised disparity in ``[0, 1]`` (fed to :func:`~depthbins.geometry.disp_to_depth`).
+"""
+
+from depthbins.discretization.adaptive import AdaptiveBinsHead
+from depthbins.discretization.base import DiscreteHead, DiscretizationHead, HeadOutput, soft_argmax
+from depthbins.discretization.continuous import ContinuousHead
+from depthbins.discretization.spacing_increasing import SpacingIncreasingHead, sid_bins
+from depthbins.discretization.uniform import UniformHead, ud_bins
+
+#: Strategy name → head class (for configs and error messages).
+STRATEGIES = {
+    "continuous": ContinuousHead,
+    "ud": UniformHead,
+    "sid": SpacingIncreasingHead,
+    "addv": AdaptiveBinsHead,
+}
+
+__all__ = [
+    "AdaptiveBinsHead",
+    "ContinuousHead",
+    "DiscreteHead",
+    "DiscretizationHead",
+    "HeadOutput",
+    "SpacingIncreasingHead",
+    "STRATEGIES",
+    "UniformHead",
+    "sid_bins",
+    "soft_argmax",
+    "ud_bins",
+]

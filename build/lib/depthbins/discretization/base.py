@@ -1,0 +1,194 @@
+"""The interface every discretisation head implements, and the soft-argmax (paper Eq. 6).
+
+Bins live in **normalised disparity** ``[0, 1]``, the space of Monodepth2's sigmoid output: the
+soft-argmax ``disp = Σₙ bₙ Pₙ`` therefore goes through the same
+:func:`~depthbins.geometry.disp_to_depth` as the continuous head, and every strategy is evaluated
+through one code path.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from torch import Tensor
+
+from depthbins.discretization.volume import Volume, volume_head
+from depthbins.networks.layers import Conv3x3
+from depthbins.precision import float32_region
+
+
+@dataclass
+class HeadOutput:
+    """What a head returns at one decoder scale.
+
+    Attributes:
+        disp: ``(B, 1, H, W)`` normalised disparity in ``[0, 1]``.
+        prob: ``(B, N, H, W)`` probability volume over the bins (discrete heads), else ``None``.
+        bins: ``(B, N)`` representative values in normalised disparity (discrete heads), else ``None``.
+        volume: in training, the fused :class:`~depthbins.discretization.volume.Volume`, which the
+            uniformizing loss takes its occupancy from; ``prob`` is then ``None`` (the volume is
+            never stored whole in training; ``volume.prob()`` computes it for monitors).
+    """
+
+    disp: Tensor
+    prob: Tensor | None = None
+    bins: Tensor | None = None
+    volume: Volume | None = None
+
+    def probabilities(self) -> Tensor | None:
+        """``prob``, or in training the fused volume's values (computed now, without gradient)."""
+        if self.prob is None and self.volume is not None:
+            return self.volume.prob()
+        return self.prob
+
+
+def soft_argmax(prob: Tensor, bins: Tensor) -> Tensor:
+    """Soft-argmax ``d(u,v) = Σₙ bₙ · Pⁿ(u,v)`` (paper Eq. 6).
+
+    The paper describes it as an element-wise product of the broadcast bins with the volume, summed
+    over N; this computes the same sum as one batched contraction, without materialising the
+    ``(B, N, H, W)`` product.
+
+    Args:
+        prob: ``(B, N, H, W)`` probabilities (sum to 1 over N).
+        bins: ``(B, N)`` per-image bins, or ``(N,)`` bins shared by the batch.
+
+    Returns:
+        ``(B, 1, H, W)`` expected value.
+    """
+    if prob.dim() != 4:
+        raise ValueError(f"prob must be (B, N, H, W), got {tuple(prob.shape)}")
+    if bins.dim() == 1:
+        bins = bins.expand(prob.shape[0], -1)
+    if bins.shape != prob.shape[:2]:
+        raise ValueError(f"bins {tuple(bins.shape)} do not match prob {tuple(prob.shape)}")
+    return torch.einsum("bnhw,bn->bhw", prob, bins).unsqueeze(1)
+
+
+def use_fused_volume(features: Tensor) -> bool:
+    """Training (autograd on): the fused volume of :mod:`depthbins.discretization.volume`.
+    Evaluation takes the plain path (there is no backward to save for)."""
+    return torch.is_grad_enabled() and features.requires_grad
+
+
+def _check_bins_and_temperature(num_bins: int, temperature: float) -> None:
+    if not isinstance(num_bins, int) or isinstance(num_bins, bool) or num_bins < 2:
+        raise ValueError(f"bins must be an integer >= 2, got {num_bins!r}")
+    if not (0.0 < float(temperature) <= 1.0):
+        raise ValueError(f"temperature (tau) must lie in (0, 1], got {temperature!r}")
+
+
+class DiscretizationHead(nn.Module):
+    """Base class: ``forward(features (B, C, H, W)) -> HeadOutput``."""
+
+    #: Number of bins, ``None`` for the continuous head.
+    num_bins: int | None = None
+
+    @property
+    def is_discrete(self) -> bool:
+        return self.num_bins is not None
+
+    def forward(self, features: Tensor) -> HeadOutput:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+#: Initialisations of the logits convolution: PyTorch's default (Kaiming-uniform, a nearly uniform
+#: volume) or zeros (an exactly uniform one, whose |·| uniformizing gradient is 0 at the start).
+LOGITS_INITS = ("default", "zero")
+
+
+class ProbabilityEstimator(nn.Module):
+    """Probability estimator (paper Sec. 3.2, Eqs. 4 and 11): conv → N logits → softmax(Y / τ).
+
+    The convolution is a reflection-padded 3×3 like Monodepth2's ``dispconv``. The temperature is
+    folded into the convolution (``softmax(conv_{w/τ, b/τ}(X))``), which is the same function and the
+    same gradients as dividing the logits, without a second ``(B, N, H, W)`` tensor; for τ a power of
+    two (the default 0.5) the values are bit-identical too.
+    """
+
+    def __init__(self, in_channels: int, num_bins: int, temperature: float = 1.0, init: str = "default"):
+        super().__init__()
+        if init not in LOGITS_INITS:
+            raise ValueError(f"logits_init must be one of {LOGITS_INITS}, got {init!r}")
+        self.logits = Conv3x3(in_channels, num_bins)
+        self.temperature = float(temperature)
+        if init == "zero":  # an exactly uniform volume at the start (see docs/uniformizing.md)
+            nn.init.zeros_(self.logits.conv.weight)
+            nn.init.zeros_(self.logits.conv.bias)
+
+    def tempered_conv(self) -> tuple[Tensor, Tensor]:
+        """The logits convolution's ``(weight, bias)`` divided by τ (the same tensors for τ = 1)."""
+        conv = self.logits.conv
+        inv_tau = 1.0 / self.temperature
+        if inv_tau == 1.0:
+            return conv.weight, conv.bias
+        return conv.weight * inv_tau, conv.bias * inv_tau
+
+    def tempered_logits(self, features: Tensor) -> Tensor:
+        """``Y / τ`` ``(B, N, H, W)``: the logits with the temperature folded into the convolution."""
+        if self.temperature == 1.0:
+            return self.logits(features)
+        return F.conv2d(self.logits.pad(features), *self.tempered_conv())
+
+    def fused(self, features: Tensor, bins: Tensor) -> tuple[Tensor, Volume]:
+        """Training: ``(disp, Volume)`` through :func:`~depthbins.discretization.volume.volume_head`."""
+        return volume_head(self.logits.pad(features), *self.tempered_conv(), bins)
+
+    def forward(self, features: Tensor) -> Tensor:
+        """``(B, C, H, W)`` → probabilities ``(B, N, H, W)``."""
+        logits = self.tempered_logits(features)
+        if logits.is_contiguous(memory_format=torch.channels_last) and not logits.is_contiguous():
+            # channels-last (the inference copy): the bins are the innermost dimension, where a
+            # softmax is 3x faster than over a strided dim 1; same values, a (B, N, H, W) view
+            return torch.softmax(logits.permute(0, 2, 3, 1), dim=-1).permute(0, 3, 1, 2)
+        return torch.softmax(logits, dim=1)
+
+
+class DiscreteHead(DiscretizationHead):
+    """A discrete head with *fixed* bins (UD, SID): probability estimator + soft-argmax.
+
+    Subclasses supply the bins through :meth:`make_bins`; they are a buffer (saved with the model,
+    moved with it between devices) of shape ``(N,)`` and are returned expanded to ``(B, N)``.
+    """
+
+    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 1.0, logits_init: str = "default"):
+        super().__init__()
+        _check_bins_and_temperature(num_bins, temperature)
+        self.num_bins = int(num_bins)
+        self.temperature = float(temperature)
+        self.prob = ProbabilityEstimator(in_channels, num_bins, temperature, logits_init)
+        self.register_buffer("bin_values", self.make_bins().to(torch.float32), persistent=True)
+
+    def make_bins(self) -> Tensor:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    @float32_region
+    def forward(self, features: Tensor) -> HeadOutput:
+        if use_fused_volume(features):
+            bins = self.bin_values.to(features.dtype).expand(features.shape[0], -1)
+            disp, volume = self.prob.fused(features, bins)
+            return HeadOutput(disp=disp, bins=bins, volume=volume)
+        prob = self.prob(features)
+        bins = self.bin_values.to(prob.dtype).expand(prob.shape[0], -1)
+        return HeadOutput(disp=soft_argmax(prob, bins), prob=prob, bins=bins)
+
+
+def bin_positions(num_bins: int, endpoints: str) -> Tensor:
+    """Positions ``tₙ ∈ [0, 1]`` of N representative values, float64 ``(N,)``.
+
+    ``"inclusive"`` (default for UD/SID): ``tₙ = (n − 1)/(N − 1)`` — the first and last bins sit at the
+    ends of the range, which is then exactly the continuous head's range. ``"upper"``: ``tₙ = n/N`` —
+    the values ADDV produces when all its widths are equal (cumulative sum of equal widths divided by
+    the max), i.e. UD as the special case of ADDV the paper describes. ``"center"``: ``(n − ½)/N``.
+    """
+    n = torch.arange(1, num_bins + 1, dtype=torch.float64)
+    if endpoints == "inclusive":
+        return (n - 1) / (num_bins - 1)
+    if endpoints == "upper":
+        return n / num_bins
+    if endpoints == "center":
+        return (n - 0.5) / num_bins
+    raise ValueError(f"endpoints must be 'inclusive', 'upper' or 'center', got {endpoints!r}")

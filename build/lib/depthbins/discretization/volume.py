@@ -1,0 +1,227 @@
+"""The discrete volume, fused: logits conv → softmax (Eqs. 4, 11) → soft-argmax (Eq. 6) → weighted bin
+occupancy (the ``P_avg`` of Eq. 8), with a hand-written backward pass, a few images at a time.
+
+Written as separate autograd operations, a training step at 416×128, B = 8, N = 128 holds several
+``B × N × H × W`` tensors of 218 MB at once (the logits, the volume, the two rank-one gradients of
+the soft-argmax and the occupancy — each materialised by a ``bmm`` with an inner dimension of 1 —
+their sum and the softmax gradient), and every one of them is a fresh allocation whose pages fault
+in on first touch. That made ADDV-128 cost 1.4× the continuous head's step and 1.2× its memory.
+
+Here no full volume ever exists in training. :func:`volume_head` takes the head's padded features
+``X`` and its (temperature-scaled) 3×3 logits convolution and, image by image (a few at a time for
+small maps, see :data:`CHUNK_BYTES`), computes the logits ``y``, ``P = softmax(y)`` and
+``d = Σₙ bₙ Pₙ``. The occupancy ``Tₙ = Σₓ w(x) Pₙ(x)`` needs the auto-mask weights ``w``, known
+only after ``d`` was used for warping: the forward keeps its chunks of ``P`` until
+:meth:`Volume.weighted_sum` has read them, then they are dropped — nothing of the volume is saved
+for the backward. The backward recomputes ``P`` chunk by chunk and applies, per chunk,
+
+    ∂L/∂yₙ = Pₙ · ( g_d (bₙ − d) + w (g_Tₙ − Σₘ Pₘ g_Tₘ) ),    ∂L/∂bₙ = Σₓ g_d Pₙ,
+
+then the convolution's own backward (input, weight, bias) on that chunk. The occupancy's backward
+does not compute a gradient itself: it leaves ``(g_T, w)`` in the :class:`Volume`, and the main
+backward — which autograd runs after it, because it needs the gradient of the ``token`` output the
+occupancy consumed — folds them into the same pass.
+
+The price is one more forward pass of the logits convolution per step; the gain is the memory (no
+volume and no gradient of it at the backward's peak) and the page faults. Values and
+gradients equal the unfused operations to float32 round-off (``tests/test_volume.py``, float64
+``gradcheck``). Channels-last features keep their layout throughout. Evaluation does not come here:
+without autograd the heads take the plain path, which also returns the whole ``prob``.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+#: Largest chunk of the volume computed at once (bytes): one image at scale 0 of 416×128 with
+#: N = 64 fits, so chunks stay below glibc's mmap threshold and are reused rather than faulted in.
+CHUNK_BYTES = 16 * 2**20
+
+
+def is_channels_last(t: Tensor) -> bool:
+    """``(B, N, H, W)`` stored with N innermost (and not also plainly contiguous)."""
+    return t.dim() == 4 and t.is_contiguous(memory_format=torch.channels_last) and not t.is_contiguous()
+
+
+def _matrix(prob: Tensor) -> tuple[Tensor, bool]:
+    """The volume as a per-image matrix without a copy: ``(B, HW, N)`` for channels-last storage,
+    ``(B, N, HW)`` otherwise; and which one it is."""
+    B, N, H, W = prob.shape
+    if is_channels_last(prob):
+        return prob.permute(0, 2, 3, 1).reshape(B, H * W, N), True
+    return prob.reshape(B, N, H * W), False
+
+
+def contract_bins(prob: Tensor, per_bin: Tensor) -> Tensor:
+    """``Σₙ vₙ Pₙ(x)`` ``(B, 1, H, W)`` for ``v (B, N)``: one matmul per image on the volume as it is
+    stored (``einsum`` may pick a transposed layout and copy the whole volume)."""
+    B, N, H, W = prob.shape
+    matrix, cl = _matrix(prob)
+    out = torch.bmm(matrix, per_bin.unsqueeze(2)) if cl else torch.bmm(per_bin.unsqueeze(1), matrix)
+    return out.view(B, 1, H, W)
+
+
+def contract_pixels(prob: Tensor, per_pixel: Tensor) -> Tensor:
+    """``Σₓ u(x) Pₙ(x)`` ``(B, N)`` for ``u (B, 1, H, W)``: one matmul per image."""
+    B, N, H, W = prob.shape
+    matrix, cl = _matrix(prob)
+    u = per_pixel.reshape(B, H * W, 1)
+    return (torch.bmm(matrix.transpose(1, 2), u) if cl else torch.bmm(matrix, u)).view(B, N)
+
+
+def softmax_bins(logits: Tensor) -> Tensor:
+    """Softmax over the bins, over the innermost dimension for channels-last logits (3× faster
+    there than a strided dim-1 softmax; the same values)."""
+    if is_channels_last(logits):
+        return torch.softmax(logits.permute(0, 2, 3, 1), dim=-1).permute(0, 3, 1, 2)
+    return torch.softmax(logits, dim=1)
+
+
+class Volume:
+    """The probability volume of one head call in training, never stored whole: it recomputes its
+    values chunk by chunk from the saved features. :meth:`weighted_sum` is differentiable (through
+    the main backward, see the module docstring); :meth:`prob` and :meth:`argmax_totals` are for
+    monitors (no gradient)."""
+
+    def __init__(self, x_padded: Tensor, weight: Tensor, bias: Tensor, num_bins: int, shape: tuple[int, int, int, int]):
+        self.x, self.weight, self.bias = x_padded.detach(), weight.detach(), bias.detach()
+        self.num_bins = num_bins
+        self.shape = shape  # (B, N, H, W)
+        self.token: Tensor | None = None
+        self.cache: list[Tensor] | None = None  # the forward's chunks of P, kept until the occupancy has read them
+        self.pending: list[tuple[Tensor, Tensor]] = []  # (g_T (B, N), w (B, 1, H, W)) left by the occupancy's backward
+
+    # -------------------------------------------------------------------- chunks
+    def chunks(self):
+        B, N, H, W = self.shape
+        step = max(1, CHUNK_BYTES // max(1, N * H * W * self.x.element_size()))
+        for start in range(0, B, step):
+            yield slice(start, min(B, start + step))
+
+    def chunk_prob(self, sl: slice) -> Tensor:
+        return softmax_bins(F.conv2d(self.x[sl], self.weight, self.bias))
+
+    def cached_probs(self):
+        """``(slice, P chunk)`` pairs: the forward's chunks once (then they are dropped), else recomputed."""
+        cache, self.cache = self.cache, None
+        for i, sl in enumerate(self.chunks()):
+            yield sl, cache[i] if cache is not None else self.chunk_prob(sl)
+
+    # -------------------------------------------------------------------- readers
+    def weighted_sum(self, weights: Tensor) -> Tensor:
+        """``Tₙ = Σₓ w(x) Pₙ(x)`` ``(B, N)`` for non-negative weights ``(B, 1, H, W)`` (no gradient to
+        the weights: they are the auto-mask)."""
+        B, N, H, W = self.shape
+        if weights.shape != (B, 1, H, W):
+            raise ValueError(f"weights {tuple(weights.shape)} do not match the volume {self.shape}")
+        return _WeightedSum.apply(self.token, weights.detach().to(self.x.dtype), self)
+
+    @torch.no_grad()
+    def prob(self) -> Tensor:
+        """The whole volume ``(B, N, H, W)`` (allocated here; for monitors and tests)."""
+        return torch.cat([self.chunk_prob(sl) for sl in self.chunks()])
+
+    @torch.no_grad()
+    def argmax_totals(self, weights: Tensor) -> Tensor:
+        """``Σₓ w(x) [argmax P(x) = n]`` ``(B, N)`` (the gradient-free L_u^(i))."""
+        B, N, H, W = self.shape
+        out = []
+        for sl in self.chunks():
+            idx = F.conv2d(self.x[sl], self.weight, self.bias).argmax(1).flatten(1)  # argmax(softmax) = argmax(logits)
+            out.append(torch.zeros(idx.shape[0], N, dtype=weights.dtype, device=idx.device).scatter_add_(1, idx, weights[sl].flatten(1)))
+        return torch.cat(out)
+
+
+class _VolumeHead(torch.autograd.Function):
+    """``(x_padded, weight, bias, bins) → (disp, token)``; see the module docstring."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor, bins: Tensor, box: list):
+        B = x.shape[0]
+        N, H, W = weight.shape[0], x.shape[2] - 2, x.shape[3] - 2
+        volume = Volume(x, weight, bias, N, (B, N, H, W))
+        disp = x.new_empty(B, 1, H, W)
+        volume.cache = []
+        for sl in volume.chunks():
+            prob = volume.chunk_prob(sl)
+            disp[sl] = contract_bins(prob, bins[sl])
+            volume.cache.append(prob)  # for the occupancy, which comes before the backward
+        token = x.new_zeros(())
+        volume.token = token
+        box.append(volume)
+        ctx.volume = volume
+        ctx.save_for_backward(x, weight, bias, bins, disp)
+        return disp, token
+
+    @staticmethod
+    def backward(ctx, g_disp: Tensor | None, _g_token):
+        x, weight, bias, bins, disp = ctx.saved_tensors
+        volume = ctx.volume
+        pending, volume.pending = volume.pending, []
+        volume.cache = None
+        need_x, need_w, need_b, need_bins = ctx.needs_input_grad[:4]
+        g_x = torch.empty_like(x) if need_x else None
+        g_w = torch.zeros_like(weight) if need_w else None
+        g_b = torch.zeros_like(bias) if need_b else None
+        g_bins = torch.zeros_like(bins) if need_bins else None
+        for sl in volume.chunks():
+            prob = volume.chunk_prob(sl)  # recomputed
+            if need_bins and g_disp is not None:
+                g_bins[sl] = contract_pixels(prob, g_disp[sl])
+            if not (need_x or need_w or need_b):
+                continue
+            factor = torch.empty_like(prob)
+            if g_disp is not None:
+                torch.sub(bins[sl, :, None, None], disp[sl], out=factor)
+                factor.mul_(g_disp[sl])
+            else:
+                factor.zero_()
+            for g_total, weights in pending:
+                w = weights[sl]
+                factor.addcmul_(g_total[sl, :, None, None], w)
+                factor.sub_(contract_bins(prob, g_total[sl]).mul_(w))
+            g_logits = factor.mul_(prob)
+            del prob
+            gi, gw, gb = torch.ops.aten.convolution_backward(
+                g_logits, x[sl], weight, [weight.shape[0]], [1, 1], [0, 0], [1, 1], False, [0, 0], 1, [need_x, need_w, need_b])
+            if need_x:
+                g_x[sl] = gi
+            if need_w:
+                g_w += gw
+            if need_b:
+                g_b += gb
+        return g_x, g_w, g_b, g_bins, None
+
+
+class _WeightedSum(torch.autograd.Function):
+    """``(token, w) → Σₓ w Pₙ``, recomputing ``P``; its backward hands ``(g_T, w)`` to the head's."""
+
+    @staticmethod
+    def forward(ctx, token: Tensor, weights: Tensor, volume: Volume):
+        ctx.volume = volume
+        ctx.save_for_backward(weights)
+        with torch.no_grad():
+            return torch.cat([contract_pixels(prob, weights[sl]) for sl, prob in volume.cached_probs()])
+
+    @staticmethod
+    def backward(ctx, g_total: Tensor):
+        (weights,) = ctx.saved_tensors
+        ctx.volume.pending.append((g_total, weights))
+        return torch.zeros((), dtype=g_total.dtype, device=g_total.device), None, None
+
+
+def volume_head(x_padded: Tensor, weight: Tensor, bias: Tensor, bins: Tensor) -> tuple[Tensor, Volume]:
+    """Fused head: ``(disp (B, 1, H, W), Volume)`` from reflection-padded features
+    ``(B, C, H + 2, W + 2)``, the 3×3 logits convolution ``weight (N, C, 3, 3)``, ``bias (N,)`` (the
+    temperature already applied) and bins ``(B, N)``."""
+    if x_padded.dim() != 4 or weight.dim() != 4 or weight.shape[1] != x_padded.shape[1]:
+        raise ValueError(f"features {tuple(x_padded.shape)} do not fit the logits convolution {tuple(weight.shape)}")
+    if bins.shape != (x_padded.shape[0], weight.shape[0]):
+        raise ValueError(f"bins {tuple(bins.shape)} do not match {x_padded.shape[0]} images and {weight.shape[0]} bins")
+    box: list = []
+    disp, token = _VolumeHead.apply(x_padded, weight, bias, bins, box)
+    volume = box[0]
+    volume.token = token
+    return disp, volume

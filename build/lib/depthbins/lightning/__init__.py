@@ -1,0 +1,1 @@
+"""Lightning wiring: the module, callbacks, atomic checkpoint I/O."""

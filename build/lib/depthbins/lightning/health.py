@@ -1,0 +1,100 @@
+"""The stall/collapse guard: after a warm-up, a model that is not learning depth says so — in the
+log, in ``status.json`` and, with ``health.on_failure=stop``, by ending the run with a clear error.
+
+It reads the health numbers the LightningModule computes at every logging step
+(:mod:`depthbins.metrics.health`, scale 0) and flags, from ``warmup_steps`` on:
+
+- **constant**: ``disp_spread < min_spread`` — one depth per image (the stalled literal ADDV, or a
+  collapsed continuous head);
+- **pinned**: ``pinned > max_pinned`` — most pixels at the range's floor or ceiling (a saturated
+  sigmoid: the infinite-depth solution);
+- **uniform volume** (discrete heads): ``max_prob < uniform_max_prob / N`` — the volume has not left
+  its uniform start;
+- **collapsed volume** (discrete heads): ``top_bin_share > max_top_bin_share`` — nearly all pixels
+  in one bin (the "model collapse" the paper's uniformizing loss is for).
+
+Each kind is reported once per run (with the step and the value); ``on_failure=stop`` raises
+:class:`HealthError` at the first one. The thresholds are defaults measured on healthy and stalled
+runs (``docs/uniformizing.md``); every one is a config key under ``health``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+
+import lightning as L
+
+log = logging.getLogger("depthbins")
+
+ON_FAILURE = ("warn", "stop", "off")
+
+
+class HealthError(RuntimeError):
+    """The model stalled or collapsed (the message says how, at which step, and what to try)."""
+
+
+ADVICE = "see docs/uniformizing.md for what stalls a volume and what lets it learn"
+
+
+class HealthMonitor(L.Callback):
+    """Args: see the module docstring; ``report(list_of_findings)`` (set by the training job) records
+    the findings in ``status.json``."""
+
+    def __init__(self, warmup_steps: int = 200, on_failure: str = "warn", min_spread: float = 0.02, max_pinned: float = 0.5,
+                 uniform_max_prob: float = 1.5, max_top_bin_share: float = 0.9):
+        if on_failure not in ON_FAILURE:
+            raise ValueError(f"health.on_failure must be one of {ON_FAILURE}, got {on_failure!r}")
+        self.warmup_steps = int(warmup_steps)
+        self.on_failure = on_failure
+        self.min_spread, self.max_pinned = float(min_spread), float(max_pinned)
+        self.uniform_max_prob, self.max_top_bin_share = float(uniform_max_prob), float(max_top_bin_share)
+        self.findings: list[dict] = []
+        self.report: Callable[[list[dict]], None] | None = None
+        self._seen_step: int | None = None
+
+    def diagnose(self, stats: dict, step: int) -> list[dict]:
+        """What is wrong with these health numbers (empty: nothing)."""
+        found = []
+        if stats.get("disp_spread", 1.0) < self.min_spread:
+            found.append({"kind": "constant", "value": stats["disp_spread"],
+                          "message": f"the disparity is (near-)constant within each image: relative spread {stats['disp_spread']:.3g} < health.min_spread={self.min_spread}"})
+        if stats.get("pinned", 0.0) > self.max_pinned:
+            found.append({"kind": "pinned", "value": stats["pinned"],
+                          "message": f"{stats['pinned']:.0%} of the pixels are pinned at the disparity range's floor or ceiling (> health.max_pinned={self.max_pinned}): "
+                                     "a saturated output, e.g. the infinite-depth solution"})
+        N = stats.get("num_bins")
+        if N and stats.get("max_prob", 1.0) < self.uniform_max_prob / N:
+            found.append({"kind": "uniform", "value": stats["max_prob"],
+                          "message": f"the volume is still uniform: mean max probability {stats['max_prob']:.4f} < {self.uniform_max_prob}/N = {self.uniform_max_prob / N:.4f}"})
+        if N and stats.get("top_bin_share", 0.0) > self.max_top_bin_share:
+            found.append({"kind": "collapsed", "value": stats["top_bin_share"],
+                          "message": f"the volume collapsed onto one bin: {stats['top_bin_share']:.0%} of the mass (> health.max_top_bin_share={self.max_top_bin_share})"})
+        for f in found:
+            f["step"] = step
+        return found
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        stats = getattr(pl_module, "last_health", None)
+        if self.on_failure == "off" or not stats or stats.get("step") == self._seen_step:
+            return
+        self._seen_step = step = stats["step"]
+        if step < self.warmup_steps:
+            return
+        known = {f["kind"] for f in self.findings}
+        new = [f for f in self.diagnose(stats, step) if f["kind"] not in known]
+        if not new:
+            return
+        self.findings += new
+        for f in new:
+            log.warning("health: step %d: %s; %s", step, f["message"], ADVICE)
+        if self.report is not None:
+            self.report(self.findings)
+        if self.on_failure == "stop":
+            raise HealthError(f"step {step}: " + "; ".join(f["message"] for f in new) + f". Stopped (health.on_failure=stop); {ADVICE}")
+
+    def state_dict(self) -> dict:
+        return {"findings": self.findings}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        self.findings = list(state_dict.get("findings", []))

@@ -1,0 +1,235 @@
+"""The LightningModule: wires depth net, pose net and the objective; logs; builds optimisers.
+
+It computes nothing the paper names — the step is :class:`~depthbins.model.DepthPoseModel`, the
+losses live in :mod:`depthbins.losses`, the metric in :mod:`depthbins.metrics`.
+
+Reproducibility: every random draw of a training step (colour jitter, the auto-mask's tie-breaking
+noise) comes from a generator seeded by ``(seed, rank, global_step)``, so a run resumed from a
+checkpoint draws exactly what the uninterrupted run drew, independently of what ran before.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Sequence
+
+import lightning as L
+import numpy as np
+import torch
+from torch import Tensor
+
+from depthbins.data.augment import FrameColorJitter
+from depthbins.geometry.disparity import disp_to_depth
+from depthbins.lightning.guard import NonFiniteGuard
+from depthbins.losses.objective import SelfSupervisedObjective
+from depthbins.metrics.depth_errors import batch_post_process_disparity
+from depthbins.metrics.health import head_health
+from depthbins.metrics.kitti_metric import EigenDepthMetric
+from depthbins.model import DepthPoseModel
+from depthbins.networks.depth_net import DepthNet, PoseNet
+from depthbins.networks.inference import inference_copy
+
+
+def step_seed(seed: int, rank: int, step: int) -> int:
+    return int(np.random.SeedSequence([int(seed), int(rank), int(step)]).generate_state(1)[0])
+
+
+class DepthModule(L.LightningModule):
+    """Args:
+    depth_net, pose_net, objective: the networks and the loss (built by Hydra).
+    optimizer: ``params -> Optimizer`` (Adam, lr 1e-4); scheduler: ``optimizer -> LRScheduler`` or
+        ``None`` (MultiStepLR at epoch 15, ×0.1).
+    step_lr_at_epoch_start: reproduce Monodepth2 on current torch, which calls ``scheduler.step()``
+        at the start of each epoch and so drops the LR one epoch early (after 14 of 20).
+    augment: colour jitter for the networks' inputs (``None`` disables it).
+    frame_offsets: ``[0, -1, 1]``.
+    monitor_every_n_steps: how often the gradient-free monitors (L_u^(i)) are computed.
+    guard: the non-finite guard (:mod:`depthbins.lightning.guard`); ``None`` checks nothing.
+    channels_last: train both networks on channels-last tensors (see :class:`~depthbins.model.DepthPoseModel`).
+    """
+
+    def __init__(
+        self,
+        depth_net: DepthNet,
+        pose_net: PoseNet,
+        objective: SelfSupervisedObjective,
+        optimizer: Callable,
+        scheduler: Callable | None = None,
+        step_lr_at_epoch_start: bool = False,
+        augment: FrameColorJitter | None = None,
+        frame_offsets: Sequence[int] = (0, -1, 1),
+        seed: int = 0,
+        monitor_every_n_steps: int = 50,
+        eval_median_scaling: bool = True,
+        eval_scale_factor: float = 1.0,
+        guard: NonFiniteGuard | None = None,
+        channels_last: bool = False,
+    ):
+        super().__init__()
+        # plain Python values only: checkpoints must load with torch.load(weights_only=True)
+        frame_offsets = [int(f) for f in frame_offsets]
+        self.model = DepthPoseModel(depth_net, pose_net, objective, frame_offsets, channels_last=channels_last)
+        self.augment = augment
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.step_lr_at_epoch_start = step_lr_at_epoch_start
+        self.seed = seed
+        self.monitor_every_n_steps = monitor_every_n_steps
+        self.guard = guard
+        self._skip_update = False
+        self.last_health: dict | None = None  # health numbers of the last logging step
+        self.val_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor)
+        self.test_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor, per_image=True)
+        self.test_per_image: tuple[Tensor, Tensor] | None = None  # (indices, errors) of the last test run
+        self.hydra_config: dict | None = None  # set by the entry point; stored in checkpoints
+        self.post_process = False  # set by depthbins-eval post_process=true
+        self.fast_inference = True  # test/predict on an inference_copy (depthbins-eval fast_inference=false)
+        self.save_hyperparameters(ignore=["depth_net", "pose_net", "objective", "optimizer", "scheduler", "augment", "guard"])
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def depth_net(self) -> DepthNet:
+        return self.model.depth_net
+
+    @property
+    def temperature(self) -> float | None:
+        return getattr(self.depth_net.decoder.head(0), "temperature", None)
+
+    @contextlib.contextmanager
+    def step_rng(self):
+        """Seed every random draw of this step by (seed, rank, global_step); restore afterwards."""
+        devices = [self.device] if self.device.type == "cuda" else []
+        with torch.random.fork_rng(devices=devices):
+            torch.manual_seed(step_seed(self.seed, self.global_rank, self.global_step))
+            yield
+
+    @staticmethod
+    def unpack(batch: dict) -> tuple[list[Tensor], list[Tensor], list[Tensor]]:
+        target = [t.float().div_(255) for t in batch["target"]]
+        sources = [s.float().div_(255) for s in batch["sources"]]
+        K = [batch["K"][:, s] for s in range(batch["K"].shape[1])]
+        return target, sources, K
+
+    def inference_net(self) -> DepthNet:
+        """The depth net that tests and predictions run: with :attr:`fast_inference` an
+        :func:`~depthbins.networks.inference.inference_copy` (same outputs, BatchNorm folded,
+        channels-last), made on first use and dropped at the start and end of each test/predict run
+        so that it never outlives the weights it was copied from; otherwise the net itself."""
+        if not self.fast_inference:
+            return self.depth_net
+        net = self.__dict__.get("_inference_net")
+        if net is None:
+            net = inference_copy(self.depth_net)
+            object.__setattr__(self, "_inference_net", net)  # not a submodule: not in the state dict
+        return net
+
+    def drop_inference_net(self) -> None:
+        self.__dict__.pop("_inference_net", None)
+
+    def predict_disp(self, image: Tensor) -> Tensor:
+        """Normalised disparity at scale 0, ``(B, 1, H, W)``, for a float image in [0, 1]."""
+        return self.inference_net()(image, scales=(0,))[0].disp
+
+    # ------------------------------------------------------------------ steps
+    def _agree(self, ok: bool) -> bool:
+        """All ranks go on only if every rank may (a no-op on one device)."""
+        return bool(self.trainer.strategy.reduce_boolean_decision(ok, all=True)) if self.trainer.world_size > 1 else ok
+
+    def _skip_step(self) -> Tensor | None:
+        """Drop this step's update: no backward at all on one device; under DDP (where every rank
+        must run the backward) a zero loss, whose gradients are then discarded before the update."""
+        if self.trainer.world_size == 1:
+            return None
+        self._skip_update = True
+        return sum(p.sum() for p in self.model.parameters() if p.requires_grad) * 0.0
+
+    def training_step(self, batch: dict, batch_idx: int) -> Tensor | None:
+        target, sources, K = self.unpack(batch)
+        monitors = self.monitor_every_n_steps > 0 and self.global_step % self.monitor_every_n_steps == 0
+        with self.step_rng():
+            frames = torch.cat([target[0][:, None], sources[0]], 1)
+            seen = self.augment(frames) if self.augment is not None else frames
+            out = self.model(target, sources, K, seen[:, 0], seen[:, 1:], monitors=monitors, step=self.global_step)
+        terms = {k: v for k, v in out.losses.terms.items() if not k.startswith("grid_nonfinite/")}
+        if self.guard is not None and not self.guard.check_loss(out.losses.loss, out.losses.terms, self.global_step, self.model.named_parameters(), self._agree):
+            return self._skip_step()
+        B = target[0].shape[0]
+        self.log("train/loss", out.losses.loss, prog_bar=True, batch_size=B)
+        self.log_dict({f"train/{k}": v for k, v in terms.items()}, batch_size=B)
+        if self.guard is not None and self.guard.skipped:
+            self.log("train/skipped_steps", float(self.guard.skipped), batch_size=B)
+        if self.temperature is not None:
+            self.log("train/temperature", float(self.temperature), batch_size=B)
+        if monitors:  # volume and disparity health (depthbins.metrics.health), read by the HealthMonitor
+            stats = head_health(out.heads[min(out.heads)])
+            self.last_health = {"step": self.global_step, "num_bins": getattr(self.depth_net.decoder.head(0), "num_bins", None), **stats}
+            self.log_dict({f"health/{k}": v for k, v in stats.items()}, batch_size=B)
+        return out.losses.loss
+
+    def validation_step(self, batch: dict, batch_idx: int) -> None:
+        target, sources, K = self.unpack(batch)
+        with self.step_rng():
+            out = self.model(target, sources, K, target[0], sources[0])
+        B = target[0].shape[0]
+        self.log("val/loss", out.losses.loss, prog_bar=True, batch_size=B, sync_dist=True)
+        if "depth_gt" in batch:
+            scaled, _ = disp_to_depth(out.heads[0].disp, self.model.objective.min_depth, self.model.objective.max_depth)
+            self.val_metric.update(scaled, batch["depth_gt"])
+
+    def on_validation_epoch_end(self) -> None:
+        if self.val_metric.update_count:
+            self.log_dict({f"val/{k}": v.float() for k, v in self.val_metric.compute().items()}, sync_dist=False)
+        self.val_metric.reset()
+
+    def test_step(self, batch: dict, batch_idx: int) -> None:
+        image = batch["image"].float().div_(255)
+        objective = self.model.objective
+        scaled, _ = disp_to_depth(self.predict_disp(image), objective.min_depth, objective.max_depth)
+        if self.post_process:  # Monodepth2's flip post-processing, on the scaled disparity
+            flipped, _ = disp_to_depth(self.predict_disp(image.flip(-1)), objective.min_depth, objective.max_depth)
+            scaled = batch_post_process_disparity(scaled[:, 0], flipped[:, 0].flip(-1))[:, None]
+        gts = self.trainer.datamodule.gt_depths
+        self.test_metric.update(scaled, [torch.from_numpy(np.asarray(gts[int(i)], dtype=np.float32)) for i in batch["index"]], batch["index"])
+
+    def on_test_start(self) -> None:
+        self.drop_inference_net()
+
+    def on_test_end(self) -> None:
+        self.drop_inference_net()
+
+    def on_predict_start(self) -> None:
+        self.drop_inference_net()
+
+    def on_predict_end(self) -> None:
+        self.drop_inference_net()
+
+    def on_test_epoch_end(self) -> None:
+        self.log_dict({f"test/{k}": v.float() for k, v in self.test_metric.compute().items()})
+        self.test_per_image = self.test_metric.per_image()
+        self.test_metric.reset()
+
+    # ------------------------------------------------------------------ optimisation
+    def on_before_optimizer_step(self, optimizer) -> None:
+        skip = self._skip_update
+        self._skip_update = False
+        if not skip and self.guard is not None:
+            skip = not self.guard.check_gradients(self.model.named_parameters(), self.global_step, self._agree)
+        if skip:
+            optimizer.zero_grad(set_to_none=True)  # Adam leaves parameters without gradients untouched
+
+    def configure_optimizers(self):
+        optimizer = self.optimizer_factory(self.model.parameters())
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = self.scheduler_factory(optimizer)
+        if self.step_lr_at_epoch_start and hasattr(scheduler, "milestones"):
+            scheduler.milestones = type(scheduler.milestones)({max(0, m - 1): c for m, c in scheduler.milestones.items()})
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "epoch"}}
+
+    # ------------------------------------------------------------------ checkpoints
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        if self.hydra_config is not None:
+            checkpoint["depthbins_config"] = self.hydra_config
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        self.hydra_config = checkpoint.get("depthbins_config", self.hydra_config)

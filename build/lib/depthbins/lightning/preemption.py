@@ -1,0 +1,126 @@
+"""Pre-emption: SIGTERM, SIGINT and SIGUSR1 end a run with a checkpoint, never with lost work.
+
+Schedulers stop jobs with a signal: SLURM and cloud preemption send SIGTERM (SLURM's
+``--signal=USR1@90`` sends SIGUSR1 first), a terminal sends SIGINT (Ctrl-C). On any of them
+depthbins
+
+1. records the signal (the handler does nothing else: a signal can arrive in the middle of a CUDA
+   call or a checkpoint write);
+2. at the next step boundary — the end of the current training step (or validation/test batch) —
+   saves the full state to ``last.ckpt`` (:class:`~depthbins.lightning.checkpointing.LastCheckpoint`);
+3. raises :class:`Preempted`, which records ``status: "interrupted"`` in ``status.json`` and exits
+   with ``128 + signal`` (143 for SIGTERM, 130 for SIGINT, 138 for SIGUSR1), the status shells
+   and schedulers expect from a process that a signal ended.
+
+``resume=<run dir>`` then continues exactly where it stopped. A second Ctrl-C aborts at once without a
+checkpoint. Under DDP the ranks agree at every step boundary (one tiny all-reduce), so all of them
+save and stop together whichever received the signal.
+
+:func:`install` is called by the training job before anything heavy starts, so a signal during
+set-up (dataset checks, model building) ends the job cleanly too; the callback installs the handlers
+again at ``on_train_start``, after Lightning has put its own in place (Lightning's SIGTERM handling
+would otherwise stop only at the end of the epoch and exit with status 0).
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+
+import lightning as L
+
+log = logging.getLogger("depthbins")
+
+SIGNALS = tuple(s for s in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGINT", None), getattr(signal, "SIGUSR1", None)) if s is not None)
+
+
+class Preempted(SystemExit):
+    """The run was stopped by a signal (after saving a checkpoint when it could). Its exit status is
+    ``128 + signum``."""
+
+    def __init__(self, signum: int, checkpoint: str | None = None, step: int | None = None):
+        super().__init__(128 + int(signum))
+        self.signum = int(signum)
+        self.checkpoint = checkpoint
+        self.step = step
+
+    @property
+    def signal_name(self) -> str:
+        return signal.Signals(self.signum).name
+
+    def __str__(self) -> str:
+        where = f"; the full state at step {self.step} is in {self.checkpoint}" if self.checkpoint else "; no checkpoint was written"
+        return f"stopped by {self.signal_name}{where}"
+
+
+class SignalFlag:
+    """The handler's only job: remember the first signal (a second SIGINT aborts at once)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def __call__(self, signum, frame) -> None:
+        if self.signum is not None and signum == getattr(signal, "SIGINT", None):
+            raise KeyboardInterrupt
+        if self.signum is None:
+            self.signum = signum
+            hint = " (Ctrl-C again aborts without saving)" if signum == getattr(signal, "SIGINT", None) else ""
+            log.warning("received %s: saving a checkpoint at the end of this step, then stopping%s", signal.Signals(signum).name, hint)
+
+    def install(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return  # signal handlers can only be set from the main thread
+        for s in SIGNALS:
+            signal.signal(s, self)
+
+
+#: The process's flag (shared by :func:`install`, the callback and the job's status record).
+FLAG = SignalFlag()
+
+
+def install() -> SignalFlag:
+    FLAG.signum = None
+    FLAG.install()
+    return FLAG
+
+
+class Preemption(L.Callback):
+    """Checks :data:`FLAG` at every step boundary; saves and raises :class:`Preempted`."""
+
+    def __init__(self, flag: SignalFlag | None = None):
+        self.flag = flag or FLAG
+
+    def _requested(self, trainer: L.Trainer) -> bool:
+        wanted = self.flag.signum is not None
+        if trainer.world_size > 1:
+            wanted = trainer.strategy.reduce_boolean_decision(wanted, all=False)
+        return bool(wanted)
+
+    def _stop(self, trainer: L.Trainer, save: bool) -> None:
+        from depthbins.lightning.checkpointing import LastCheckpoint
+
+        signum = self.flag.signum if self.flag.signum is not None else signal.SIGTERM
+        path = None
+        if save:
+            owner = next((c for c in trainer.callbacks if isinstance(c, LastCheckpoint)), None)
+            if owner is not None:
+                path = str(owner.save(trainer))
+        raise Preempted(signum, path, trainer.global_step)
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        self.flag.install()  # over Lightning's own SIGTERM handler (see the module docstring)
+        if self._requested(trainer):
+            self._stop(trainer, save=False)  # nothing new to save yet
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        if self._requested(trainer):
+            self._stop(trainer, save=True)
+
+    def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
+        if not trainer.sanity_checking and self._requested(trainer):
+            self._stop(trainer, save=trainer.state.fn == "fit")
+
+    def on_test_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
+        if self._requested(trainer):
+            self._stop(trainer, save=False)

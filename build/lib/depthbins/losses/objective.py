@@ -1,0 +1,207 @@
+"""The training objective: ``L_final = L_p + α₂ L_smooth + α₃ L_u`` per scale (paper Eq. 10).
+
+Per scale s (Monodepth2's ``compute_losses``):
+
+1. the head's disparity is upsampled (bilinear) to the input size (``v1_multiscale=False``, the
+   default) and turned into depth with :func:`~depthbins.geometry.disp_to_depth`;
+2. every source frame is warped into the target (:func:`~depthbins.geometry.synthesize`);
+3. ``L_p`` = mean of the per-pixel minimum over identity and reprojection errors (auto-masking);
+4. ``L_smooth`` uses the *decoder-scale* disparity divided by its per-image mean and the colour
+   image at that scale, weighted by ``1/2^s``;
+5. ``L_u`` (discrete heads) is the uniformizing loss on that scale's probability volume over the
+   pixels auto-masking kept at that scale.
+
+The total is the mean over scales. Because the identity errors compare the *unwarped* sources at
+the loss resolution, they do not depend on the scale: they are computed once per step (once per
+scale only with ``v1_multiscale``). Fresh tie-breaking noise is drawn per scale, as Monodepth2 does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from torch import Tensor
+
+from depthbins.discretization.base import HeadOutput
+from depthbins.geometry.disparity import MAX_DEPTH, MIN_DEPTH, disp_to_depth
+from depthbins.geometry.view_synthesis import pixel_rays, synthesize_checked
+from depthbins.losses.photometric import IDENTITY_NOISE, min_reprojection, photometric_error
+from depthbins.losses.ssim import TargetStatistics, target_statistics
+from depthbins.losses.smoothness import edge_aware_smoothness, mean_normalise
+from depthbins.losses.uniformizing import NORMS, SCOPES, VARIANTS, mask_to_weights, uniformizing_loss
+from depthbins.precision import float32_region
+
+
+@dataclass
+class LossOutput:
+    """``loss``: scalar to optimise; ``terms``: detached scalars for logging (``"photometric/0"`` …);
+    ``maps``: per-pixel tensors for plots (``"automask/0"`` (B, H, W) bool, ``"warped/0"`` (B, S, 3, H, W))."""
+
+    loss: Tensor
+    terms: dict[str, Tensor] = field(default_factory=dict)
+    maps: dict[str, Tensor] = field(default_factory=dict)
+    #: the loss split into its parts, with their gradients (``photometric`` = L_p + α₂ L_smooth,
+    #: ``uniformizing`` = α₃ L_u, each averaged over scales; they sum to ``loss``)
+    parts: dict[str, Tensor] = field(default_factory=dict)
+
+
+class SelfSupervisedObjective(nn.Module):
+    """Photometric + smoothness + uniformizing loss over all scales.
+
+    Args:
+        ssim_weight: α₁ (0.85).
+        smoothness_weight: α₂ (1e-3).
+        uniformizing_weight: α₃ (1.0); 0 disables the term (it is still logged for discrete heads).
+        uniformizing_variant / uniformizing_norm / uniformizing_scope / uniformizing_delta: see
+            :mod:`depthbins.losses.uniformizing`.
+        uniformizing_warmup_steps: ramp α₃ linearly from 0 to its value over the first steps
+            (0 = the paper's constant α₃; ``docs/uniformizing.md`` measures why a ramp helps).
+        automask: Monodepth2's auto-masking (off = ``disable_automasking``).
+        avg_reprojection: average instead of minimum over sources.
+        v1_multiscale: compute each scale's losses at that scale's resolution (Monodepth2 option).
+        identity_noise: tie-breaking noise σ.
+        align_corners: ``grid_sample`` convention (see :mod:`depthbins.geometry.view_synthesis`).
+        min_depth, max_depth: the range of :func:`disp_to_depth`.
+        keep_maps: return warped images and masks in ``maps`` (for logging).
+    """
+
+    def __init__(
+        self,
+        ssim_weight: float = 0.85,
+        smoothness_weight: float = 1e-3,
+        uniformizing_weight: float = 1.0,
+        uniformizing_variant: str = "ii",
+        uniformizing_norm: str = "abs",
+        uniformizing_scope: str = "image",
+        uniformizing_delta: float | None = None,
+        uniformizing_warmup_steps: int = 0,
+        automask: bool = True,
+        avg_reprojection: bool = False,
+        v1_multiscale: bool = False,
+        identity_noise: float = IDENTITY_NOISE,
+        align_corners: bool = False,
+        min_depth: float = MIN_DEPTH,
+        max_depth: float = MAX_DEPTH,
+        keep_maps: bool = False,
+    ):
+        super().__init__()
+        if uniformizing_variant not in VARIANTS:
+            raise ValueError(f"loss.uniformizing_variant must be one of {VARIANTS}, got {uniformizing_variant!r}")
+        if uniformizing_norm not in NORMS:
+            raise ValueError(f"loss.uniformizing_norm must be one of {NORMS}, got {uniformizing_norm!r}")
+        if uniformizing_scope not in SCOPES:
+            raise ValueError(f"loss.uniformizing_scope must be one of {SCOPES}, got {uniformizing_scope!r}")
+        if not 0.0 <= ssim_weight <= 1.0:
+            raise ValueError(f"loss.ssim_weight (alpha1) must lie in [0, 1], got {ssim_weight}")
+        self.ssim_weight = ssim_weight
+        self.smoothness_weight = smoothness_weight
+        self.uniformizing_weight = uniformizing_weight
+        self.uniformizing_variant = uniformizing_variant
+        self.uniformizing_norm = uniformizing_norm
+        self.uniformizing_scope = uniformizing_scope
+        self.uniformizing_delta = uniformizing_delta
+        if uniformizing_warmup_steps < 0:
+            raise ValueError(f"loss.uniformizing_warmup_steps must be >= 0, got {uniformizing_warmup_steps}")
+        self.uniformizing_warmup_steps = int(uniformizing_warmup_steps)
+        self.automask = automask
+        self.avg_reprojection = avg_reprojection
+        self.v1_multiscale = v1_multiscale
+        self.identity_noise = identity_noise
+        self.align_corners = align_corners
+        self.min_depth = min_depth
+        self.max_depth = max_depth
+        self.keep_maps = keep_maps
+
+    @float32_region
+    def forward(
+        self,
+        outputs: Mapping[int, HeadOutput],
+        target: Sequence[Tensor],
+        sources: Sequence[Tensor],
+        T: Tensor,
+        K: Sequence[Tensor],
+        monitors: bool = False,
+        step: int | None = None,
+    ) -> LossOutput:
+        """Args:
+        outputs: ``{scale: HeadOutput}`` from the depth net.
+        target: per scale, the un-augmented target ``(B, 3, H/2^s, W/2^s)``.
+        sources: per scale, the un-augmented sources ``(B, S, 3, H/2^s, W/2^s)`` (only scale 0 is read
+            unless ``v1_multiscale``).
+        T: ``(B, S, 4, 4)`` target → source transforms.
+        K: per scale, ``(B, 4, 4)`` intrinsics.
+        monitors: also compute ``uniformizing_argmax/{s}`` (the gradient-free L_u^(i)); an argmax
+            over the volume, so only at logging steps.
+        step: the optimiser step (for ``uniformizing_warmup_steps``; ``None`` = after the warm-up).
+        """
+        scales = sorted(outputs)
+        terms: dict[str, Tensor] = {}
+        maps: dict[str, Tensor] = {}
+        total = 0.0
+        parts = {"photometric": 0.0, "uniformizing": 0.0}
+        alpha3 = self.uniformizing_weight * self.uniformizing_ramp(step)
+        # Everything that depends only on the resolution, not on the scale's disparity, once per step:
+        identity_cache: dict[int, Tensor] = {}
+        rays_cache: dict[int, Tensor] = {}
+        stats_cache: dict[int, TargetStatistics] = {}
+        for scale in scales:
+            out = outputs[scale]
+            src_scale = scale if self.v1_multiscale else 0
+            tgt = target[src_scale]
+            src = sources[src_scale]
+            H, W = tgt.shape[-2:]
+            disp = out.disp
+            if disp.shape[-2:] != (H, W):
+                disp = F.interpolate(disp, [H, W], mode="bilinear", align_corners=False)
+            _, depth = disp_to_depth(disp, self.min_depth, self.max_depth)
+            if src_scale not in rays_cache:
+                rays_cache[src_scale] = pixel_rays(K[src_scale], H, W)
+                stats_cache[src_scale] = target_statistics(tgt) if self.ssim_weight else None
+            stats = stats_cache[src_scale]
+            warped, grid_nonfinite = synthesize_checked(src, depth, T, K[src_scale], rays_cache[src_scale], self.align_corners)
+            terms[f"grid_nonfinite/{scale}"] = grid_nonfinite
+            reprojection = photometric_error(warped, tgt, self.ssim_weight, stats)
+            identity = None
+            if self.automask:
+                if src_scale not in identity_cache:
+                    identity_cache[src_scale] = photometric_error(src, tgt, self.ssim_weight, stats)
+                identity = identity_cache[src_scale]
+            loss_map, valid = min_reprojection(reprojection, identity, self.identity_noise, self.avg_reprojection)
+            photometric = loss_map.mean()
+            smooth = edge_aware_smoothness(mean_normalise(out.disp), target[scale])
+            loss = photometric + self.smoothness_weight * smooth / (2**scale)
+            terms[f"photometric/{scale}"] = photometric.detach()
+            terms[f"smoothness/{scale}"] = smooth.detach()
+            parts["photometric"] = parts["photometric"] + loss
+            if out.prob is not None or out.volume is not None:
+                weights = mask_to_weights(valid, out.disp.shape[-2:])
+                kwargs = dict(norm=self.uniformizing_norm, scope=self.uniformizing_scope, delta=self.uniformizing_delta)
+                uniform = uniformizing_loss(out.prob, weights, self.uniformizing_variant, volume=out.volume, **kwargs)
+                if alpha3:
+                    loss = loss + alpha3 * uniform
+                    parts["uniformizing"] = parts["uniformizing"] + alpha3 * uniform
+                terms[f"uniformizing/{scale}"] = uniform.detach()
+                if monitors and self.uniformizing_variant != "i":
+                    with torch.no_grad():
+                        terms[f"uniformizing_argmax/{scale}"] = uniformizing_loss(out.prob, weights, "i", volume=out.volume, **kwargs)
+            terms[f"automask_valid/{scale}"] = valid.float().mean().detach()
+            terms[f"loss/{scale}"] = loss.detach()
+            if self.keep_maps:
+                maps[f"automask/{scale}"] = valid
+                maps[f"warped/{scale}"] = warped.detach()
+            total = total + loss
+        total = total / len(scales)
+        if self.uniformizing_warmup_steps:
+            terms["uniformizing_weight"] = torch.tensor(float(alpha3))
+        parts = {k: v / len(scales) for k, v in parts.items() if isinstance(v, Tensor)}
+        return LossOutput(loss=total, terms=terms, maps=maps, parts=parts)
+
+    def uniformizing_ramp(self, step: int | None) -> float:
+        """The factor on α₃ at ``step``: ``min(1, step / warmup)`` (1 without a warm-up)."""
+        if not self.uniformizing_warmup_steps or step is None:
+            return 1.0
+        return min(1.0, max(0, int(step)) / self.uniformizing_warmup_steps)

@@ -1,0 +1,72 @@
+"""The depth network 𝒟(I_t) and the pose network 𝒫(I_a, I_b) (paper Sec. 3.1)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
+
+import torch
+import torch.nn as nn
+from torch import Tensor
+
+if TYPE_CHECKING:  # the heads import networks.layers; avoid the cycle at run time
+    from depthbins.discretization.base import DiscretizationHead, HeadOutput
+
+from depthbins.geometry.pose import transformation_from_parameters
+from depthbins.precision import float32_region
+from depthbins.networks.depth_decoder import DepthDecoder
+from depthbins.networks.pose_decoder import PoseDecoder
+from depthbins.networks.resnet_encoder import ResnetEncoder
+
+
+class DepthNet(nn.Module):
+    """ResNet encoder + depth decoder with a discretisation head.
+
+    ``forward(image (B, 3, H, W) in [0, 1])`` → ``{scale: HeadOutput}``. ``encoder`` / ``decoder``
+    load Monodepth2's ``encoder.pth`` / ``depth.pth`` respectively.
+    """
+
+    def __init__(self, head: Callable[[int], DiscretizationHead], num_layers: int = 18, pretrained: bool = True, scales: Sequence[int] = (0, 1, 2, 3), weights_path: str | None = None):
+        super().__init__()
+        self.encoder = ResnetEncoder(num_layers, pretrained, 1, weights_path)
+        self.decoder = DepthDecoder(self.encoder.num_ch_enc, head, scales)
+
+    @property
+    def scales(self) -> tuple[int, ...]:
+        return self.decoder.scales
+
+    def forward(self, image: Tensor, scales: Sequence[int] | None = None) -> dict[int, HeadOutput]:
+        """``scales``: which heads to run (default all; ``(0,)`` for evaluation and prediction)."""
+        return self.decoder(self.encoder(image), scales)
+
+
+class PoseNet(nn.Module):
+    """Separate pose network on frame pairs (Monodepth2's "separate_resnet" pose model).
+
+    ``forward(first, second)`` takes the pair **in temporal order** and returns the first predicted
+    motion as ``(axisangle, translation)`` each ``(B, 1, 3)``. :meth:`relative_pose` builds
+    ``cam_T_cam`` for a frame offset, inverting for negative offsets.
+    """
+
+    def __init__(self, num_layers: int = 18, pretrained: bool = True, weights_path: str | None = None, num_frames_to_predict_for: int = 2):
+        super().__init__()
+        self.encoder = ResnetEncoder(num_layers, pretrained, 2, weights_path)
+        self.decoder = PoseDecoder(self.encoder.num_ch_enc, 1, num_frames_to_predict_for)
+
+    def forward(self, first: Tensor, second: Tensor) -> tuple[Tensor, Tensor]:
+        axisangle, translation = self.decoder([self.encoder(torch.cat([first, second], 1))])
+        return axisangle[:, 0], translation[:, 0]
+
+    def relative_pose(self, target: Tensor, source: Tensor, offset: int) -> Tensor:
+        """``cam_T_cam[0, offset]`` ``(B, 4, 4)``: target-camera points → source camera."""
+        if offset == 0:
+            raise ValueError("offset 0 is the target frame itself")
+        pair = (source, target) if offset < 0 else (target, source)
+        axisangle, translation = self(*pair)
+        return _transform(axisangle, translation, offset < 0)
+
+
+@float32_region
+def _transform(axisangle: Tensor, translation: Tensor, invert: bool) -> Tensor:
+    """The 4×4 transform of the pose parameters, in float32 even under mixed precision."""
+    return transformation_from_parameters(axisangle, translation, invert=invert)

@@ -1,0 +1,145 @@
+"""Prediction on images, folders and videos: disparity PNGs, depth ``.npy``, uncertainty maps.
+
+Any input size: frames are resized to the model's training resolution (INTER_AREA), and the scaled
+disparity is resized back (bilinear) before inverting, so every output has the input's size. Depth
+is in the model's (self-supervised, scale-ambiguous) units. Discrete heads also give per-pixel
+entropy and the standard deviation of the bins (normalised disparity) from the probability volume.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from depthbins.data.check import read_image_checked
+from depthbins.discretization.uncertainty import bin_std, entropy
+from depthbins.files import WriteError, describe_write_failure
+from depthbins.geometry.disparity import disp_to_depth
+from depthbins.plots import colormap
+
+IMAGE_EXTS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
+VIDEO_EXTS = {".mp4", ".avi", ".mov", ".mkv", ".webm"}
+
+
+@dataclass
+class Frame:
+    """One input: its output ``name``, its ``source`` and the RGB image — or why there is none."""
+
+    name: str
+    source: str
+    rgb: np.ndarray | None = None
+    problem: str | None = None
+
+
+def output_names(files: list[Path]) -> dict[Path, str]:
+    """Output stems: the file's stem, or ``<stem>_<ext>`` where two inputs share a stem
+    (``a.png`` and ``a.jpg`` must not overwrite each other's outputs)."""
+    stems = Counter(p.stem for p in files)
+    return {p: p.stem if stems[p.stem] == 1 else f"{p.stem}_{p.suffix[1:].lower()}" for p in files}
+
+
+def frames(path: Path, video_stride: int = 1) -> Iterator[Frame]:
+    """Every input of an image, a folder of images or a video (every n-th frame). A file that
+    cannot be decoded (or is truncated) yields a :class:`Frame` with its ``problem``; the others
+    still come."""
+    if path.is_dir():
+        files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_EXTS | VIDEO_EXTS and p.is_file())
+        if not files:
+            raise FileNotFoundError(f"{path}: no images or videos ({', '.join(sorted(IMAGE_EXTS | VIDEO_EXTS))})")
+        names = output_names(files)
+        for p in files:
+            yield from _file_frames(p, names[p], video_stride)
+        return
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist")
+    yield from _file_frames(path, path.stem, video_stride)
+
+
+def _file_frames(path: Path, name: str, video_stride: int) -> Iterator[Frame]:
+    if path.suffix.lower() in VIDEO_EXTS:
+        cap = cv2.VideoCapture(str(path))
+        if not cap.isOpened():
+            yield Frame(name, str(path), problem="cannot open the video")
+            return
+        i = 0
+        while True:
+            ok, bgr = cap.read()
+            if not ok:
+                break
+            if i % video_stride == 0:
+                yield Frame(f"{name}_{i:06d}", f"{path} frame {i}", cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+            i += 1
+        cap.release()
+        if i == 0:
+            yield Frame(name, str(path), problem="the video has no decodable frame")
+        return
+    bgr, problem = read_image_checked(path)
+    if problem:
+        yield Frame(name, str(path), problem=problem)
+        return
+    yield Frame(name, str(path), cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+
+
+def check_writable(out_dir: Path) -> None:
+    """Create ``out_dir`` and make sure files can be written there (before any prediction runs)."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out_dir, prefix=".depthbins-write-test-"):
+            pass
+    except OSError as err:
+        raise WriteError(err.errno or 0, describe_write_failure(out_dir / "<outputs>", err)) from None
+
+
+@torch.no_grad()
+def predict_frame(module, rgb: np.ndarray, height: int, width: int) -> dict[str, np.ndarray]:
+    """One RGB frame → ``disp`` (scaled disparity), ``depth``, and for discrete heads ``entropy``,
+    ``std`` — all at the frame's own size, float32."""
+    H, W = rgb.shape[:2]
+    small = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA)
+    x = torch.from_numpy(small).permute(2, 0, 1)[None].float().div(255).to(module.device)
+    out = module.inference_net()(x, scales=(0,))[0]
+    objective = module.model.objective
+    scaled, _ = disp_to_depth(out.disp, objective.min_depth, objective.max_depth)
+    scaled = F.interpolate(scaled, (H, W), mode="bilinear", align_corners=False)
+    result = {"disp": scaled[0, 0].cpu().numpy(), "depth": (1 / scaled)[0, 0].cpu().numpy()}
+    if out.prob is not None:
+        up = lambda t: F.interpolate(t, (H, W), mode="bilinear", align_corners=False)[0, 0].cpu().numpy()  # noqa: E731
+        result["entropy"] = up(entropy(out.prob))
+        result["std"] = up(bin_std(out.prob, out.bins))
+    return result
+
+
+def _imwrite(path: Path, rgb: np.ndarray) -> None:
+    if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
+        raise WriteError(0, describe_write_failure(path, OSError("cv2.imwrite returned False")))
+
+
+def write_outputs(out_dir: Path, name: str, result: dict[str, np.ndarray], force: bool) -> list[Path]:
+    """``<name>_disp.png``, ``<name>_depth.npy`` and (discrete heads) ``<name>_entropy.png`` and
+    ``<name>_uncertainty.npz``. Existing outputs are replaced only with ``force``; every write is
+    checked (:class:`~depthbins.files.WriteError` says where and why it failed)."""
+    paths = {"disp": out_dir / f"{name}_disp.png", "depth": out_dir / f"{name}_depth.npy"}
+    if "entropy" in result:
+        paths["entropy"] = out_dir / f"{name}_entropy.png"
+        paths["uncertainty"] = out_dir / f"{name}_uncertainty.npz"
+    existing = [p for p in paths.values() if p.exists()]
+    if existing and not force:
+        raise FileExistsError(f"{existing[0]} exists; pass force=true to replace the outputs")
+    _imwrite(paths["disp"], colormap(result["disp"]))
+    try:
+        np.save(paths["depth"], result["depth"].astype(np.float32))
+        if "entropy" in result:
+            np.savez_compressed(paths["uncertainty"], entropy=result["entropy"].astype(np.float32), std=result["std"].astype(np.float32))
+    except OSError as err:
+        raise WriteError(err.errno or 0, describe_write_failure(out_dir / name, err)) from None
+    if "entropy" in result:
+        _imwrite(paths["entropy"], colormap(result["entropy"], 99))
+    return list(paths.values())

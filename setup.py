@@ -1,0 +1,12 @@
+"""Packaging detail pyproject.toml cannot say: ``conf/`` (the configs' source, at the top level of the
+repository) ships inside the wheel as ``depthbins/conf`` (package data of ``depthbins.conf``), so an
+installed ``depthbins-train`` finds its configs without the repository. Everything else is in
+pyproject.toml."""
+
+from setuptools import find_packages, setup
+
+setup(
+    packages=find_packages("src") + ["depthbins.conf"],
+    package_dir={"": "src", "depthbins.conf": "conf"},
+    package_data={"depthbins": ["py.typed"], "depthbins.conf": ["*.yaml", "**/*.yaml"]},
+)
