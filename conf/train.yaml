@@ -11,6 +11,7 @@ defaults:
   - trainer: default
   - logger: wandb
   - callbacks: default
+  - supervision: m         # m | s | ms: monocular, stereo, mono+stereo (Monodepth2's M, S, MS)
   - experiment: main        # the offline main job; experiment=t1_* etc. for the paper
   - hparams_search: null
   - debug: null

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -280,3 +281,43 @@ def test_box_mean_equals_avg_pool(dtype):
 
     x = torch.rand(2, 4, 9, 11, dtype=dtype)
     torch.testing.assert_close(box_mean_3x3(x), torch.nn.functional.avg_pool2d(x, 3, 1), atol=3e-7 if dtype == torch.float32 else 1e-15, rtol=0)
+
+
+@pytest.mark.parametrize("frames", [(0, -1, 1, "s"), (0, "s")], ids=["mono_stereo", "stereo"])
+@pytest.mark.parametrize("side, flip", [("l", False), ("r", True)])
+def test_stereo_objective_matches_monodepth2_compute_losses(frames, side, flip):
+    """S and MS: the other camera's frame "s", warped with Monodepth2's fixed stereo_T, in the
+    minimum reprojection and the auto-mask like any source (Monodepth2's compute_losses)."""
+    from depthbins.data.kitti.raw_dataset import stereo_transform
+
+    colors, disps, Ks, inv_Ks, Ts = _scene()
+    B = disps[0].shape[0]
+    colors[("s", 0)] = torch.rand(B, 3, H, W)
+    stereo_T = torch.from_numpy(stereo_transform(side, flip))[None].repeat(B, 1, 1)
+    Ts["s"] = stereo_T
+    torch.manual_seed(7)
+    r_total, r_scale, r_sel = ref.monodepth2_losses(disps, colors, {0: Ks[0]}, {0: inv_Ks[0]}, Ts, list(frames), H, W)
+    objective = SelfSupervisedObjective(uniformizing_weight=0.0, keep_maps=True)
+    torch.manual_seed(7)
+    sources = list(frames[1:])
+    out = objective(
+        {s: HeadOutput(disp=d) for s, d in disps.items()},
+        [colors[(0, s)] for s in range(4)],
+        [torch.stack([colors[(f, 0)] for f in sources], 1)],
+        torch.stack([Ts[f] for f in sources], 1),
+        Ks,
+    )
+    torch.testing.assert_close(out.loss, r_total, atol=1e-6, rtol=1e-6)
+    for s in range(4):
+        torch.testing.assert_close(out.terms[f"loss/{s}"], r_scale[s].detach(), atol=1e-6, rtol=1e-6)
+        assert (out.maps[f"automask/{s}"] == r_sel[s]).float().mean() > 0.999
+
+
+def test_stereo_transform_is_monodepth2s():
+    from depthbins.data.kitti.raw_dataset import stereo_transform
+
+    for side, flip, tx in (("l", False, -0.1), ("l", True, 0.1), ("r", False, 0.1), ("r", True, -0.1)):
+        T = stereo_transform(side, flip)
+        expected = np.eye(4, dtype=np.float32)
+        expected[0, 3] = tx
+        np.testing.assert_array_equal(T, expected)

@@ -50,8 +50,11 @@ def evaluate_checkpoint(cfg: DictConfig) -> dict[str, float]:
             OmegaConf.update(data_cfg, key[len("data.") :], OmegaConf.select(cfg, key), force_add=True)
     data_cfg = OmegaConf.merge(data_cfg, {"num_workers": min(int(data_cfg.num_workers), 2), "persistent_workers": False, "synth": None})
     datamodule = hydra.utils.instantiate(data_cfg)
-    module.test_metric.median_scaling = bool(cfg.median_scaling)
-    module.test_metric.scale_factor = float(cfg.scale_factor)
+    trained = train_cfg.get("model", {})
+    median = cfg.median_scaling if cfg.get("median_scaling") is not None else trained.get("eval_median_scaling", True)
+    factor = cfg.scale_factor if cfg.get("scale_factor") is not None else trained.get("eval_scale_factor", 1.0)
+    module.test_metric.median_scaling = bool(median)  # stereo-trained models: x5.4, no median scaling
+    module.test_metric.scale_factor = float(factor)
     module.post_process = bool(cfg.post_process)
     module.fast_inference = bool(cfg.get("fast_inference", True))
     trainer = L.Trainer(accelerator="auto", devices=1, precision=cfg.get("precision", "32-true"), logger=False, enable_checkpointing=False, enable_progress_bar=True)

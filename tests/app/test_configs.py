@@ -26,9 +26,22 @@ def _kitti(tmp_path):
     return ["data=kitti", f"data.root={tmp_path / 'raw'}", f"data.split_dir={tmp_path / 'split'}"]
 
 
+T1 = ["t1_addv128", "t1_addv32", "t1_monodepth2", "t1_sid128", "t1_sid32", "t1_ud128", "t1_ud32"]
+
+
 def test_tables_have_their_rows():
-    assert [e for e in EXPERIMENTS if e.startswith("t1_")] == ["t1_addv128", "t1_addv32", "t1_monodepth2", "t1_sid128", "t1_sid32", "t1_ud128", "t1_ud32"]
+    assert [e for e in EXPERIMENTS if e.startswith("t1_") and not e.endswith(("_s", "_ms"))] == T1
     assert len([e for e in EXPERIMENTS if e.startswith("t2_")]) == 7
+
+
+@pytest.mark.parametrize("row", T1)
+def test_every_table1_row_has_stereo_and_mono_stereo_variants(row):
+    m, s, ms = _compose(f"experiment={row}"), _compose(f"experiment={row}_s"), _compose(f"experiment={row}_ms")
+    assert (m.data.stereo, list(m.data.frame_offsets), m.model.eval_median_scaling) == (False, [0, -1, 1], True)
+    assert (s.data.stereo, list(s.data.frame_offsets), s.model.eval_median_scaling, s.model.eval_scale_factor) == (True, [0], False, 5.4)
+    assert (ms.data.stereo, list(ms.data.frame_offsets), ms.model.eval_median_scaling, ms.model.eval_scale_factor) == (True, [0, -1, 1], False, 5.4)
+    for c in (s, ms):  # the row's own settings are kept
+        assert (c.bins, c.temperature, c.discretization._target_) == (m.bins, m.temperature, m.discretization._target_)
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
@@ -101,7 +114,10 @@ def test_optuna_search_and_submitit_launchers_compose():
         ("discretization._target_=depthbins.discretization.Nope", r"not a known strategy"),
         ("data.height=100", r"data.height=100: the resolution must be a positive multiple of 32"),
         ("data.width=200", r"data.width=200"),
-        ("data.frame_offsets=[-1,1]", r"data.frame_offsets=\[-1, 1\]: must be distinct integers including 0"),
+        ("data.frame_offsets=[-1,1]", r"data.frame_offsets=\[-1, 1\]: must start with 0 \(the target frame\)"),
+        ("data.frame_offsets=[-1,0,1]", r"data.frame_offsets=\[-1, 0, 1\]: must start with 0"),  # once passed here and failed in the model
+        ("data.frame_offsets=[0]", r"needs at least one source frame besides 0 \(or data.stereo=true"),
+        ("data.frame_offsets=[0,1,1]", r"must be distinct"),
         ("model.depth_net.num_layers=20", r"num_layers=20"),
         ("seed=abc", r"seed='abc': the seed must be a non-negative integer"),
         ("model.optimizer.lr=inf", r"model.optimizer.lr=inf: the learning rate must be a finite positive number"),

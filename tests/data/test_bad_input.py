@@ -35,7 +35,7 @@ def test_missing_image(kitti_copy):
     p = image_path(root, e.folder, e.frame, e.side)
     p.unlink()
     assert any(f"frame {p} is not there" in m for m in _problems(root, split_dir))
-    with pytest.raises(DataError, match=f"frame {p} is missing"):
+    with pytest.raises(DataError, match=f"whose frame {p} is not there"):
         KittiDataModule(str(root), str(split_dir), 64, 192).setup("fit")
 
 

@@ -137,7 +137,7 @@ def test_datamodule_validates_config(kitti_tree):
     root, split_dir = kitti_tree
     with pytest.raises(ValueError, match="divisible by 32"):
         KittiDataModule(str(root), str(split_dir), 100, 192)
-    with pytest.raises(ValueError, match="frame_offsets must include 0"):
+    with pytest.raises(ValueError, match=r"frame_offsets=\[-1, 1\]: must start with 0"):
         KittiDataModule(str(root), str(split_dir), H, W, frame_offsets=[-1, 1])
     with pytest.raises(ValueError, match="resampler"):
         KittiDataModule(str(root), str(split_dir), H, W, resampler="bicubic")

@@ -11,24 +11,54 @@ from depthbins.metrics import EigenDepthMetric, compute_errors, eigen_crop_mask,
 from depthbins.metrics.depth_errors import batch_post_process_disparity
 
 
+def monodepth2_evaluate(pred_disps, gt_depths, split="eigen", stereo=False):
+    """Monodepth2's evaluate_depth.py (its loop after the network), restated line by line in NumPy
+    float32 and OpenCV: the oracle the protocol must equal to 1e-6."""
+    MIN_DEPTH, MAX_DEPTH, STEREO_SCALE_FACTOR = 1e-3, 80, 5.4
+    disable_median_scaling, pred_depth_scale_factor = (True, STEREO_SCALE_FACTOR) if stereo else (False, 1)
+
+    def compute_errors(gt, pred):
+        thresh = np.maximum((gt / pred), (pred / gt))
+        a1 = (thresh < 1.25).mean()
+        a2 = (thresh < 1.25**2).mean()
+        a3 = (thresh < 1.25**3).mean()
+        rmse = np.sqrt(((gt - pred) ** 2).mean())
+        rmse_log = np.sqrt(((np.log(gt) - np.log(pred)) ** 2).mean())
+        abs_rel = np.mean(np.abs(gt - pred) / gt)
+        sq_rel = np.mean(((gt - pred) ** 2) / gt)
+        return abs_rel, sq_rel, rmse, rmse_log, a1, a2, a3
+
+    errors, ratios = [], []
+    for i in range(len(pred_disps)):
+        gt_depth = gt_depths[i]
+        gt_height, gt_width = gt_depth.shape[:2]
+        pred_disp = cv2.resize(pred_disps[i], (gt_width, gt_height))
+        pred_depth = 1 / pred_disp
+        if split == "eigen":
+            mask = np.logical_and(gt_depth > MIN_DEPTH, gt_depth < MAX_DEPTH)
+            crop = np.array([0.40810811 * gt_height, 0.99189189 * gt_height, 0.03594771 * gt_width, 0.96405229 * gt_width]).astype(np.int32)
+            crop_mask = np.zeros(mask.shape)
+            crop_mask[crop[0] : crop[1], crop[2] : crop[3]] = 1
+            mask = np.logical_and(mask, crop_mask)
+        else:
+            mask = gt_depth > 0
+        pred_depth = pred_depth[mask]
+        gt_depth = gt_depth[mask]
+        pred_depth *= pred_depth_scale_factor
+        if not disable_median_scaling:
+            ratio = np.median(gt_depth) / np.median(pred_depth)
+            ratios.append(ratio)
+            pred_depth *= ratio
+        pred_depth[pred_depth < MIN_DEPTH] = MIN_DEPTH
+        pred_depth[pred_depth > MAX_DEPTH] = MAX_DEPTH
+        errors.append(compute_errors(gt_depth, pred_depth))
+    return np.array(errors).mean(0), np.array(ratios)
+
+
 def numpy_eval(pred_disp, gt_depth, median=True):
-    """Monodepth2's evaluate_depth.py per image, in NumPy and OpenCV."""
-    h, w = gt_depth.shape
-    disp = cv2.resize(pred_disp, (w, h))
-    depth = 1 / disp
-    mask = np.logical_and(gt_depth > 1e-3, gt_depth < 80)
-    crop = np.array([0.40810811 * h, 0.99189189 * h, 0.03594771 * w, 0.96405229 * w]).astype(np.int32)
-    cm = np.zeros(mask.shape)
-    cm[crop[0] : crop[1], crop[2] : crop[3]] = 1
-    mask = np.logical_and(mask, cm)
-    depth, gt = depth[mask], gt_depth[mask]
-    ratio = np.median(gt) / np.median(depth) if median else 1.0
-    depth = np.clip(depth * ratio, 1e-3, 80)
-    thresh = np.maximum(gt / depth, depth / gt)
-    return np.array([
-        np.mean(np.abs(gt - depth) / gt), np.mean((gt - depth) ** 2 / gt), np.sqrt(np.mean((gt - depth) ** 2)),
-        np.sqrt(np.mean((np.log(gt) - np.log(depth)) ** 2)), (thresh < 1.25).mean(), (thresh < 1.25**2).mean(), (thresh < 1.25**3).mean(),
-    ]), ratio
+    """One image through :func:`monodepth2_evaluate`: ``(errors (7,), ratio)``."""
+    errors, ratios = monodepth2_evaluate([pred_disp], [gt_depth], stereo=not median)
+    return errors, (ratios[0] if median else 1.0)
 
 
 def _sample(rng, h=75, w=248, ph=32, pw=96):
@@ -36,6 +66,29 @@ def _sample(rng, h=75, w=248, ph=32, pw=96):
     gt[rng.random((h, w)) < 0.7] = 0  # sparse, with values past the 80 m cap
     disp = rng.uniform(0.01, 0.5, (ph, pw)).astype(np.float32)
     return disp, gt.astype(np.float32)
+
+
+@pytest.mark.parametrize("split, stereo", [("eigen", False), ("eigen", True), ("eigen_benchmark", False), ("eigen_benchmark", True)])
+def test_protocol_equals_monodepth2s_evaluate_to_1e_6(split, stereo):
+    """Full-size ground truth (KITTI's sizes, sparse, values past 80 m) and per-pixel random
+    disparities at 416x128: the case where a float32 F.interpolate was 3.6e-4 off on SqRel."""
+    rng = np.random.default_rng(0)
+    shapes = [(375, 1242), (370, 1224), (374, 1238), (376, 1241)] if split == "eigen" else [(352, 1216)] * 4
+    gts, disps = [], []
+    for h, w in shapes:
+        gt = rng.uniform(2, 90, (h, w)).astype(np.float32)
+        gt[rng.random((h, w)) < (0.8 if split == "eigen" else 0.3)] = 0
+        gts.append(gt)
+        disps.append(rng.uniform(0.01, 0.5, (128, 416)).astype(np.float32))
+    expected, ratios = monodepth2_evaluate(disps, gts, split, stereo)
+    metric = EigenDepthMetric(median_scaling=not stereo, scale_factor=5.4 if stereo else 1.0, crop="garg" if split == "eigen" else "none")
+    for d, g in zip(disps, gts):
+        metric.update(torch.from_numpy(d)[None, None], [torch.from_numpy(g)])
+    out = metric.compute()
+    for i, name in enumerate(["abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"]):
+        assert out[name].item() == pytest.approx(float(expected[i]), rel=1e-6, abs=1e-12), name
+    if not stereo:
+        assert out["ratio_mean"].item() == pytest.approx(float(ratios.mean()), rel=1e-6)
 
 
 def test_metric_equals_numpy_per_image_mean():
@@ -48,10 +101,10 @@ def test_metric_equals_numpy_per_image_mean():
     ref = [numpy_eval(d, g) for d, g in samples]
     expected = np.mean([r[0] for r in ref], 0)
     for i, name in enumerate(["abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"]):
-        assert out[name].item() == pytest.approx(expected[i], rel=2e-4), name
+        assert out[name].item() == pytest.approx(expected[i], rel=1e-6), name
     ratios = np.array([r[1] for r in ref])
-    assert out["ratio_mean"].item() == pytest.approx(ratios.mean(), rel=1e-5)
-    assert out["ratio_std"].item() == pytest.approx(ratios.std(), rel=1e-3)
+    assert out["ratio_mean"].item() == pytest.approx(ratios.mean(), rel=1e-6)
+    assert out["ratio_std"].item() == pytest.approx(ratios.std(), rel=1e-4)
     assert out["count"].item() == 4
 
 

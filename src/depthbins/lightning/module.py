@@ -46,6 +46,7 @@ class DepthModule(L.LightningModule):
     monitor_every_n_steps: how often the gradient-free monitors (L_u^(i)) are computed.
     guard: the non-finite guard (:mod:`depthbins.lightning.guard`); ``None`` checks nothing.
     channels_last: train both networks on channels-last tensors (see :class:`~depthbins.model.DepthPoseModel`).
+    stereo: the batches carry the other camera's frame as the last source (``data.stereo``).
     """
 
     def __init__(
@@ -64,11 +65,12 @@ class DepthModule(L.LightningModule):
         eval_scale_factor: float = 1.0,
         guard: NonFiniteGuard | None = None,
         channels_last: bool = False,
+        stereo: bool = False,
     ):
         super().__init__()
         # plain Python values only: checkpoints must load with torch.load(weights_only=True)
         frame_offsets = [int(f) for f in frame_offsets]
-        self.model = DepthPoseModel(depth_net, pose_net, objective, frame_offsets, channels_last=channels_last)
+        self.model = DepthPoseModel(depth_net, pose_net, objective, frame_offsets, channels_last=channels_last, stereo=stereo)
         self.augment = augment
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
@@ -149,7 +151,7 @@ class DepthModule(L.LightningModule):
         with self.step_rng():
             frames = torch.cat([target[0][:, None], sources[0]], 1)
             seen = self.augment(frames) if self.augment is not None else frames
-            out = self.model(target, sources, K, seen[:, 0], seen[:, 1:], monitors=monitors, step=self.global_step)
+            out = self.model(target, sources, K, seen[:, 0], seen[:, 1:], monitors=monitors, step=self.global_step, stereo_T=batch.get("stereo_T"))
         terms = {k: v for k, v in out.losses.terms.items() if not k.startswith("grid_nonfinite/")}
         if self.guard is not None and not self.guard.check_loss(out.losses.loss, out.losses.terms, self.global_step, self.model.named_parameters(), self._agree):
             return self._skip_step()
@@ -169,7 +171,7 @@ class DepthModule(L.LightningModule):
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         target, sources, K = self.unpack(batch)
         with self.step_rng():
-            out = self.model(target, sources, K, target[0], sources[0])
+            out = self.model(target, sources, K, target[0], sources[0], stereo_T=batch.get("stereo_T"))
         B = target[0].shape[0]
         self.log("val/loss", out.losses.loss, prog_bar=True, batch_size=B, sync_dist=True)
         if "depth_gt" in batch:

@@ -44,19 +44,20 @@ class EigenDepthMetric(Metric):
         if indices is None:
             indices = [-1] * len(pred_disp)
         for disp, gt, image in zip(pred_disp, gt_depths, indices):
-            gt = torch.as_tensor(gt, device=disp.device)
+            gt = torch.as_tensor(gt).cpu()  # the protocol runs per image on the CPU (Monodepth2's OpenCV resize)
             if gt.dim() == 3:
                 gt = gt[0]
             index = valid_indices(gt, self.crop)
             out = evaluate_image(disp, gt, self.median_scaling, self.scale_factor, self.crop, index=index)
             if out is None:
                 continue
-            errors, ratio = out
+            device = self.error_sum.device
+            errors, ratio = out[0].to(device), out[1].to(device)
             if self.keep_per_image:
-                self.image_index.append(torch.as_tensor([int(image)], device=errors.device))
+                self.image_index.append(torch.as_tensor([int(image)], device=device))
                 self.image_errors.append(errors[None])
             self.error_sum += errors
-            self.const_sum += constant_depth_errors(gt, self.crop, index=index)
+            self.const_sum += constant_depth_errors(gt, self.crop, index=index).to(device)
             self.count += 1
             self.ratio_sum += ratio
             self.ratio_sq_sum += ratio**2
