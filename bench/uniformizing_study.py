@@ -58,7 +58,7 @@ def main() -> None:
     from depthbins.lightning.module import DepthModule
     from depthbins.losses import SelfSupervisedObjective
     from depthbins.metrics.health import head_health
-    from depthbins.metrics.kitti_metric import EigenDepthMetric
+    from depthbins.metrics.eigen_metric import EigenDepthMetric
     from depthbins.model import DepthPoseModel
     from depthbins.networks import DepthNet, PoseNet
 

@@ -22,6 +22,10 @@ seed: 0
 # One number, one place: every head and plot reads these two.
 bins: 32
 temperature: 0.5
+# The network's depth range (metres): disparity 0 is max_depth, 1 is min_depth (Monodepth2's 0.1-100).
+# The depth net owns it (DepthNet.to_depth); the loss and the UD/SID bins read the same two keys.
+min_depth: 0.1
+max_depth: 100.0
 # Continue a run: resume=<its run directory>. Same directory, same checkpoints folder, same wandb
 # run id; the run's own saved config is used (simple key=value overrides may extend it, e.g.
 # trainer.max_epochs=30).

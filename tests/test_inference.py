@@ -105,7 +105,7 @@ def test_module_runs_tests_on_a_fresh_unsaved_inference_copy():
 @pytest.mark.parametrize("channels_last", [False, True])
 def test_border_fixed_conv_equals_reflection_pad_then_conv(shape, channels_last):
     from depthbins.networks.inference import BorderFixedConv3x3
-    from depthbins.networks.layers import Conv3x3
+    from depthbins.layers import Conv3x3
 
     torch.manual_seed(0)
     layer = Conv3x3(5, 7)
@@ -120,7 +120,7 @@ def test_border_fixed_conv_equals_reflection_pad_then_conv(shape, channels_last)
 
 def test_inference_copy_folds_the_temperature_and_replaces_reflection_convs():
     from depthbins.networks.inference import BorderFixedConv3x3
-    from depthbins.networks.layers import Conv3x3
+    from depthbins.layers import Conv3x3
 
     net = _net("addv")
     fast = inference_copy(net)

@@ -8,6 +8,8 @@ depth_net:
   pretrained: false
   scales: [0, 1, 2, 3]
   weights_path: null
+  min_depth: ${min_depth}
+  max_depth: ${max_depth}
 pose_net:
   _target_: depthbins.networks.PoseNet
   num_layers: ${model.depth_net.num_layers}

@@ -9,7 +9,6 @@ import numpy as np
 import torch
 from torch.utils.data import default_collate
 
-from depthbins.geometry.disparity import disp_to_depth
 from depthbins.metrics.depth_errors import evaluate_image
 
 
@@ -56,7 +55,7 @@ def per_image_errors(module, cfg: dict) -> dict[str, np.ndarray]:
     rows, ratios = [], []
     for item, gt in zip(dm.test_set, dm.gt_depths):
         disp = module.predict_disp(item["image"][None].float() / 255)
-        scaled, _ = disp_to_depth(disp, 0.1, 100.0)
+        scaled, _ = module.depth_net.to_depth(disp)
         out = evaluate_image(scaled[0, 0], torch.from_numpy(np.asarray(gt, dtype=np.float32)))
         if out is not None:
             rows.append(out[0].numpy())

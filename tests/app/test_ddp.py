@@ -18,7 +18,9 @@ def test_ddp_two_processes_on_cpu(kitti_tree, tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     assert status(run_dir)["status"] == "completed"
     assert "test/abs_rel" in json.loads((run_dir / "metrics.json").read_text())["metrics"]
-    assert "GLOBAL_RANK: 1" in out.stderr or "world_size=2" in (out.stdout + out.stderr).replace(" ", "") or "MEMBER: 2/2" in out.stderr
+    log = out.stdout + out.stderr  # the job's log lines go to stdout, Python warnings to stderr
+    assert "GLOBAL_RANK: 1, MEMBER: 2/2" in log, log[-3000:]
+    assert "sync_dist=True" not in log  # epoch metrics are torchmetrics, reduced across ranks already
 
 
 def test_ddp_inside_a_multirun_runs_each_job_once(kitti_tree, tmp_path):

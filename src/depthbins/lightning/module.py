@@ -19,12 +19,11 @@ import torch
 from torch import Tensor
 
 from depthbins.data.augment import FrameColorJitter
-from depthbins.geometry.disparity import disp_to_depth
 from depthbins.lightning.guard import NonFiniteGuard
 from depthbins.losses.objective import SelfSupervisedObjective
 from depthbins.metrics.depth_errors import batch_post_process_disparity
 from depthbins.metrics.health import head_health
-from depthbins.metrics.kitti_metric import EigenDepthMetric
+from depthbins.metrics.eigen_metric import EigenDepthMetric
 from depthbins.model import DepthPoseModel
 from depthbins.networks.depth_net import DepthNet, PoseNet
 from depthbins.networks.inference import inference_copy
@@ -175,20 +174,21 @@ class DepthModule(L.LightningModule):
         B = target[0].shape[0]
         self.log("val/loss", out.losses.loss, prog_bar=True, batch_size=B, sync_dist=True)
         if "depth_gt" in batch:
-            scaled, _ = disp_to_depth(out.heads[0].disp, self.model.objective.min_depth, self.model.objective.max_depth)
+            scaled, _ = self.depth_net.to_depth(out.heads[0].disp)
             self.val_metric.update(scaled, batch["depth_gt"])
 
     def on_validation_epoch_end(self) -> None:
         if self.val_metric.update_count:
-            self.log_dict({f"val/{k}": v.float() for k, v in self.val_metric.compute().items()}, sync_dist=False)
+            # compute() has already reduced across ranks, so every rank holds the same values;
+            # sync_dist=True averages equal numbers (a no-op) and keeps Lightning's DDP warning quiet.
+            self.log_dict({f"val/{k}": v.float() for k, v in self.val_metric.compute().items()}, sync_dist=True)
         self.val_metric.reset()
 
     def test_step(self, batch: dict, batch_idx: int) -> None:
         image = batch["image"].float().div_(255)
-        objective = self.model.objective
-        scaled, _ = disp_to_depth(self.predict_disp(image), objective.min_depth, objective.max_depth)
+        scaled, _ = self.depth_net.to_depth(self.predict_disp(image))
         if self.post_process:  # Monodepth2's flip post-processing, on the scaled disparity
-            flipped, _ = disp_to_depth(self.predict_disp(image.flip(-1)), objective.min_depth, objective.max_depth)
+            flipped, _ = self.depth_net.to_depth(self.predict_disp(image.flip(-1)))
             scaled = batch_post_process_disparity(scaled[:, 0], flipped[:, 0].flip(-1))[:, None]
         gts = self.trainer.datamodule.gt_depths
         self.test_metric.update(scaled, [torch.from_numpy(np.asarray(gts[int(i)], dtype=np.float32)) for i in batch["index"]], batch["index"])
@@ -206,7 +206,7 @@ class DepthModule(L.LightningModule):
         self.drop_inference_net()
 
     def on_test_epoch_end(self) -> None:
-        self.log_dict({f"test/{k}": v.float() for k, v in self.test_metric.compute().items()})
+        self.log_dict({f"test/{k}": v.float() for k, v in self.test_metric.compute().items()}, sync_dist=True)
         self.test_per_image = self.test_metric.per_image()
         self.test_metric.reset()
 

@@ -16,7 +16,8 @@ import torch
 from torch import Tensor
 
 METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
-MIN_DEPTH, MAX_DEPTH = 1e-3, 80.0
+#: The evaluation's cap on depths (metres), Monodepth2's evaluate_depth.py; not the network's range.
+EVAL_MIN_DEPTH, EVAL_MAX_DEPTH = 1e-3, 80.0
 GARG_CROP = (0.40810811, 0.99189189, 0.03594771, 0.96405229)
 
 
@@ -55,7 +56,7 @@ def _crop_bounds(height: int, width: int) -> np.ndarray:
     return np.array([GARG_CROP[0] * height, GARG_CROP[1] * height, GARG_CROP[2] * width, GARG_CROP[3] * width]).astype(np.int32)
 
 
-def valid_mask(gt_depth: Tensor, crop: str = "garg", min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH) -> Tensor:
+def valid_mask(gt_depth: Tensor, crop: str = "garg", min_depth: float = EVAL_MIN_DEPTH, max_depth: float = EVAL_MAX_DEPTH) -> Tensor:
     """Pixels that count: ``min_depth < gt < max_depth`` inside the Garg crop, or ``gt > 0`` (``crop="none"``)."""
     if crop == "garg":
         H, W = gt_depth.shape[-2:]
@@ -65,7 +66,7 @@ def valid_mask(gt_depth: Tensor, crop: str = "garg", min_depth: float = MIN_DEPT
     raise ValueError(f"crop must be 'garg' or 'none', got {crop!r}")
 
 
-def valid_indices(gt_depth: Tensor, crop: str = "garg", min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH) -> Tensor:
+def valid_indices(gt_depth: Tensor, crop: str = "garg", min_depth: float = EVAL_MIN_DEPTH, max_depth: float = EVAL_MAX_DEPTH) -> Tensor:
     """Row-major flat indices ``(K,)`` of :func:`valid_mask`'s pixels in an ``(H, W)`` map: the same
     pixels in the same order as boolean indexing, found inside the crop rectangle only (the protocol
     indexes three maps per image, and one ``nonzero`` is most of its cost)."""
@@ -84,8 +85,8 @@ def evaluate_image(
     median_scaling: bool = True,
     scale_factor: float = 1.0,
     crop: str = "garg",
-    min_depth: float = MIN_DEPTH,
-    max_depth: float = MAX_DEPTH,
+    min_depth: float = EVAL_MIN_DEPTH,
+    max_depth: float = EVAL_MAX_DEPTH,
     index: Tensor | None = None,
 ) -> tuple[Tensor, Tensor] | None:
     """Errors of one image.
@@ -132,7 +133,7 @@ def constant_depth_errors(gt_depth: Tensor, crop: str = "garg", index: Tensor | 
     if index.numel() == 0:
         return None
     gt = gt_depth.flatten()[index].double()
-    return compute_errors(gt, numpy_median(gt).expand_as(gt).clamp(MIN_DEPTH, MAX_DEPTH))
+    return compute_errors(gt, numpy_median(gt).expand_as(gt).clamp(EVAL_MIN_DEPTH, EVAL_MAX_DEPTH))
 
 
 def batch_post_process_disparity(l_disp: Tensor, r_disp: Tensor) -> Tensor:
