@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 # Tests run on the CPU with offline trackers; xdist spreads them over the two cores.
 TEST_ENV := WANDB_MODE=offline WANDB_SILENT=true CUDA_VISIBLE_DEVICES= OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-.PHONY: install test test-fast bench train clean
+.PHONY: install test test-fast bench train mini-core mini-tables clean
 
 install: $(BIN)/depthbins-train
 
@@ -29,6 +29,16 @@ bench: install
 
 train: install
 	WANDB_MODE=$${WANDB_MODE:-offline} $(BIN)/depthbins-train
+
+# The CPU-scale Tables 1 and 2 over 3 seeds (docs/results.md; not part of `make test`).
+# mini-core: Table 1's 32-bin rows, ~7 CPU minutes per job on 2 cores (12 jobs);
+# mini-tables: every mini_* row of both tables (~18 rows x 3 seeds, several CPU hours).
+MINI_CORE := mini_t1_monodepth2,mini_t1_ud32,mini_t1_sid32,mini_t1_addv32
+mini-core: install
+	$(BIN)/python bench/mini_tables.py --rows $(MINI_CORE) --seeds 0,1,2 --parallel 2
+
+mini-tables: install
+	$(BIN)/python bench/mini_tables.py --rows 'glob(mini_*)' --seeds 0,1,2 --parallel 2 --out docs/results_all.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache

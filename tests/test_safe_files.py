@@ -45,7 +45,7 @@ def test_a_torch_file_with_a_payload_is_refused_naming_it(tmp_path, marker):
 
 def test_eval_predict_and_notebooks_load_modules_safely(tmp_path, marker):
     from depthbins.config import ConfigError
-    from depthbins.evaluate import load_module
+    from depthbins.stack import load_module
 
     path = _evil_checkpoint(tmp_path / "evil.ckpt", marker)
     with pytest.raises(ConfigError, match="refused to load"):

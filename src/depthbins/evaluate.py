@@ -5,42 +5,22 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import hydra
 import lightning as L
-import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from depthbins.config import ConfigError
-from depthbins.data.errors import DataError
-from depthbins.files import load_torch_file
 from depthbins.app.results import format_table, write_metrics, write_per_image
+from depthbins.stack import eval_datamodule, load_module
 
-
-def load_module(ckpt_path: str | Path, map_location="cpu"):
-    """Rebuild the LightningModule a checkpoint was trained with and load its weights."""
-    ckpt_path = Path(ckpt_path)
-    if not ckpt_path.is_file():
-        raise ConfigError(f"ckpt_path={str(ckpt_path)!r} does not exist")
-    try:
-        checkpoint = load_torch_file(ckpt_path, "checkpoint", map_location)  # never runs pickled code
-    except DataError as err:
-        raise ConfigError(str(err)) from None
-    if "depthbins_config" not in checkpoint:
-        raise ConfigError(f"{ckpt_path} was not written by depthbins-train (no 'depthbins_config' inside)")
-    cfg = OmegaConf.create(checkpoint["depthbins_config"])
-    OmegaConf.update(cfg, "model.depth_net.pretrained", False)  # the weights come from the checkpoint
-    module = hydra.utils.instantiate(cfg.model)
-    module.load_state_dict(checkpoint["state_dict"])
-    module.hydra_config = checkpoint["depthbins_config"]
-    return module.eval(), cfg
+__all__ = ["evaluate_checkpoint", "load_module"]
 
 
 def evaluate_checkpoint(cfg: DictConfig) -> dict[str, float]:
     from depthbins.app.logs import single_log
 
     single_log()
-    module, train_cfg = load_module(cfg.ckpt_path)
+    module, train_cfg = load_module(cfg.ckpt_path, post_process=bool(cfg.post_process), fast_inference=bool(cfg.get("fast_inference", True)),
+                                    median_scaling=cfg.get("median_scaling"), scale_factor=cfg.get("scale_factor"))
     overrides = [o.split("=")[0] for o in HydraConfig.get().overrides.task]
     if "data" in {o.lstrip("+~") for o in overrides}:  # data=<group>: that config as given
         data_cfg = cfg.data
@@ -48,15 +28,7 @@ def evaluate_checkpoint(cfg: DictConfig) -> dict[str, float]:
         data_cfg = train_cfg.data
         for key in (o.lstrip("+~") for o in overrides if o.lstrip("+~").startswith("data.")):
             OmegaConf.update(data_cfg, key[len("data.") :], OmegaConf.select(cfg, key), force_add=True)
-    data_cfg = OmegaConf.merge(data_cfg, {"num_workers": min(int(data_cfg.num_workers), 2), "persistent_workers": False, "synth": None})
-    datamodule = hydra.utils.instantiate(data_cfg)
-    trained = train_cfg.get("model", {})
-    median = cfg.median_scaling if cfg.get("median_scaling") is not None else trained.get("eval_median_scaling", True)
-    factor = cfg.scale_factor if cfg.get("scale_factor") is not None else trained.get("eval_scale_factor", 1.0)
-    module.test_metric.median_scaling = bool(median)  # stereo-trained models: x5.4, no median scaling
-    module.test_metric.scale_factor = float(factor)
-    module.post_process = bool(cfg.post_process)
-    module.fast_inference = bool(cfg.get("fast_inference", True))
+    datamodule = eval_datamodule(train_cfg, data_cfg)
     trainer = L.Trainer(accelerator="auto", devices=1, precision=cfg.get("precision", "32-true"), logger=False, enable_checkpointing=False, enable_progress_bar=True)
     t0 = time.perf_counter()
     trainer.test(module, datamodule=datamodule, verbose=False)

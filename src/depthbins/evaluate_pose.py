@@ -30,7 +30,7 @@ def evaluate_pose(cfg: DictConfig) -> dict[str, float]:
     from depthbins.data.kitti.odometry import KittiOdomDataset, odom_path_of, poses_path, read_poses
     from depthbins.data.kitti.raw_dataset import check_entries_exist
     from depthbins.data.kitti.splits import odom_test_file, read_split_file
-    from depthbins.evaluate import load_module
+    from depthbins.stack import load_module
     from depthbins.metrics.pose import snippet_ates
 
     single_log()

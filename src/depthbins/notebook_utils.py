@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from omegaconf import OmegaConf
 from torch.utils.data import default_collate
 
 from depthbins.metrics.depth_errors import evaluate_image
@@ -30,13 +31,10 @@ def default_sweep() -> Path | None:
     return sweeps[-1] if sweeps else None
 
 
-def _datamodule(cfg: dict, stage: str):
-    from depthbins.data.datamodule import KittiDataModule
+def _datamodule(cfg, stage: str):
+    from depthbins.stack import eval_datamodule
 
-    d = dict(cfg["data"])
-    d.pop("_target_", None)
-    d.update(num_workers=0, persistent_workers=False, synth=None)
-    dm = KittiDataModule(**d)
+    dm = eval_datamodule(OmegaConf.create(cfg), max_workers=0)
     dm.setup(stage)
     return dm
 

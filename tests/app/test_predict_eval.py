@@ -125,3 +125,22 @@ def test_failed_image_writes_are_errors(tmp_path, monkeypatch):
     monkeypatch.setattr(predict.tempfile, "NamedTemporaryFile", no_permission)
     with pytest.raises(WriteError, match="permission denied"):
         predict.check_writable(tmp_path / "ro")
+
+
+def test_one_builder_for_the_evaluation_stack(tiny_ckpt):
+    """load_module takes the evaluation options as constructor arguments (None: as trained) and
+    eval_datamodule rebuilds the checkpoint's data with capped, non-persistent workers."""
+    from depthbins.stack import eval_datamodule, load_module
+
+    module, cfg = load_module(tiny_ckpt)
+    assert (module.post_process, module.fast_inference) == (False, True)
+    assert module.test_metric.median_scaling is True and module.test_metric.scale_factor == 1.0
+    assert not module.training
+    module, cfg = load_module(tiny_ckpt, post_process=True, fast_inference=False, median_scaling=False, scale_factor=5.4)
+    assert (module.post_process, module.fast_inference) == (True, False)
+    assert module.test_metric.median_scaling is False and module.test_metric.scale_factor == 5.4
+    assert module.val_metric.scale_factor == 5.4
+    dm = eval_datamodule(cfg, max_workers=0)
+    assert dm.num_workers == 0
+    dm.setup("test")
+    assert len(dm.test_set) == len(dm.gt_depths) > 0

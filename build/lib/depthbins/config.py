@@ -22,6 +22,22 @@ _KNOWN_TARGETS = {f"{cls.__module__}.{cls.__name__}" for cls in STRATEGIES.value
 }
 
 
+def frame_offsets_problem(offsets, stereo: bool = False) -> str | None:
+    """The one rule for ``data.frame_offsets`` (Monodepth2's ``frame_ids``): distinct integers, 0
+    (the target) first, and at least one source frame — unless stereo supplies it (``[0]`` with
+    ``data.stereo=true`` is stereo-only training). ``None`` when the offsets are fine."""
+    offsets = list(offsets)
+    if not all(isinstance(f, int) and not isinstance(f, bool) for f in offsets):
+        return "must be integers"
+    if not offsets or offsets[0] != 0:
+        return "must start with 0 (the target frame), e.g. [0, -1, 1]"
+    if len(set(offsets)) != len(offsets):
+        return "must be distinct"
+    if len(offsets) < 2 and not stereo:
+        return "needs at least one source frame besides 0 (or data.stereo=true for stereo-only training)"
+    return None
+
+
 def validate(cfg: DictConfig) -> None:
     """Raise :class:`ConfigError` for the first invalid value of a training configuration."""
     seed = cfg.get("seed")
@@ -43,8 +59,9 @@ def validate(cfg: DictConfig) -> None:
         if not isinstance(value, int) or value <= 0 or value % 32:
             raise ConfigError(f"data.{key}={value!r}: the resolution must be a positive multiple of 32 (the encoder downsamples 5 times)")
     offsets = list(data.get("frame_offsets") or [])
-    if 0 not in offsets or len(offsets) < 2 or len(set(offsets)) != len(offsets) or not all(isinstance(f, int) for f in offsets):
-        raise ConfigError(f"data.frame_offsets={offsets!r}: must be distinct integers including 0 and at least one source frame")
+    problem = frame_offsets_problem(offsets, bool(data.get("stereo", False)))
+    if problem:
+        raise ConfigError(f"data.frame_offsets={offsets!r}: {problem}")
     if not data.get("synth"):
         for key in ("root", "split_dir"):
             value = OmegaConf.select(data, key)

@@ -36,35 +36,49 @@ class DepthPoseModel(nn.Module):
         channels_last: run both networks on channels-last tensors (weights and activations). The
             same function to float round-off, and faster convolutions on CPUs (oneDNN) and on GPUs
             with tensor cores; the objective still sees ordinary tensors.
+        stereo: the last source is the other camera's frame, warped with the batch's fixed
+            ``stereo_T`` instead of a pose (Monodepth2's ``"s"``). With ``frame_offsets=(0,)`` the
+            pose net is not used (stereo-only) and frozen.
     """
 
     def __init__(self, depth_net: DepthNet, pose_net: PoseNet, objective: SelfSupervisedObjective, frame_offsets: Sequence[int] = (0, -1, 1),
-                 channels_last: bool = False):
+                 channels_last: bool = False, stereo: bool = False):
         super().__init__()
+        from depthbins.config import frame_offsets_problem
+
         offsets = [int(f) for f in frame_offsets]
-        if not offsets or offsets[0] != 0 or len(set(offsets)) != len(offsets) or len(offsets) < 2:
-            raise ValueError(f"data.frame_offsets must start with 0 and name distinct source frames, got {list(frame_offsets)}")
+        problem = frame_offsets_problem(offsets, stereo)
+        if problem:
+            raise ValueError(f"data.frame_offsets={list(frame_offsets)!r}: {problem}")
+        self.stereo = bool(stereo)
         self.depth_net = depth_net
         self.pose_net = pose_net
         self.objective = objective
         self.source_offsets = offsets[1:]
+        if not self.source_offsets:  # stereo-only: no pose to predict (DDP must not wait for its gradients)
+            self.pose_net.requires_grad_(False)
         self.channels_last = bool(channels_last)
         if self.channels_last:
             self.depth_net.to(memory_format=torch.channels_last)
             self.pose_net.to(memory_format=torch.channels_last)
 
-    def poses(self, target_aug: Tensor, sources_aug: Tensor) -> Tensor:
-        """``(B, S, 4, 4)`` target → source transforms from the augmented images.
+    def poses(self, target_aug: Tensor, sources_aug: Tensor, stereo_T: Tensor | None = None) -> Tensor:
+        """``(B, S, 4, 4)`` target → source transforms from the augmented images (and, with stereo,
+        the batch's fixed ``stereo_T (B, 4, 4)`` for the last source).
 
         Each pair goes through the pose net separately and in temporal order: batching the pairs
         would change the BatchNorm statistics (and so the numbers) relative to Monodepth2.
         """
         layout = torch.channels_last if self.channels_last else torch.contiguous_format
         Ts = [self.pose_net.relative_pose(target_aug, sources_aug[:, i].contiguous(memory_format=layout), f) for i, f in enumerate(self.source_offsets)]
+        if self.stereo:
+            if stereo_T is None:
+                raise ValueError("a stereo model needs the batch's stereo_T (data.stereo=true)")
+            Ts.append(stereo_T.to(target_aug.dtype))
         return torch.stack(Ts, 1)
 
     def forward(self, target: Sequence[Tensor], sources: Sequence[Tensor], K: Sequence[Tensor], target_aug: Tensor, sources_aug: Tensor, monitors: bool = False,
-                step: int | None = None) -> StepOutput:
+                step: int | None = None, stereo_T: Tensor | None = None) -> StepOutput:
         """Args:
         target: per scale ``(B, 3, H/2^s, W/2^s)`` un-augmented target in [0, 1].
         sources: per scale ``(B, S, 3, …)`` un-augmented sources (scale 0 suffices by default).
@@ -72,10 +86,11 @@ class DepthPoseModel(nn.Module):
         target_aug, sources_aug: the colour-augmented scale-0 images the networks see.
         monitors: compute the logging-only terms (see :class:`SelfSupervisedObjective`).
         step: the optimiser step (the objective's α₃ warm-up reads it).
+        stereo_T: ``(B, 4, 4)`` for stereo models (see the class docstring).
         """
         if self.channels_last:
             target_aug = target_aug.contiguous(memory_format=torch.channels_last)
         heads = self.depth_net(target_aug)
-        T = self.poses(target_aug, sources_aug)
+        T = self.poses(target_aug, sources_aug, stereo_T)
         losses = self.objective(heads, target, sources, T, K, monitors=monitors, step=step)
         return StepOutput(losses=losses, heads=heads, T=T)

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from omegaconf import OmegaConf
 from torch.utils.data import default_collate
 
-from depthbins.geometry.disparity import disp_to_depth
 from depthbins.metrics.depth_errors import evaluate_image
 
 
@@ -31,13 +31,10 @@ def default_sweep() -> Path | None:
     return sweeps[-1] if sweeps else None
 
 
-def _datamodule(cfg: dict, stage: str):
-    from depthbins.data.datamodule import KittiDataModule
+def _datamodule(cfg, stage: str):
+    from depthbins.stack import eval_datamodule
 
-    d = dict(cfg["data"])
-    d.pop("_target_", None)
-    d.update(num_workers=0, persistent_workers=False, synth=None)
-    dm = KittiDataModule(**d)
+    dm = eval_datamodule(OmegaConf.create(cfg), max_workers=0)
     dm.setup(stage)
     return dm
 
@@ -56,7 +53,7 @@ def per_image_errors(module, cfg: dict) -> dict[str, np.ndarray]:
     rows, ratios = [], []
     for item, gt in zip(dm.test_set, dm.gt_depths):
         disp = module.predict_disp(item["image"][None].float() / 255)
-        scaled, _ = disp_to_depth(disp, 0.1, 100.0)
+        scaled, _ = module.depth_net.to_depth(disp)
         out = evaluate_image(scaled[0, 0], torch.from_numpy(np.asarray(gt, dtype=np.float32)))
         if out is not None:
             rows.append(out[0].numpy())

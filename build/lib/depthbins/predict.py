@@ -22,7 +22,6 @@ import torch.nn.functional as F
 from depthbins.data.check import read_image_checked
 from depthbins.discretization.uncertainty import bin_std, entropy
 from depthbins.files import WriteError, describe_write_failure
-from depthbins.geometry.disparity import disp_to_depth
 from depthbins.plots import colormap
 
 IMAGE_EXTS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
@@ -106,8 +105,7 @@ def predict_frame(module, rgb: np.ndarray, height: int, width: int) -> dict[str,
     small = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA)
     x = torch.from_numpy(small).permute(2, 0, 1)[None].float().div(255).to(module.device)
     out = module.inference_net()(x, scales=(0,))[0]
-    objective = module.model.objective
-    scaled, _ = disp_to_depth(out.disp, objective.min_depth, objective.max_depth)
+    scaled, _ = module.depth_net.to_depth(out.disp)
     scaled = F.interpolate(scaled, (H, W), mode="bilinear", align_corners=False)
     result = {"disp": scaled[0, 0].cpu().numpy(), "depth": (1 / scaled)[0, 0].cpu().numpy()}
     if out.prob is not None:

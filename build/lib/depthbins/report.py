@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -135,6 +136,13 @@ def collect(sweep_dir: str | Path) -> list[Job]:
     if not jobs:
         raise FileNotFoundError(f"{sweep_dir}: no job directories (with .hydra/overrides.yaml) found")
     return jobs
+
+
+def collect_many(sweep_dirs) -> list[Job]:
+    """:func:`collect` over several sweeps (e.g. the same rows run with more seeds later, or one
+    sweep per core): their jobs form one table."""
+    dirs = [sweep_dirs] if isinstance(sweep_dirs, (str, Path)) else list(sweep_dirs)
+    return [job for d in dirs for job in collect(d)]
 
 
 def distinguishing_keys(jobs: list[Job], ignore: tuple[str, ...] = ()) -> list[str]:
@@ -399,9 +407,14 @@ def render_any(jobs: list[Job], fmt: str = "markdown", baseline: str | None = No
     return render_seeds(jobs, fmt, baseline=baseline) if needs_seed_table(jobs, baseline) else render(jobs, fmt)
 
 
-def write_report(sweep_dir: str | Path, out_dir: str | Path | None = None, baseline: str | None = None) -> dict[str, Path]:
-    jobs = collect(sweep_dir)
-    out_dir = Path(out_dir or sweep_dir)
+def write_report(sweep_dir, out_dir: str | Path | None = None, baseline: str | None = None) -> dict[str, Path]:
+    """report.md/.tex/.csv of one sweep (or a list of sweeps, see :func:`collect_many`) in ``out_dir``
+    (default: the sweep directory; for several, their common parent)."""
+    jobs = collect_many(sweep_dir)
+    if out_dir is None:
+        dirs = [Path(sweep_dir)] if isinstance(sweep_dir, (str, Path)) else [Path(d) for d in sweep_dir]
+        out_dir = dirs[0] if len(dirs) == 1 else Path(os.path.commonpath([d.resolve() for d in dirs]))
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {}
     for fmt, ext in (("markdown", "md"), ("latex", "tex"), ("csv", "csv")):

@@ -46,6 +46,10 @@ class DepthModule(L.LightningModule):
     guard: the non-finite guard (:mod:`depthbins.lightning.guard`); ``None`` checks nothing.
     channels_last: train both networks on channels-last tensors (see :class:`~depthbins.model.DepthPoseModel`).
     stereo: the batches carry the other camera's frame as the last source (``data.stereo``).
+    eval_median_scaling, eval_scale_factor: the Eigen protocol's scaling of val/test predictions.
+    post_process: Monodepth2's flip post-processing in ``test_step`` (``depthbins-eval post_process=true``).
+    fast_inference: test/predict on an :func:`~depthbins.networks.inference.inference_copy`
+        (``depthbins-eval fast_inference=false`` runs the plain network).
     """
 
     def __init__(
@@ -65,6 +69,8 @@ class DepthModule(L.LightningModule):
         guard: NonFiniteGuard | None = None,
         channels_last: bool = False,
         stereo: bool = False,
+        post_process: bool = False,
+        fast_inference: bool = True,
     ):
         super().__init__()
         # plain Python values only: checkpoints must load with torch.load(weights_only=True)
@@ -83,8 +89,8 @@ class DepthModule(L.LightningModule):
         self.test_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor, per_image=True)
         self.test_per_image: tuple[Tensor, Tensor] | None = None  # (indices, errors) of the last test run
         self.hydra_config: dict | None = None  # set by the entry point; stored in checkpoints
-        self.post_process = False  # set by depthbins-eval post_process=true
-        self.fast_inference = True  # test/predict on an inference_copy (depthbins-eval fast_inference=false)
+        self.post_process = post_process
+        self.fast_inference = fast_inference
         self.save_hyperparameters(ignore=["depth_net", "pose_net", "objective", "optimizer", "scheduler", "augment", "guard"])
 
     # ------------------------------------------------------------------ helpers

@@ -27,6 +27,9 @@ def main(cfg: DictConfig) -> None:
 
     split_dir = Path(cfg.data.split_dir)
     output = split_dir / "gt_depths.npz"
+    if cfg.data.get("layout", "raw") == "odometry":
+        sys.exit("depthbins-export-gt: the odometry layout has no depth ground truth to export; its pose ground truth is "
+                 f"{Path(cfg.data.root) / 'poses'}/<nn>.txt, read directly by depthbins-eval-pose")
     try:
         entries = read_split_file(split_path(split_dir, "test"))
         t0 = time.perf_counter()

@@ -20,7 +20,7 @@ def main(cfg: DictConfig) -> None:
     import torch
 
     from depthbins.config import ConfigError
-    from depthbins.evaluate import load_module
+    from depthbins.stack import load_module
     from depthbins.predict import check_writable, frames, predict_frame, write_outputs
 
     try:

@@ -10,7 +10,7 @@ task_name: eval
 seed: 0
 ckpt_path: ???
 post_process: false       # Monodepth2's flip post-processing
-median_scaling: true
-scale_factor: 1.0         # 5.4 for stereo-trained models (with median_scaling=false)
+median_scaling: null      # null: as the checkpoint was trained (supervision=s|ms: false); true | false
+scale_factor: null        # null: as trained (5.4 for stereo-trained models); a number overrides
 fast_inference: true      # BatchNorm folded + channels-last copy of the depth net: same outputs (1e-6), faster
 precision: 32-true        # bf16-mixed: faster on CPUs/GPUs with bf16 units; the metrics move by bf16 round-off

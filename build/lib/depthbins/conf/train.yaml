@@ -11,6 +11,7 @@ defaults:
   - trainer: default
   - logger: wandb
   - callbacks: default
+  - supervision: m         # m | s | ms: monocular, stereo, mono+stereo (Monodepth2's M, S, MS)
   - experiment: main        # the offline main job; experiment=t1_* etc. for the paper
   - hparams_search: null
   - debug: null
@@ -21,6 +22,10 @@ seed: 0
 # One number, one place: every head and plot reads these two.
 bins: 32
 temperature: 0.5
+# The network's depth range (metres): disparity 0 is max_depth, 1 is min_depth (Monodepth2's 0.1-100).
+# The depth net owns it (DepthNet.to_depth); the loss and the UD/SID bins read the same two keys.
+min_depth: 0.1
+max_depth: 100.0
 # Continue a run: resume=<its run directory>. Same directory, same checkpoints folder, same wandb
 # run id; the run's own saved config is used (simple key=value overrides may extend it, e.g.
 # trainer.max_epochs=30).

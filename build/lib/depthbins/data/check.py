@@ -1,9 +1,12 @@
 """Verify everything a split needs before training: every problem, with its file, in one report.
 
-Checked: split-line syntax; frames and neighbours that are absent; calibration files and keys;
-every image exists, decodes, is not truncated (JPEG end-of-image / PNG IEND marker) and has the
-calibration's size; Velodyne files of the test split exist and are whole (size a multiple of 16
-bytes); ``gt_depths.npz`` (if present) has one map per test line with the right sizes. Images are
+Checked — every file the configured run will read: split-line syntax; the frames, temporal
+neighbours and (with ``stereo``) the other camera's frames of the train and val lines, and the test
+frames; calibration files, keys and values; every image exists, decodes, is not truncated (JPEG
+end-of-image / PNG IEND marker) and has the calibration's size; the Velodyne scans of the
+validation frames (with ``val_depth_gt``, read at every validation) and of the test frames (to
+export the ground truth) exist and are whole (size a multiple of 16 bytes); ``gt_depths.npz`` (if
+present) has one map per test line with the right sizes and holds no pickled objects. Images are
 decoded in parallel threads (OpenCV releases the GIL). Nothing is ever written.
 """
 
@@ -20,7 +23,7 @@ import numpy as np
 from depthbins.data.errors import DataError
 from depthbins.data.kitti.calibration import image_size, load_calibration
 from depthbins.data.kitti.ground_truth import load_gt_depths
-from depthbins.data.kitti.layout import calib_dir, camera_of, image_path, velodyne_path
+from depthbins.data.kitti.layout import calib_dir, camera_of, frames_needed, image_path, velodyne_path
 from depthbins.data.kitti.splits import SPLIT_FILES, SplitEntry, parse_split_lines
 
 _JPEG_END = b"\xff\xd9"
@@ -90,8 +93,16 @@ def check_dataset(
     stages: Sequence[str] = ("train", "val", "test"),
     workers: int = 8,
     decode: bool = True,
+    val_depth_gt: bool = True,
+    stereo: bool = False,
+    layout: str = "raw",
 ) -> list[Problem]:
-    """All problems found; an empty list means the data is ready."""
+    """All problems found; an empty list means the data is ready.
+
+    ``val_depth_gt``, ``stereo`` and ``layout`` are the run's ``data.*`` settings: what training
+    will read. The odometry layout (``layout="odometry"``) has no Velodyne ground truth here; its
+    sequences' ``calib.txt`` (``P2``/``P3``) and ``poses/<nn>.txt`` (when present) are checked, and
+    Monodepth2's ``test_files_<nn>.txt`` lists are checked like the train/val lines."""
     root, split_dir = Path(root), Path(split_dir)
     problems: list[Problem] = []
     if not root.is_dir():
@@ -99,9 +110,11 @@ def check_dataset(
     if not split_dir.is_dir():
         return [Problem(str(split_dir), "data.split_dir does not exist")]
     images: dict[Path, tuple[int, int] | None] = {}
-    velodyne: set[Path] = set()
+    velodyne: dict[Path, str] = {}
     calib_ok: dict[str, dict | None] = {}
     test_entries: list[SplitEntry] = []
+    if layout == "odometry":
+        return problems + _check_odometry(root, split_dir, frame_offsets, img_ext, stages, workers, decode, stereo)
     for stage in stages:
         path = split_dir / SPLIT_FILES[stage]
         if not path.is_file():
@@ -119,24 +132,25 @@ def check_dataset(
                     problems.append(Problem(str(err).split(": ", 1)[0], str(err).split(": ", 1)[-1]))
                     calib_ok[date] = None
             c2c = calib_ok[date]
-            hw = image_size(c2c, camera_of(e.side)) if c2c is not None else None
-            for f in offsets:
-                p = image_path(root, e.folder, e.frame + f, e.side, img_ext)
+            for what, frame, side in frames_needed(e.frame, e.side, offsets, stereo and stage != "test"):
+                p = image_path(root, e.folder, frame, side, img_ext)
                 if not p.is_file():
-                    what = "frame" if f == 0 else f"neighbour {f:+d}"
                     problems.append(Problem(f"{path}:{number}", f"names {e.line()!r} whose {what} {p} is not there"))
                 else:
-                    images[p] = hw
+                    images[p] = image_size(c2c, camera_of(side)) if c2c is not None else None
             if stage == "test":
                 test_entries.append(e)
-                velodyne.add(velodyne_path(root, e.folder, e.frame))
+                velodyne.setdefault(velodyne_path(root, e.folder, e.frame), "test")
+            elif stage == "val" and val_depth_gt and (root / e.folder / "velodyne_points").is_dir():
+                velodyne[velodyne_path(root, e.folder, e.frame)] = "val"
     gt_path = split_dir / "gt_depths.npz"
-    for v in sorted(velodyne):
+    for v, stage in sorted(velodyne.items()):
+        why = "read at every validation (data.val_depth_gt=true)" if stage == "val" else "needed to export the test ground truth"
         if not v.is_file():
-            if not gt_path.is_file():
-                problems.append(Problem(str(v), "Velodyne file is missing (needed to export the test ground truth)"))
+            if stage == "val" or not gt_path.is_file():
+                problems.append(Problem(str(v), f"Velodyne file is missing ({why})"))
         elif v.stat().st_size % 16:
-            problems.append(Problem(str(v), f"truncated Velodyne file ({v.stat().st_size} bytes is not a multiple of 16)"))
+            problems.append(Problem(str(v), f"truncated Velodyne file ({v.stat().st_size} bytes is not a multiple of 16; {why})"))
     if decode and images:
         with ThreadPoolExecutor(max(1, workers)) as pool:
             for p, msg in zip(images, pool.map(lambda item: check_image(*item), images.items())):
@@ -144,6 +158,44 @@ def check_dataset(
                     problems.append(Problem(str(p), msg))
     if gt_path.is_file() and test_entries:
         problems += check_gt(gt_path, test_entries, root)
+    return problems
+
+
+def _check_odometry(root: Path, split_dir: Path, frame_offsets, img_ext: str, stages, workers: int, decode: bool, stereo: bool) -> list[Problem]:
+    from depthbins.data.kitti.odometry import load_odom_calibration, odom_image_path, poses_path, read_poses, sequence_dir
+
+    problems: list[Problem] = []
+    images: dict[Path, None] = {}
+    sequences: set[str] = set()
+    files = [(split_dir / SPLIT_FILES[s], list(frame_offsets)) for s in stages if s != "test"]
+    files += [(p, [0, 1]) for p in sorted(split_dir.glob("test_files_*.txt"))]  # pose evaluation reads pairs
+    for path, offsets in files:
+        if not path.is_file():
+            problems.append(Problem(str(path), "split file is missing"))
+            continue
+        for number, e in _read_split(path, problems):
+            sequences.add(e.folder)
+            for what, frame, side in frames_needed(e.frame, e.side, offsets, stereo and "test_files_" not in path.name):
+                p = odom_image_path(root, e.folder, frame, side, img_ext)
+                if not p.is_file():
+                    problems.append(Problem(f"{path}:{number}", f"names {e.line()!r} whose {what} {p} is not there"))
+                else:
+                    images[p] = None
+    for seq in sorted(sequences):
+        try:
+            load_odom_calibration(str(sequence_dir(root, seq)))
+        except DataError as err:
+            problems.append(Problem(str(err).split(": ", 1)[0], str(err).split(": ", 1)[-1]))
+        if poses_path(root, seq).is_file():
+            try:
+                read_poses(poses_path(root, seq))
+            except DataError as err:
+                problems.append(Problem(str(err).split(": ", 1)[0], str(err).split(": ", 1)[-1]))
+    if decode and images:
+        with ThreadPoolExecutor(max(1, workers)) as pool:
+            for p, msg in zip(images, pool.map(lambda item: check_image(item, None), images)):
+                if msg:
+                    problems.append(Problem(str(p), msg))
     return problems
 
 

@@ -18,6 +18,9 @@ from depthbins.data.kitti.splits import read_split_file, split_path
 from depthbins.data.resample import RESAMPLERS
 
 
+LAYOUTS = ("raw", "odometry")
+
+
 class EpochSampler(torch.utils.data.Sampler[int]):
     """Seeded shuffling whose order is a function of (seed, epoch) and whose indices carry the epoch
     (``epoch · n + i``), so the dataset's per-sample randomness is reproducible.
@@ -102,6 +105,10 @@ class KittiDataModule(L.LightningDataModule):
         synth: optional ``SynthConfig`` kwargs — generate the synthetic tree at ``root`` on first use.
         cache_dir: optional folder for the resized-image cache (:mod:`depthbins.data.cache`);
             epochs after the first then skip decoding and resizing. ``None``: no cache.
+        stereo: add the other camera's frame to every train/val sample (Monodepth2's ``"s"``; S
+            and MS training), with its fixed transform ``stereo_T``.
+        layout: ``raw`` (KITTI raw, ``<date>/<drive>`` lines) or ``odometry`` (``sequences/<nn>``,
+            ``<sequence> <frame> <side>`` lines, :mod:`depthbins.data.kitti.odometry`).
     """
 
     def __init__(
@@ -129,17 +136,26 @@ class KittiDataModule(L.LightningDataModule):
         seed: int = 0,
         synth: dict | None = None,
         cache_dir: str | None = None,
+        stereo: bool = False,
+        layout: str = "raw",
     ):
         super().__init__()
+        if layout not in LAYOUTS:
+            raise ValueError(f"data.layout must be one of {LAYOUTS}, got {layout!r}")
+        self.layout = layout
         if resampler not in RESAMPLERS:
             raise ValueError(f"data.resampler must be one of {RESAMPLERS}, got {resampler!r}")
         if height % 32 or width % 32:
             raise ValueError(f"data.height and data.width must be divisible by 32, got {height}x{width}")
-        if 0 not in list(frame_offsets):
-            raise ValueError(f"data.frame_offsets must include 0 (the target), got {list(frame_offsets)}")
+        from depthbins.config import frame_offsets_problem
+
+        problem = frame_offsets_problem(list(frame_offsets), stereo)
+        if problem:
+            raise ValueError(f"data.frame_offsets={list(frame_offsets)!r}: {problem}")
+        self.stereo = bool(stereo)
         self.root, self.split_dir = Path(root), Path(split_dir)
         self.height, self.width = int(height), int(width)
-        self.frame_offsets = [0] + [int(f) for f in frame_offsets if int(f) != 0]
+        self.frame_offsets = [int(f) for f in frame_offsets]
         self.batch_size = batch_size
         self.eval_batch_size = eval_batch_size or batch_size
         self.num_workers = num_workers
@@ -169,16 +185,26 @@ class KittiDataModule(L.LightningDataModule):
             print(f"[depthbins] generating the synthetic KITTI-format data at {self.root} (first use)")
             generate_dataset(cfg)
 
+    def _path_of(self):
+        if self.layout == "odometry":
+            from depthbins.data.kitti.odometry import odom_path_of
+
+            return odom_path_of(self.root, self.img_ext)
+        return None
+
     def _dataset(self, stage: str, is_train: bool, limit: int | None) -> KittiRawDataset:
         path = split_path(self.split_dir, stage)
         entries = read_split_file(path)[:limit] if limit else read_split_file(path)
-        check_entries_exist(self.root, entries, self.frame_offsets, self.img_ext, str(path))
+        check_entries_exist(self.root, entries, self.frame_offsets, self.img_ext, str(path), self.stereo, self._path_of())
         has_velo = (self.root / entries[0].folder / "velodyne_points").is_dir()
-        return KittiRawDataset(
+        dataset_class = KittiRawDataset
+        if self.layout == "odometry":
+            from depthbins.data.kitti.odometry import KittiOdomDataset as dataset_class
+        return dataset_class(
             self.root, entries, self.height, self.width, self.frame_offsets, self.num_scales, self.source_scales,
             is_train=is_train, img_ext=self.img_ext, resampler=self.resampler, intrinsics=self.intrinsics,
             depth_gt_shape=self.depth_gt_shape if (not is_train and self.val_depth_gt and has_velo) else None,
-            seed=self.seed, cache_dir=self.cache_dir,
+            seed=self.seed, cache_dir=self.cache_dir, stereo=self.stereo,
         )
 
     def setup(self, stage: str | None = None) -> None:
@@ -194,7 +220,7 @@ class KittiDataModule(L.LightningDataModule):
         if stage in (None, "test", "predict") and self.test_set is None:
             path = split_path(self.split_dir, "test")
             entries = read_split_file(path)
-            check_entries_exist(self.root, entries, [0], self.img_ext, str(path))
+            check_entries_exist(self.root, entries, [0], self.img_ext, str(path), path_of=self._path_of())
             gt_path = self.split_dir / "gt_depths.npz"
             if not gt_path.is_file():
                 load_gt_depths(gt_path)  # raises the DataError that says how to make it
@@ -203,7 +229,10 @@ class KittiDataModule(L.LightningDataModule):
             pool = ThreadPoolExecutor(1, thread_name_prefix="gt_depths")
             self._gt_future = pool.submit(self._load_gt, gt_path, len(entries), path)
             pool.shutdown(wait=False)  # the thread ends with the load
-            self.test_set = KittiTestDataset(self.root, entries, self.height, self.width, self.img_ext, self.resampler, self.cache_dir)
+            test_class = KittiTestDataset
+            if self.layout == "odometry":
+                from depthbins.data.kitti.odometry import KittiOdomTestDataset as test_class
+            self.test_set = test_class(self.root, entries, self.height, self.width, self.img_ext, self.resampler, self.cache_dir)
 
     @staticmethod
     def _load_gt(gt_path: Path, lines: int, split_file: Path) -> list[np.ndarray]:

@@ -14,7 +14,7 @@ normalised disparity in ``[0, 1]`` (fed to :func:`~depthbins.geometry.disp_to_de
 """
 
 from depthbins.discretization.adaptive import AdaptiveBinsHead
-from depthbins.discretization.base import DiscreteHead, DiscretizationHead, HeadOutput, soft_argmax
+from depthbins.discretization.base import DiscretizationHead, FixedBinsHead, HeadOutput, VolumeHead, soft_argmax
 from depthbins.discretization.continuous import ContinuousHead
 from depthbins.discretization.spacing_increasing import SpacingIncreasingHead, sid_bins
 from depthbins.discretization.uniform import UniformHead, ud_bins
@@ -30,12 +30,13 @@ STRATEGIES = {
 __all__ = [
     "AdaptiveBinsHead",
     "ContinuousHead",
-    "DiscreteHead",
     "DiscretizationHead",
+    "FixedBinsHead",
     "HeadOutput",
     "SpacingIncreasingHead",
     "STRATEGIES",
     "UniformHead",
+    "VolumeHead",
     "sid_bins",
     "soft_argmax",
     "ud_bins",

@@ -22,16 +22,8 @@ import torch.nn as nn
 import torch.nn.functional as F
 from torch import Tensor
 
-from depthbins.discretization.base import (
-    DiscretizationHead,
-    HeadOutput,
-    ProbabilityEstimator,
-    _check_bins_and_temperature,
-    soft_argmax,
-    use_fused_volume,
-)
-from depthbins.networks.layers import Conv3x3
-from depthbins.precision import float32_region
+from depthbins.discretization.base import ProbabilityEstimator, VolumeHead  # noqa: F401  (ProbabilityEstimator: the docs)
+from depthbins.layers import Conv3x3
 
 _ACTIVATIONS = {"none": nn.Identity, "elu": nn.ELU, "relu": nn.ReLU}
 
@@ -82,7 +74,7 @@ class BinsGenerator(nn.Module):
         return edges / edges[:, -1:]
 
 
-class AdaptiveBinsHead(DiscretizationHead):
+class AdaptiveBinsHead(VolumeHead):
     """ADDV head: :class:`ProbabilityEstimator` + :class:`BinsGenerator` + soft-argmax.
 
     Args:
@@ -94,18 +86,8 @@ class AdaptiveBinsHead(DiscretizationHead):
     """
 
     def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 0.5, hidden_activation: str = "none", logits_init: str = "default"):
-        super().__init__()
-        _check_bins_and_temperature(num_bins, temperature)
-        self.num_bins = int(num_bins)
-        self.temperature = float(temperature)
-        self.prob = ProbabilityEstimator(in_channels, num_bins, temperature, logits_init)
+        super().__init__(in_channels, num_bins, temperature, logits_init)
         self.bins = BinsGenerator(in_channels, num_bins, hidden_activation)
 
-    @float32_region
-    def forward(self, features: Tensor) -> HeadOutput:
-        bins = self.bins(features)
-        if use_fused_volume(features):
-            disp, volume = self.prob.fused(features, bins)
-            return HeadOutput(disp=disp, bins=bins, volume=volume)
-        prob = self.prob(features)
-        return HeadOutput(disp=soft_argmax(prob, bins), prob=prob, bins=bins)
+    def bins_for(self, features: Tensor) -> Tensor:
+        return self.bins(features)

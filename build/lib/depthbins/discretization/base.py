@@ -16,7 +16,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from depthbins.discretization.volume import Volume, volume_head
-from depthbins.networks.layers import Conv3x3
+from depthbins.layers import Conv3x3
 from depthbins.precision import float32_region
 
 
@@ -147,11 +147,16 @@ class ProbabilityEstimator(nn.Module):
         return torch.softmax(logits, dim=1)
 
 
-class DiscreteHead(DiscretizationHead):
-    """A discrete head with *fixed* bins (UD, SID): probability estimator + soft-argmax.
+class VolumeHead(DiscretizationHead):
+    """The discrete heads' common part (UD, SID, ADDV): a :class:`ProbabilityEstimator` with the
+    sharpening temperature, bins from :meth:`bins_for`, and the soft-argmax — fused in training
+    (:mod:`depthbins.discretization.volume`), plain in evaluation (which also returns ``prob``).
 
-    Subclasses supply the bins through :meth:`make_bins`; they are a buffer (saved with the model,
-    moved with it between devices) of shape ``(N,)`` and are returned expanded to ``(B, N)``.
+    Args:
+        in_channels: decoder channels C at this scale.
+        num_bins: N ≥ 2.
+        temperature: τ ∈ (0, 1] (1 = plain softmax).
+        logits_init: ``default`` | ``zero`` initialisation of the logits convolution.
     """
 
     def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 1.0, logits_init: str = "default"):
@@ -160,20 +165,36 @@ class DiscreteHead(DiscretizationHead):
         self.num_bins = int(num_bins)
         self.temperature = float(temperature)
         self.prob = ProbabilityEstimator(in_channels, num_bins, temperature, logits_init)
+
+    def bins_for(self, features: Tensor) -> Tensor:  # pragma: no cover - interface
+        """``(B, N)`` representative values (normalised disparity) for these features."""
+        raise NotImplementedError
+
+    @float32_region
+    def forward(self, features: Tensor) -> HeadOutput:
+        bins = self.bins_for(features)
+        if use_fused_volume(features):
+            disp, volume = self.prob.fused(features, bins)
+            return HeadOutput(disp=disp, bins=bins, volume=volume)
+        prob = self.prob(features)
+        return HeadOutput(disp=soft_argmax(prob, bins), prob=prob, bins=bins)
+
+
+class FixedBinsHead(VolumeHead):
+    """A discrete head with *fixed* bins (UD, SID). Subclasses supply them through
+    :meth:`make_bins`; they are a buffer ``(N,)`` (saved with the model, moved with it between
+    devices) returned expanded to ``(B, N)``."""
+
+    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 1.0, logits_init: str = "default"):
+        super().__init__(in_channels, num_bins, temperature, logits_init)
         self.register_buffer("bin_values", self.make_bins().to(torch.float32), persistent=True)
 
     def make_bins(self) -> Tensor:  # pragma: no cover - interface
         raise NotImplementedError
 
-    @float32_region
-    def forward(self, features: Tensor) -> HeadOutput:
-        if use_fused_volume(features):
-            bins = self.bin_values.to(features.dtype).expand(features.shape[0], -1)
-            disp, volume = self.prob.fused(features, bins)
-            return HeadOutput(disp=disp, bins=bins, volume=volume)
-        prob = self.prob(features)
-        bins = self.bin_values.to(prob.dtype).expand(prob.shape[0], -1)
-        return HeadOutput(disp=soft_argmax(prob, bins), prob=prob, bins=bins)
+    def bins_for(self, features: Tensor) -> Tensor:
+        dtype = features.dtype if features.is_floating_point() else torch.float32
+        return self.bin_values.to(dtype).expand(features.shape[0], -1)
 
 
 def bin_positions(num_bins: int, endpoints: str) -> Tensor:

@@ -7,15 +7,15 @@ import math
 import torch
 from torch import Tensor
 
-from depthbins.discretization.base import DiscreteHead, bin_positions
-from depthbins.geometry.disparity import MAX_DEPTH, MIN_DEPTH, depth_to_disp
+from depthbins.discretization.base import FixedBinsHead, bin_positions
+from depthbins.geometry.disparity import NET_MAX_DEPTH, NET_MIN_DEPTH, depth_to_disp
 
 
 def sid_bins(
     num_bins: int,
     endpoints: str = "inclusive",
-    min_depth: float = MIN_DEPTH,
-    max_depth: float = MAX_DEPTH,
+    min_depth: float = NET_MIN_DEPTH,
+    max_depth: float = NET_MAX_DEPTH,
 ) -> Tensor:
     """Log-uniform representative values, returned in normalised disparity ``(N,)`` float64.
 
@@ -31,13 +31,13 @@ def sid_bins(
         raise ValueError(f"SID needs 0 < min_depth < max_depth, got {min_depth}, {max_depth}")
     t = bin_positions(num_bins, endpoints)
     depth = max_depth * torch.exp(t * math.log(min_depth / max_depth))
-    disp = depth_to_disp(depth, MIN_DEPTH, MAX_DEPTH)
-    if endpoints == "inclusive" and (min_depth, max_depth) == (MIN_DEPTH, MAX_DEPTH):
+    disp = depth_to_disp(depth, NET_MIN_DEPTH, NET_MAX_DEPTH)
+    if endpoints == "inclusive" and (min_depth, max_depth) == (NET_MIN_DEPTH, NET_MAX_DEPTH):
         disp[0], disp[-1] = 0.0, 1.0  # exact ends despite exp/log round-off
     return disp
 
 
-class SpacingIncreasingHead(DiscreteHead):
+class SpacingIncreasingHead(FixedBinsHead):
     """SID head: probability estimator over fixed :func:`sid_bins` + soft-argmax."""
 
     def __init__(
@@ -46,8 +46,8 @@ class SpacingIncreasingHead(DiscreteHead):
         num_bins: int = 32,
         temperature: float = 1.0,
         endpoints: str = "inclusive",
-        min_depth: float = MIN_DEPTH,
-        max_depth: float = MAX_DEPTH,
+        min_depth: float = NET_MIN_DEPTH,
+        max_depth: float = NET_MAX_DEPTH,
         logits_init: str = "default",
     ):
         self._bins_args = dict(endpoints=endpoints, min_depth=min_depth, max_depth=max_depth)

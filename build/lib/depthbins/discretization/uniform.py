@@ -5,16 +5,16 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from depthbins.discretization.base import DiscreteHead, bin_positions
-from depthbins.geometry.disparity import MAX_DEPTH, MIN_DEPTH, depth_to_disp
+from depthbins.discretization.base import FixedBinsHead, bin_positions
+from depthbins.geometry.disparity import NET_MAX_DEPTH, NET_MIN_DEPTH, depth_to_disp
 
 
 def ud_bins(
     num_bins: int,
     space: str = "disparity",
     endpoints: str = "inclusive",
-    min_depth: float = MIN_DEPTH,
-    max_depth: float = MAX_DEPTH,
+    min_depth: float = NET_MIN_DEPTH,
+    max_depth: float = NET_MAX_DEPTH,
 ) -> Tensor:
     """Uniform representative values, returned in normalised disparity ``(N,)`` float64.
 
@@ -34,11 +34,11 @@ def ud_bins(
         return t
     if space == "depth":
         depth = max_depth + (min_depth - max_depth) * t
-        return depth_to_disp(depth, MIN_DEPTH, MAX_DEPTH)  # into disp_to_depth's normalised space
+        return depth_to_disp(depth, NET_MIN_DEPTH, NET_MAX_DEPTH)  # into disp_to_depth's normalised space
     raise ValueError(f"UD space must be 'disparity' or 'depth', got {space!r}")
 
 
-class UniformHead(DiscreteHead):
+class UniformHead(FixedBinsHead):
     """UD head: probability estimator over fixed :func:`ud_bins` + soft-argmax."""
 
     def __init__(
@@ -48,8 +48,8 @@ class UniformHead(DiscreteHead):
         temperature: float = 1.0,
         space: str = "disparity",
         endpoints: str = "inclusive",
-        min_depth: float = MIN_DEPTH,
-        max_depth: float = MAX_DEPTH,
+        min_depth: float = NET_MIN_DEPTH,
+        max_depth: float = NET_MAX_DEPTH,
         logits_init: str = "default",
     ):
         self._bins_args = dict(space=space, endpoints=endpoints, min_depth=min_depth, max_depth=max_depth)

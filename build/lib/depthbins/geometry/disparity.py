@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from torch import Tensor
 
-#: Monodepth2's depth range for :func:`disp_to_depth` (metres).
-MIN_DEPTH = 0.1
-MAX_DEPTH = 100.0
+#: The network's depth range (metres), Monodepth2's: ``disp = 0`` is ``NET_MAX_DEPTH``, ``disp = 1``
+#: ``NET_MIN_DEPTH``. Defaults only — a run's range is its ``depth_range`` config, owned by the depth
+#: net (:meth:`depthbins.networks.DepthNet.to_depth`). Not the evaluation's 1e-3–80 m cap
+#: (:data:`depthbins.metrics.depth_errors.EVAL_MIN_DEPTH`).
+NET_MIN_DEPTH = 0.1
+NET_MAX_DEPTH = 100.0
 
 
-def disp_to_depth(disp: Tensor, min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH) -> tuple[Tensor, Tensor]:
+def disp_to_depth(disp: Tensor, min_depth: float = NET_MIN_DEPTH, max_depth: float = NET_MAX_DEPTH) -> tuple[Tensor, Tensor]:
     """Normalised disparity in [0, 1] → (scaled disparity, depth), as Monodepth2.
 
     ``scaled = 1/max_depth + (1/min_depth − 1/max_depth) · disp`` and ``depth = 1/scaled``, so
@@ -28,7 +31,7 @@ def disp_to_depth(disp: Tensor, min_depth: float = MIN_DEPTH, max_depth: float =
     return scaled_disp, depth
 
 
-def depth_to_disp(depth, min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH):
+def depth_to_disp(depth, min_depth: float = NET_MIN_DEPTH, max_depth: float = NET_MAX_DEPTH):
     """Inverse of :func:`disp_to_depth`: metric depth → normalised disparity (tensor or array)."""
     min_disp = 1 / max_depth
     max_disp = 1 / min_depth

@@ -12,7 +12,6 @@ import torch
 from torch.utils.data import default_collate
 
 from depthbins.discretization import sid_bins, ud_bins
-from depthbins.geometry.disparity import disp_to_depth
 from depthbins.plots import colormap, disparity_histograms, figure_to_array, plot_disparity_histograms
 
 
@@ -87,8 +86,7 @@ class DepthVisualizer(L.Callback):
         for i in range(len(disp)):
             rgb = (image[i].permute(1, 2, 0).cpu().numpy() * 255).astype(np.uint8)
             images[f"disparity/{i}"] = np.concatenate([rgb, colormap(disp[i])], 0)
-        objective = pl_module.model.objective
-        scaled, _ = disp_to_depth(head.disp, objective.min_depth, objective.max_depth)
+        scaled, _ = pl_module.depth_net.to_depth(head.disp)
         if "depth_gt" in batch:  # Fig. 5b: the prediction median-scaled to the ground truth, one axis for both
             hist = disparity_histograms(scaled[:, 0].cpu().numpy(), batch["depth_gt"][:, 0].numpy())
             images["histogram/disparity"] = figure_to_array(plot_disparity_histograms(hist))

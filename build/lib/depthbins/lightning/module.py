@@ -19,12 +19,11 @@ import torch
 from torch import Tensor
 
 from depthbins.data.augment import FrameColorJitter
-from depthbins.geometry.disparity import disp_to_depth
 from depthbins.lightning.guard import NonFiniteGuard
 from depthbins.losses.objective import SelfSupervisedObjective
 from depthbins.metrics.depth_errors import batch_post_process_disparity
 from depthbins.metrics.health import head_health
-from depthbins.metrics.kitti_metric import EigenDepthMetric
+from depthbins.metrics.eigen_metric import EigenDepthMetric
 from depthbins.model import DepthPoseModel
 from depthbins.networks.depth_net import DepthNet, PoseNet
 from depthbins.networks.inference import inference_copy
@@ -46,6 +45,11 @@ class DepthModule(L.LightningModule):
     monitor_every_n_steps: how often the gradient-free monitors (L_u^(i)) are computed.
     guard: the non-finite guard (:mod:`depthbins.lightning.guard`); ``None`` checks nothing.
     channels_last: train both networks on channels-last tensors (see :class:`~depthbins.model.DepthPoseModel`).
+    stereo: the batches carry the other camera's frame as the last source (``data.stereo``).
+    eval_median_scaling, eval_scale_factor: the Eigen protocol's scaling of val/test predictions.
+    post_process: Monodepth2's flip post-processing in ``test_step`` (``depthbins-eval post_process=true``).
+    fast_inference: test/predict on an :func:`~depthbins.networks.inference.inference_copy`
+        (``depthbins-eval fast_inference=false`` runs the plain network).
     """
 
     def __init__(
@@ -64,11 +68,14 @@ class DepthModule(L.LightningModule):
         eval_scale_factor: float = 1.0,
         guard: NonFiniteGuard | None = None,
         channels_last: bool = False,
+        stereo: bool = False,
+        post_process: bool = False,
+        fast_inference: bool = True,
     ):
         super().__init__()
         # plain Python values only: checkpoints must load with torch.load(weights_only=True)
         frame_offsets = [int(f) for f in frame_offsets]
-        self.model = DepthPoseModel(depth_net, pose_net, objective, frame_offsets, channels_last=channels_last)
+        self.model = DepthPoseModel(depth_net, pose_net, objective, frame_offsets, channels_last=channels_last, stereo=stereo)
         self.augment = augment
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
@@ -82,8 +89,8 @@ class DepthModule(L.LightningModule):
         self.test_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor, per_image=True)
         self.test_per_image: tuple[Tensor, Tensor] | None = None  # (indices, errors) of the last test run
         self.hydra_config: dict | None = None  # set by the entry point; stored in checkpoints
-        self.post_process = False  # set by depthbins-eval post_process=true
-        self.fast_inference = True  # test/predict on an inference_copy (depthbins-eval fast_inference=false)
+        self.post_process = post_process
+        self.fast_inference = fast_inference
         self.save_hyperparameters(ignore=["depth_net", "pose_net", "objective", "optimizer", "scheduler", "augment", "guard"])
 
     # ------------------------------------------------------------------ helpers
@@ -149,7 +156,7 @@ class DepthModule(L.LightningModule):
         with self.step_rng():
             frames = torch.cat([target[0][:, None], sources[0]], 1)
             seen = self.augment(frames) if self.augment is not None else frames
-            out = self.model(target, sources, K, seen[:, 0], seen[:, 1:], monitors=monitors, step=self.global_step)
+            out = self.model(target, sources, K, seen[:, 0], seen[:, 1:], monitors=monitors, step=self.global_step, stereo_T=batch.get("stereo_T"))
         terms = {k: v for k, v in out.losses.terms.items() if not k.startswith("grid_nonfinite/")}
         if self.guard is not None and not self.guard.check_loss(out.losses.loss, out.losses.terms, self.global_step, self.model.named_parameters(), self._agree):
             return self._skip_step()
@@ -169,24 +176,25 @@ class DepthModule(L.LightningModule):
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         target, sources, K = self.unpack(batch)
         with self.step_rng():
-            out = self.model(target, sources, K, target[0], sources[0])
+            out = self.model(target, sources, K, target[0], sources[0], stereo_T=batch.get("stereo_T"))
         B = target[0].shape[0]
         self.log("val/loss", out.losses.loss, prog_bar=True, batch_size=B, sync_dist=True)
         if "depth_gt" in batch:
-            scaled, _ = disp_to_depth(out.heads[0].disp, self.model.objective.min_depth, self.model.objective.max_depth)
+            scaled, _ = self.depth_net.to_depth(out.heads[0].disp)
             self.val_metric.update(scaled, batch["depth_gt"])
 
     def on_validation_epoch_end(self) -> None:
         if self.val_metric.update_count:
-            self.log_dict({f"val/{k}": v.float() for k, v in self.val_metric.compute().items()}, sync_dist=False)
+            # compute() has already reduced across ranks, so every rank holds the same values;
+            # sync_dist=True averages equal numbers (a no-op) and keeps Lightning's DDP warning quiet.
+            self.log_dict({f"val/{k}": v.float() for k, v in self.val_metric.compute().items()}, sync_dist=True)
         self.val_metric.reset()
 
     def test_step(self, batch: dict, batch_idx: int) -> None:
         image = batch["image"].float().div_(255)
-        objective = self.model.objective
-        scaled, _ = disp_to_depth(self.predict_disp(image), objective.min_depth, objective.max_depth)
+        scaled, _ = self.depth_net.to_depth(self.predict_disp(image))
         if self.post_process:  # Monodepth2's flip post-processing, on the scaled disparity
-            flipped, _ = disp_to_depth(self.predict_disp(image.flip(-1)), objective.min_depth, objective.max_depth)
+            flipped, _ = self.depth_net.to_depth(self.predict_disp(image.flip(-1)))
             scaled = batch_post_process_disparity(scaled[:, 0], flipped[:, 0].flip(-1))[:, None]
         gts = self.trainer.datamodule.gt_depths
         self.test_metric.update(scaled, [torch.from_numpy(np.asarray(gts[int(i)], dtype=np.float32)) for i in batch["index"]], batch["index"])
@@ -204,7 +212,7 @@ class DepthModule(L.LightningModule):
         self.drop_inference_net()
 
     def on_test_epoch_end(self) -> None:
-        self.log_dict({f"test/{k}": v.float() for k, v in self.test_metric.compute().items()})
+        self.log_dict({f"test/{k}": v.float() for k, v in self.test_metric.compute().items()}, sync_dist=True)
         self.test_per_image = self.test_metric.per_image()
         self.test_metric.reset()
 

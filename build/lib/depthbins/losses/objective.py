@@ -27,7 +27,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from depthbins.discretization.base import HeadOutput
-from depthbins.geometry.disparity import MAX_DEPTH, MIN_DEPTH, disp_to_depth
+from depthbins.geometry.disparity import NET_MAX_DEPTH, NET_MIN_DEPTH, disp_to_depth
 from depthbins.geometry.view_synthesis import pixel_rays, synthesize_checked
 from depthbins.losses.photometric import IDENTITY_NOISE, min_reprojection, photometric_error
 from depthbins.losses.ssim import TargetStatistics, target_statistics
@@ -84,8 +84,8 @@ class SelfSupervisedObjective(nn.Module):
         v1_multiscale: bool = False,
         identity_noise: float = IDENTITY_NOISE,
         align_corners: bool = False,
-        min_depth: float = MIN_DEPTH,
-        max_depth: float = MAX_DEPTH,
+        min_depth: float = NET_MIN_DEPTH,
+        max_depth: float = NET_MAX_DEPTH,
         keep_maps: bool = False,
     ):
         super().__init__()

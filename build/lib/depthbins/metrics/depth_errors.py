@@ -1,7 +1,8 @@
 """Eigen et al.'s depth metrics as Monodepth2's ``evaluate_depth.py`` computes them, per image.
 
 For one image: the predicted *scaled disparity* is resized bilinearly to the ground truth's own size
-and inverted; pixels with ``1e-3 < gt < 80`` inside the Garg crop (rows 0.40810811–0.99189189 of H,
+(with OpenCV, on the CPU, in float32 — Monodepth2's own call; ``F.interpolate`` in float32 puts its
+source coordinates ~3e-5 px off at 1242 px, which moved SqRel by 1e-5 relative) and inverted; pixels with ``1e-3 < gt < 80`` inside the Garg crop (rows 0.40810811–0.99189189 of H,
 columns 0.03594771–0.96405229 of W, cast to int) are kept; the prediction is multiplied by a fixed
 factor (1, or 5.4 for stereo models) and, unless disabled, by the per-image median ratio
 ``median(gt) / median(pred)``; then clamped to [1e-3, 80]; and the seven errors are computed over the
@@ -12,11 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import Tensor
 
 METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
-MIN_DEPTH, MAX_DEPTH = 1e-3, 80.0
+#: The evaluation's cap on depths (metres), Monodepth2's evaluate_depth.py; not the network's range.
+EVAL_MIN_DEPTH, EVAL_MAX_DEPTH = 1e-3, 80.0
 GARG_CROP = (0.40810811, 0.99189189, 0.03594771, 0.96405229)
 
 
@@ -55,7 +56,7 @@ def _crop_bounds(height: int, width: int) -> np.ndarray:
     return np.array([GARG_CROP[0] * height, GARG_CROP[1] * height, GARG_CROP[2] * width, GARG_CROP[3] * width]).astype(np.int32)
 
 
-def valid_mask(gt_depth: Tensor, crop: str = "garg", min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH) -> Tensor:
+def valid_mask(gt_depth: Tensor, crop: str = "garg", min_depth: float = EVAL_MIN_DEPTH, max_depth: float = EVAL_MAX_DEPTH) -> Tensor:
     """Pixels that count: ``min_depth < gt < max_depth`` inside the Garg crop, or ``gt > 0`` (``crop="none"``)."""
     if crop == "garg":
         H, W = gt_depth.shape[-2:]
@@ -65,7 +66,7 @@ def valid_mask(gt_depth: Tensor, crop: str = "garg", min_depth: float = MIN_DEPT
     raise ValueError(f"crop must be 'garg' or 'none', got {crop!r}")
 
 
-def valid_indices(gt_depth: Tensor, crop: str = "garg", min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH) -> Tensor:
+def valid_indices(gt_depth: Tensor, crop: str = "garg", min_depth: float = EVAL_MIN_DEPTH, max_depth: float = EVAL_MAX_DEPTH) -> Tensor:
     """Row-major flat indices ``(K,)`` of :func:`valid_mask`'s pixels in an ``(H, W)`` map: the same
     pixels in the same order as boolean indexing, found inside the crop rectangle only (the protocol
     indexes three maps per image, and one ``nonzero`` is most of its cost)."""
@@ -84,8 +85,8 @@ def evaluate_image(
     median_scaling: bool = True,
     scale_factor: float = 1.0,
     crop: str = "garg",
-    min_depth: float = MIN_DEPTH,
-    max_depth: float = MAX_DEPTH,
+    min_depth: float = EVAL_MIN_DEPTH,
+    max_depth: float = EVAL_MAX_DEPTH,
     index: Tensor | None = None,
 ) -> tuple[Tensor, Tensor] | None:
     """Errors of one image.
@@ -104,7 +105,7 @@ def evaluate_image(
     index = valid_indices(gt_depth, crop, min_depth, max_depth) if index is None else index
     if index.numel() == 0:
         return None
-    disp = F.interpolate(pred_disp[None, None].float(), (H, W), mode="bilinear", align_corners=False).flatten()
+    disp = resize_disparity(pred_disp, (H, W)).flatten().to(gt_depth.device)
     pred, gt = (1 / disp[index]).double() * scale_factor, gt_depth.flatten()[index].double()
     ratio = torch.ones((), dtype=torch.float64, device=gt.device)
     if median_scaling:
@@ -114,6 +115,17 @@ def evaluate_image(
     return compute_errors(gt, pred), ratio
 
 
+def resize_disparity(disp: Tensor, size: tuple[int, int]) -> Tensor:
+    """``(h, w)`` → ``(H, W)`` bilinear, as Monodepth2's ``cv2.resize(pred_disp, (W, H))`` (float32,
+    on the CPU, half-pixel centres); the same values as OpenCV's call, to the bit."""
+    import cv2
+
+    array = disp.detach().to("cpu", torch.float32).numpy()
+    if array.shape == tuple(size):
+        return torch.from_numpy(array.copy())
+    return torch.from_numpy(cv2.resize(array, (int(size[1]), int(size[0])), interpolation=cv2.INTER_LINEAR))
+
+
 def constant_depth_errors(gt_depth: Tensor, crop: str = "garg", index: Tensor | None = None) -> Tensor | None:
     """Errors of a constant-depth predictor under the same median scaling (a floor to beat): after
     median scaling a constant prediction is ``median(gt)`` everywhere, so no prediction is needed."""
@@ -121,7 +133,7 @@ def constant_depth_errors(gt_depth: Tensor, crop: str = "garg", index: Tensor | 
     if index.numel() == 0:
         return None
     gt = gt_depth.flatten()[index].double()
-    return compute_errors(gt, numpy_median(gt).expand_as(gt).clamp(MIN_DEPTH, MAX_DEPTH))
+    return compute_errors(gt, numpy_median(gt).expand_as(gt).clamp(EVAL_MIN_DEPTH, EVAL_MAX_DEPTH))
 
 
 def batch_post_process_disparity(l_disp: Tensor, r_disp: Tensor) -> Tensor:

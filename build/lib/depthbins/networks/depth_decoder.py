@@ -13,16 +13,14 @@ exactly those of the released ``depth.pth``.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
 
 import torch
 import torch.nn as nn
 from torch import Tensor
 
-if TYPE_CHECKING:  # the heads import networks.layers; avoid the cycle at run time
-    from depthbins.discretization.base import DiscretizationHead, HeadOutput
+from depthbins.discretization.base import DiscretizationHead, HeadOutput
 
-from depthbins.networks.layers import ConvBlock, upsample
+from depthbins.layers import ConvBlock, upsample
 
 NUM_CH_DEC = (16, 32, 64, 128, 256)
 

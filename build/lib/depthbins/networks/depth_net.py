@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
 
 import torch
 import torch.nn as nn
 from torch import Tensor
 
-if TYPE_CHECKING:  # the heads import networks.layers; avoid the cycle at run time
-    from depthbins.discretization.base import DiscretizationHead, HeadOutput
+from depthbins.discretization.base import DiscretizationHead, HeadOutput
 
+from depthbins.geometry.disparity import NET_MAX_DEPTH, NET_MIN_DEPTH, disp_to_depth
 from depthbins.geometry.pose import transformation_from_parameters
 from depthbins.precision import float32_region
 from depthbins.networks.depth_decoder import DepthDecoder
@@ -23,13 +22,24 @@ class DepthNet(nn.Module):
     """ResNet encoder + depth decoder with a discretisation head.
 
     ``forward(image (B, 3, H, W) in [0, 1])`` → ``{scale: HeadOutput}``. ``encoder`` / ``decoder``
-    load Monodepth2's ``encoder.pth`` / ``depth.pth`` respectively.
+    load Monodepth2's ``encoder.pth`` / ``depth.pth`` respectively. The network owns its depth range
+    (``min_depth``, ``max_depth``: 0.1–100 m by default, Monodepth2's): :meth:`to_depth`.
     """
 
-    def __init__(self, head: Callable[[int], DiscretizationHead], num_layers: int = 18, pretrained: bool = True, scales: Sequence[int] = (0, 1, 2, 3), weights_path: str | None = None):
+    def __init__(self, head: Callable[[int], DiscretizationHead], num_layers: int = 18, pretrained: bool = True, scales: Sequence[int] = (0, 1, 2, 3), weights_path: str | None = None,
+                 min_depth: float = NET_MIN_DEPTH, max_depth: float = NET_MAX_DEPTH):
         super().__init__()
+        if not 0 < min_depth < max_depth:
+            raise ValueError(f"the depth range must satisfy 0 < min_depth < max_depth, got {min_depth}, {max_depth}")
         self.encoder = ResnetEncoder(num_layers, pretrained, 1, weights_path)
         self.decoder = DepthDecoder(self.encoder.num_ch_enc, head, scales)
+        self.min_depth, self.max_depth = float(min_depth), float(max_depth)
+
+    def to_depth(self, disp: Tensor) -> tuple[Tensor, Tensor]:
+        """Normalised disparity → ``(scaled disparity, depth)`` in this network's range — the one
+        place evaluation, prediction and the plots convert (``disp_to_depth`` with ``min_depth`` /
+        ``max_depth``, the config keys of the same names)."""
+        return disp_to_depth(disp, self.min_depth, self.max_depth)
 
     @property
     def scales(self) -> tuple[int, ...]:

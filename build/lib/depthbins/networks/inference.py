@@ -33,11 +33,11 @@ from torch import Tensor
 from torch.ao.quantization import fuse_modules
 
 from depthbins.networks.depth_net import DepthNet
-from depthbins.networks.layers import Conv3x3
+from depthbins.layers import Conv3x3
 
 
 class BorderFixedConv3x3(nn.Module):
-    """:class:`~depthbins.networks.layers.Conv3x3` (reflection pad, then a 3×3 convolution) without
+    """:class:`~depthbins.layers.Conv3x3` (reflection pad, then a 3×3 convolution) without
     materialising the padded input: a zero-padded convolution is exact away from the border, and
     the four border lines are recomputed from reflection-padded two-pixel strips. Bit-identical on
     this CPU in the tests; 25–40 % faster for maps of ≥ 10⁴ pixels, slower below, where it falls

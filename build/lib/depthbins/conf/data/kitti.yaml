@@ -8,6 +8,8 @@ split_dir: ???
 height: 128
 width: 416
 frame_offsets: [0, -1, 1]
+layout: raw              # raw (KITTI raw) | odometry (data=kitti_odom)
+stereo: false            # true: the other camera's frame as a source (S with frame_offsets=[0], MS with [0, -1, 1])
 batch_size: 12            # the paper gives none; Monodepth2's default
 eval_batch_size: null
 num_workers: 4

@@ -5,3 +5,5 @@ num_bins: ${bins}
 temperature: ${temperature}
 endpoints: inclusive
 logits_init: default   # zero: an exactly uniform start (docs/uniformizing.md)
+min_depth: ${min_depth}
+max_depth: ${max_depth}

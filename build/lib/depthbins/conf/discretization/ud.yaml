@@ -6,3 +6,5 @@ temperature: ${temperature}
 space: disparity
 endpoints: inclusive      # linspace(0, 1, N); upper = n/N (ADDV with equal widths); center
 logits_init: default   # zero: an exactly uniform start (docs/uniformizing.md)
+min_depth: ${min_depth}
+max_depth: ${max_depth}

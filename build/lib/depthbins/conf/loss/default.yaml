@@ -13,6 +13,6 @@ avg_reprojection: false
 v1_multiscale: false         # true: losses at each decoder scale (set data.source_scales=[0,1,2,3])
 identity_noise: 1.0e-5
 align_corners: false         # Monodepth2 on current torch; true = consistent grid_sample convention
-min_depth: 0.1
-max_depth: 100.0
+min_depth: ${min_depth}
+max_depth: ${max_depth}
 keep_maps: false

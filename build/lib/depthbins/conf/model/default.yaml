@@ -8,6 +8,8 @@ depth_net:
   pretrained: false
   scales: [0, 1, 2, 3]
   weights_path: null
+  min_depth: ${min_depth}
+  max_depth: ${max_depth}
 pose_net:
   _target_: depthbins.networks.PoseNet
   num_layers: ${model.depth_net.num_layers}
@@ -32,9 +34,13 @@ augment:
   hue: 0.1
   p: 0.5
 frame_offsets: ${data.frame_offsets}
+stereo: ${data.stereo}
 seed: ${seed}
 monitor_every_n_steps: ${trainer.log_every_n_steps}
 guard: ${guard}
 # channels-last weights and activations: the same function, 10-20 % faster convolutions on this
 # project's CPU (bench/train_step.py) and the layout tensor cores want under mixed precision
 channels_last: true
+# the test at the end of training (supervision=s|ms: x5.4 without median scaling)
+eval_median_scaling: true
+eval_scale_factor: 1.0

@@ -42,3 +42,13 @@ def frames_of(root: str | Path, folder: str, side: str, ext: str) -> list[int]:
     """Frame indices present for one camera of a drive, sorted."""
     directory = Path(root) / folder / f"image_0{camera_of(side)}" / "data"
     return sorted(int(p.stem) for p in directory.glob(f"*.{ext}") if p.stem.isdigit())
+
+
+def frames_needed(frame: int, side: str, offsets, stereo: bool = False) -> list[tuple[str, int, str]]:
+    """What one split line reads: ``(what, frame, side)`` for the frame itself, each temporal
+    neighbour (``neighbour -1``…) and, with stereo, the other camera's frame (``stereo pair``).
+    The data checker and the datasets' existence check both walk this list."""
+    out = [("frame" if f == 0 else f"neighbour {f:+d}", int(frame) + int(f), side) for f in offsets]
+    if stereo:
+        out.append(("stereo pair", int(frame), OTHER_SIDE[side]))
+    return out

@@ -18,7 +18,7 @@ from torch.utils.data import Dataset
 from depthbins.data.cache import PyramidCache, cached_pyramid
 from depthbins.data.errors import DataError
 from depthbins.data.kitti.calibration import image_size, load_calibration, normalised_intrinsics
-from depthbins.data.kitti.layout import calib_dir, camera_of, image_path, velodyne_path
+from depthbins.data.kitti.layout import OTHER_SIDE, calib_dir, camera_of, frames_needed, image_path, velodyne_path
 from depthbins.data.kitti.splits import SplitEntry
 from depthbins.data.kitti.velodyne import generate_depth_map
 from depthbins.data.resample import load_pyramid
@@ -30,7 +30,9 @@ INTRINSICS = ("averaged", "per_drive")
 class TripletSample(TypedDict, total=False):
     """``target``: per scale ``(3, H/2^s, W/2^s)`` uint8; ``sources``: per source scale ``(S, 3, h, w)``
     uint8 (scale 0 only unless all scales are asked for); ``K``/``inv_K``: ``(num_scales, 4, 4)``;
-    ``flip``: bool; ``index``: int; ``depth_gt``: ``(1, h_gt, w_gt)`` float32 when asked for."""
+    ``flip``: bool; ``index``: int; ``depth_gt``: ``(1, h_gt, w_gt)`` float32 when asked for;
+    ``stereo_T``: ``(4, 4)`` float32, the fixed target → other-camera transform, with stereo (the
+    stereo frame is then the last source)."""
 
     target: list[Tensor]
     sources: list[Tensor]
@@ -39,6 +41,7 @@ class TripletSample(TypedDict, total=False):
     flip: Tensor
     index: int
     depth_gt: Tensor
+    stereo_T: Tensor
 
 
 def _chw(img: np.ndarray) -> Tensor:
@@ -59,6 +62,8 @@ class KittiRawDataset(Dataset):
     intrinsics: ``averaged`` (Monodepth2's K, default) or ``per_drive`` (from ``P_rect_02/03``).
     depth_gt_shape: if set, each sample carries the Velodyne depth map resized (nearest) to this
         ``(H, W)`` — Monodepth2's validation depth (it uses 375×1242).
+    stereo: add the other camera's frame as the last source, with Monodepth2's fixed transform
+        (:func:`stereo_transform`).
     """
 
     def __init__(
@@ -77,6 +82,7 @@ class KittiRawDataset(Dataset):
         depth_gt_shape: tuple[int, int] | None = None,
         seed: int = 0,
         cache_dir: str | Path | None = None,
+        stereo: bool = False,
     ):
         if intrinsics not in INTRINSICS:
             raise ValueError(f"data.intrinsics must be one of {INTRINSICS}, got {intrinsics!r}")
@@ -97,12 +103,17 @@ class KittiRawDataset(Dataset):
         self.seed = int(seed)
         self._averaged = scale_intrinsics(DEFAULT_NORMALISED_K, self.width, self.height, num_scales)
         self.cache = PyramidCache(cache_dir) if cache_dir else None
+        self.stereo = bool(stereo)
 
-    def load_frame(self, entry: SplitEntry, offset: int, sizes: list[tuple[int, int]], flip: bool, native: tuple[int, int]) -> list[np.ndarray]:
+    def image_path(self, entry: SplitEntry, frame: int, side: str) -> Path:
+        """Where frame ``frame`` of ``side`` of this line's drive is (the KITTI raw layout)."""
+        return image_path(self.root, entry.folder, frame, side, self.img_ext)
+
+    def load_frame(self, entry: SplitEntry, offset: int, sizes: list[tuple[int, int]], flip: bool, native: tuple[int, int], side: str | None = None) -> list[np.ndarray]:
         """The resized pyramid of frame ``entry.frame + offset`` at ``sizes`` (a prefix of
         :attr:`sizes`: the chained pyramid's first scales do not depend on the later ones, so with
         a cache the full pyramid is stored once and serves targets and sources alike)."""
-        path = image_path(self.root, entry.folder, entry.frame + offset, entry.side, self.img_ext)
+        path = self.image_path(entry, entry.frame + offset, side or entry.side)
         if self.cache is None or sizes != self.sizes[: len(sizes)]:
             return load_pyramid(path, sizes, self.resampler, flip, native)
         return cached_pyramid(self.cache, path, self.sizes, self.resampler, flip, native)[: len(sizes)]
@@ -119,9 +130,9 @@ class KittiRawDataset(Dataset):
         epoch, line = divmod(int(index), len(self.entries))
         return bool(np.random.default_rng([self.seed, epoch, line]).random() > 0.5)
 
-    def _native_shape(self, entry: SplitEntry) -> tuple[int, int]:
+    def _native_shape(self, entry: SplitEntry, side: str | None = None) -> tuple[int, int] | None:
         cam_to_cam, _ = load_calibration(str(calib_dir(self.root, entry.folder)))
-        return image_size(cam_to_cam, camera_of(entry.side))
+        return image_size(cam_to_cam, camera_of(side or entry.side))
 
     def intrinsics_for(self, entry: SplitEntry, flip: bool) -> tuple[np.ndarray, np.ndarray]:
         if self.intrinsics == "averaged":
@@ -141,9 +152,11 @@ class KittiRawDataset(Dataset):
         native = self._native_shape(entry)
         target = self.load_frame(entry, 0, self.sizes, flip, native)
         sources = []
-        if len(self.frame_offsets) > 1:
+        if len(self.frame_offsets) > 1 or self.stereo:
             src_sizes = [self.sizes[s] for s in self.source_scales]
             per_frame = [self.load_frame(entry, f, src_sizes, flip, native) for f in self.frame_offsets[1:]]
+            if self.stereo:  # Monodepth2's "s": the other camera at the same time, flipped alike
+                per_frame.append(self.load_frame(entry, 0, src_sizes, flip, self._native_shape(entry, OTHER_SIDE[entry.side]), OTHER_SIDE[entry.side]))
             sources = [torch.stack([_chw(p[k]) for p in per_frame]) for k in range(len(src_sizes))]
         K, inv_K = self.intrinsics_for(entry, flip)
         sample: TripletSample = {
@@ -156,6 +169,8 @@ class KittiRawDataset(Dataset):
         }
         if self.depth_gt_shape is not None:
             sample["depth_gt"] = torch.from_numpy(self.depth_gt(entry, flip))[None]
+        if self.stereo:
+            sample["stereo_T"] = torch.from_numpy(stereo_transform(entry.side, flip))
         return sample
 
     def depth_gt(self, entry: SplitEntry, flip: bool = False) -> np.ndarray:
@@ -187,15 +202,32 @@ class KittiTestDataset(Dataset):
         return {"image": _chw(img), "index": index}
 
 
-def check_entries_exist(root: str | Path, entries: Sequence[SplitEntry], offsets: Sequence[int], img_ext: str, source: str) -> None:
-    """Cheap existence check of every image a split needs; raises one :class:`DataError` listing them."""
+def stereo_transform(side: str, flip: bool) -> np.ndarray:
+    """Monodepth2's ``stereo_T``: identity with ``t_x = side_sign · baseline_sign · 0.1`` —
+    ``side_sign`` −1 for the left camera, +1 for the right; ``baseline_sign`` −1 for a flipped
+    sample. 0.1 is KITTI's 0.54 m baseline divided by 5.4, which is why stereo-trained models are
+    evaluated with ``scale_factor=5.4`` and no median scaling."""
+    T = np.eye(4, dtype=np.float32)
+    T[0, 3] = (-1 if side == "l" else 1) * (-1 if flip else 1) * 0.1
+    return T
+
+
+def missing_frames(entries: Sequence[SplitEntry], offsets: Sequence[int], path_of, source: str, stereo: bool = False) -> list[tuple[str, str]]:
+    """``(where, what)`` for every image a split's lines need that is not there (the one walk the
+    datasets and :mod:`depthbins.data.check` share; ``path_of(entry, frame, side)`` gives paths)."""
     missing = []
     for number, e in enumerate(entries, 1):
-        for f in offsets:
-            p = image_path(root, e.folder, e.frame + f, e.side, img_ext)
+        for what, frame, side in frames_needed(e.frame, e.side, offsets, stereo):
+            p = path_of(e, frame, side)
             if not p.is_file():
-                what = "frame" if f == 0 else f"neighbour {f:+d}"
-                missing.append(f"{source}:{number}: {what} {p} is missing")
+                missing.append((f"{source}:{number}", f"names {e.line()!r} whose {what} {p} is not there"))
+    return missing
+
+
+def check_entries_exist(root: str | Path, entries: Sequence[SplitEntry], offsets: Sequence[int], img_ext: str, source: str, stereo: bool = False, path_of=None) -> None:
+    """Cheap existence check of every image a split needs; raises one :class:`DataError` listing them."""
+    path_of = path_of or (lambda e, frame, side: image_path(root, e.folder, frame, side, img_ext))
+    missing = [f"{where}: {what}" for where, what in missing_frames(entries, offsets, path_of, source, stereo)]
     if missing:
         more = f"\n  … and {len(missing) - 20} more" if len(missing) > 20 else ""
         raise DataError(f"{len(missing)} image(s) named by {source} are missing:\n  " + "\n  ".join(missing[:20]) + more + "\nRun depthbins-check-data for a full report.")

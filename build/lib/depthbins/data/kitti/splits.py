@@ -16,7 +16,13 @@ from pathlib import Path
 from depthbins.data.errors import DataError
 
 SPLIT_FILES = {"train": "train_files.txt", "val": "val_files.txt", "test": "test_files.txt"}
-_LINE = re.compile(r"^(\S+/\S+)\s+(\d+)\s+([lr])$")
+
+
+def odom_test_file(sequence: int) -> str:
+    """Monodepth2's odometry test list of a sequence, ``test_files_09.txt``."""
+    return f"test_files_{int(sequence):02d}.txt"
+#: ``<date>/<drive> <frame> <l|r>`` (KITTI raw) or ``<sequence> <frame> <l|r>`` (odometry)
+_LINE = re.compile(r"^(\S+)\s+(\d+)\s+([lr])$")
 
 
 @dataclass(frozen=True)
@@ -39,7 +45,7 @@ def parse_split_lines(lines: Iterable[str], source: str) -> list[SplitEntry]:
             continue
         match = _LINE.match(line)
         if not match:
-            raise DataError(f"{source}:{number}: expected '<date>/<drive> <frame> <l|r>', got {line[:80]!r}")
+            raise DataError(f"{source}:{number}: expected '<date>/<drive> <frame> <l|r>' (or '<sequence> <frame> <l|r>' for odometry), got {line[:80]!r}")
         entries.append(SplitEntry(match.group(1), int(match.group(2)), match.group(3)))
     if not entries:
         raise DataError(f"{source}: split file has no entries")

@@ -266,3 +266,59 @@ def generate_dataset(config: SynthConfig, progress: bool = True) -> Path:
     export_gt_depths(root, split["test"], split_dir / "gt_depths.npz")
     (split_dir / "synth_config.txt").write_text("".join(f"{k}: {v}\n" for k, v in asdict(config).items()))
     return split_dir
+
+
+def generate_odometry(config: SynthConfig, sequences=(9,), train_sequences=()) -> Path:
+    """KITTI odometry's layout from synthetic drives: ``sequences/<nn>/image_2|3/<frame:06d>.<ext>``,
+    ``calib.txt`` (P0…P3, Tr) and ``poses/<nn>.txt`` (camera 0 → frame 0's camera, 3×4 per line:
+    KITTI's convention), with Monodepth2-format split files in ``<root>/splits``: ``test_files_<nn>.txt``
+    (every frame but the last, left camera) for each of ``sequences``, and train/val lines (frames
+    with both neighbours, both cameras) from ``train_sequences``. Returns the split folder."""
+    from depthbins.data.kitti.odometry import poses_path, sequence_dir, write_poses
+    from depthbins.data.kitti.splits import SplitEntry, odom_test_file, write_split_file
+
+    root = Path(config.root)
+    split_dir = root / "splits"
+    split_dir.mkdir(parents=True, exist_ok=True)
+    params = [cv2.IMWRITE_JPEG_QUALITY, config.jpeg_quality] if config.ext == "jpg" else []
+    trainval = []
+    for seq in list(sequences) + [s for s in train_sequences if s not in sequences]:
+        drive = SyntheticDrive(config, 1000 + int(seq))  # its own scene and trajectory
+        folder = sequence_dir(root, seq)
+        for cam in (2, 3):
+            (folder / f"image_{cam}").mkdir(parents=True, exist_ok=True)
+        K = drive.K
+        calib = {}
+        for cam in range(4):
+            cam_x = {0: 0.0, 1: 0.5372, 2: CAMERA_X[2], 3: CAMERA_X[3]}[cam]
+            P = np.zeros((3, 4))
+            P[:, :3] = K
+            P[0, 3] = -K[0, 0] * cam_x
+            calib[f"P{cam}"] = P.ravel()
+        Tr = np.eye(4)[:3]
+        Tr[:, :3], Tr[:, 3] = VELO_R, VELO_T
+        calib["Tr"] = Tr.ravel()
+        write_calib_file(folder / "calib.txt", calib)
+        poses = []
+        for frame in range(config.frames):
+            for cam in (2, 3):
+                rgb, _ = drive.render(frame, cam)
+                path = folder / f"image_{cam}" / f"{frame:06d}.{config.ext}"
+                if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params):
+                    raise OSError(f"{path}: could not write image")
+            centre, R = drive.camera_pose(frame)
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, centre
+            poses.append(T)
+        first = np.linalg.inv(poses[0])
+        write_poses(poses_path(root, seq), np.stack([first @ T for T in poses]))
+        if seq in sequences:
+            write_split_file(split_dir / odom_test_file(seq), [SplitEntry(str(int(seq)), f, "l") for f in range(config.frames - 1)])
+        if seq in train_sequences:
+            trainval += [SplitEntry(str(int(seq)), f, side) for f in range(1, config.frames - 1) for side in ("l", "r")]
+    if trainval:
+        order = np.random.default_rng(config.seed).permutation(len(trainval))
+        n_val = max(1, int(round(config.val_fraction * len(trainval))))
+        write_split_file(split_dir / "val_files.txt", [trainval[i] for i in sorted(order[:n_val])])
+        write_split_file(split_dir / "train_files.txt", [trainval[i] for i in sorted(order[n_val:])])
+    return split_dir

@@ -41,7 +41,7 @@ class Boxes:
 
 
 @dataclass
-class Path:
+class RoadPath:
     """Centreline samples every ``step`` metres: ``xy (M, 2)``, ``heading (M,)``."""
 
     xy: np.ndarray
@@ -58,7 +58,7 @@ class Path:
         return xy, heading
 
 
-def make_path(rng: np.random.Generator, length: float, step: float = 0.25) -> Path:
+def make_path(rng: np.random.Generator, length: float, step: float = 0.25) -> RoadPath:
     """Straight stretches (15–50 m) alternating with turns (radius 25–60 m, 20–80°)."""
     curvature = []
     while len(curvature) * step < length:
@@ -69,12 +69,12 @@ def make_path(rng: np.random.Generator, length: float, step: float = 0.25) -> Pa
     kappa = np.array(curvature[: int(length / step) + 2])
     heading = np.concatenate([[0.0], np.cumsum(kappa[:-1] * step)]) + rng.uniform(-np.pi, np.pi)
     xy = np.concatenate([[[0.0, 0.0]], np.cumsum(step * np.stack([np.cos(heading[:-1]), np.sin(heading[:-1])], 1), 0)])
-    return Path(xy, heading, step)
+    return RoadPath(xy, heading, step)
 
 
 @dataclass
 class Scene:
-    path: Path
+    path: RoadPath
     boxes: Boxes
     road_half_width: float
     sidewalk: float

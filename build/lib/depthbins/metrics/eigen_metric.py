@@ -1,0 +1,86 @@
+"""The Eigen protocol as a ``torchmetrics.Metric``: per-image errors summed with a count (DDP-safe).
+
+No depth maps are stored or concatenated: each ``update`` adds the 7 per-image errors, the count and
+the median ratios' sum and sum of squares; ``compute`` divides. States reduce with ``sum`` across
+processes, so the result equals a single-process evaluation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor
+from torchmetrics import Metric
+
+from depthbins.metrics.depth_errors import METRIC_NAMES, constant_depth_errors, evaluate_image, valid_indices
+
+
+class EigenDepthMetric(Metric):
+    """``update(pred_disp (B, 1, h, w) or (B, h, w), gt_depths: list of (H, W) or (B, H, W))``;
+    ``compute()`` → dict of the 7 metrics, ``ratio_mean``, ``ratio_std``, ``count`` and the
+    constant-depth baseline's ``abs_rel`` (``const_abs_rel``)."""
+
+    full_state_update = False
+    higher_is_better = None
+
+    def __init__(self, median_scaling: bool = True, scale_factor: float = 1.0, crop: str = "garg", per_image: bool = False, **kwargs):
+        super().__init__(**kwargs)
+        self.median_scaling, self.scale_factor, self.crop = median_scaling, scale_factor, crop
+        self.keep_per_image = per_image
+        if per_image:  # the rows of every image, for paired comparisons between runs (depthbins-report)
+            self.add_state("image_index", default=[], dist_reduce_fx="cat")
+            self.add_state("image_errors", default=[], dist_reduce_fx="cat")
+        self.add_state("error_sum", default=torch.zeros(len(METRIC_NAMES), dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("const_sum", default=torch.zeros(len(METRIC_NAMES), dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("count", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("ratio_sum", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("ratio_sq_sum", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
+
+    def update(self, pred_disp: Tensor, gt_depths: Sequence[Tensor] | Tensor, indices: Sequence[int] | Tensor | None = None) -> None:
+        """``indices``: the images' positions in the test list (kept with ``per_image=True``)."""
+        if pred_disp.dim() == 4:
+            pred_disp = pred_disp[:, 0]
+        if indices is None:
+            indices = [-1] * len(pred_disp)
+        for disp, gt, image in zip(pred_disp, gt_depths, indices):
+            gt = torch.as_tensor(gt).cpu()  # the protocol runs per image on the CPU (Monodepth2's OpenCV resize)
+            if gt.dim() == 3:
+                gt = gt[0]
+            index = valid_indices(gt, self.crop)
+            out = evaluate_image(disp, gt, self.median_scaling, self.scale_factor, self.crop, index=index)
+            if out is None:
+                continue
+            device = self.error_sum.device
+            errors, ratio = out[0].to(device), out[1].to(device)
+            if self.keep_per_image:
+                self.image_index.append(torch.as_tensor([int(image)], device=device))
+                self.image_errors.append(errors[None])
+            self.error_sum += errors
+            self.const_sum += constant_depth_errors(gt, self.crop, index=index).to(device)
+            self.count += 1
+            self.ratio_sum += ratio
+            self.ratio_sq_sum += ratio**2
+
+    def per_image(self) -> tuple[Tensor, Tensor]:
+        """``(indices (M,), errors (M, 7))`` of the images seen (``per_image=True``), sorted by index."""
+        if not self.keep_per_image:
+            raise RuntimeError("EigenDepthMetric(per_image=True) keeps the per-image rows")
+        index, errors = self.image_index, self.image_errors
+        if isinstance(index, list):
+            if not index:
+                return torch.zeros(0, dtype=torch.long), torch.zeros(0, len(METRIC_NAMES), dtype=torch.float64)
+            index, errors = torch.cat(index), torch.cat(errors)
+        order = index.argsort()
+        return index[order].cpu(), errors[order].cpu()
+
+    def compute(self) -> dict[str, Tensor]:
+        n = self.count.clamp_min(1)
+        mean = self.error_sum / n
+        result = {name: mean[i] for i, name in enumerate(METRIC_NAMES)}
+        ratio_mean = self.ratio_sum / n
+        result["ratio_mean"] = ratio_mean
+        result["ratio_std"] = torch.sqrt((self.ratio_sq_sum / n - ratio_mean**2).clamp_min(0))
+        result["count"] = self.count
+        result["const_abs_rel"] = self.const_sum[0] / n
+        return result

@@ -1,0 +1,73 @@
+"""The one way to rebuild what a checkpoint was trained with: the LightningModule and its data.
+
+``depthbins-eval``, ``depthbins-eval-pose``, ``depthbins-predict`` and the notebooks all start here::
+
+    module, cfg = load_module("…/checkpoints/last.ckpt", post_process=True)
+    datamodule = eval_datamodule(cfg)            # the checkpoint's data config, loader workers capped
+    trainer.test(module, datamodule=datamodule)
+
+Evaluation options are constructor arguments of the module (nothing is patched onto it afterwards);
+``None`` means "what the checkpoint was trained with" (a stereo-trained model evaluates with
+x5.4 and no median scaling).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from depthbins.config import ConfigError
+from depthbins.data.errors import DataError
+from depthbins.files import load_torch_file
+
+
+def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_process: bool = False, fast_inference: bool = True,
+                median_scaling: bool | None = None, scale_factor: float | None = None):
+    """Rebuild the LightningModule a checkpoint was trained with and load its weights.
+
+    Args:
+        ckpt_path: a ``depthbins-train`` checkpoint (full or weights-only); loaded with
+            ``weights_only=True``, so a pickled object inside is refused, never run.
+        post_process: Monodepth2's flip post-processing in ``test_step``.
+        fast_inference: test and predict on a BatchNorm-folded, channels-last copy (same outputs
+            to ~1e-6); ``False`` runs the plain network.
+        median_scaling, scale_factor: the Eigen protocol's scaling; ``None`` keeps the trained values.
+
+    Returns:
+        ``(module in eval mode, the training config as a DictConfig)``.
+
+    Raises:
+        ConfigError: the file is missing, unsafe, corrupt or not written by ``depthbins-train``.
+    """
+    ckpt_path = Path(ckpt_path)
+    if not ckpt_path.is_file():
+        raise ConfigError(f"ckpt_path={str(ckpt_path)!r} does not exist")
+    try:
+        checkpoint = load_torch_file(ckpt_path, "checkpoint", map_location)  # never runs pickled code
+    except DataError as err:
+        raise ConfigError(str(err)) from None
+    if "depthbins_config" not in checkpoint:
+        raise ConfigError(f"{ckpt_path} was not written by depthbins-train (no 'depthbins_config' inside)")
+    cfg = OmegaConf.create(checkpoint["depthbins_config"])
+    OmegaConf.update(cfg, "model.depth_net.pretrained", False)  # the weights come from the checkpoint
+    options: dict[str, Any] = {"post_process": bool(post_process), "fast_inference": bool(fast_inference)}
+    if median_scaling is not None:
+        options["eval_median_scaling"] = bool(median_scaling)
+    if scale_factor is not None:
+        options["eval_scale_factor"] = float(scale_factor)
+    module = hydra.utils.instantiate(cfg.model, **options)
+    module.load_state_dict(checkpoint["state_dict"])
+    module.hydra_config = checkpoint["depthbins_config"]
+    return module.eval(), cfg
+
+
+def eval_datamodule(cfg: DictConfig, data: DictConfig | dict | None = None, max_workers: int = 2):
+    """The DataModule of ``data`` (default: the checkpoint config's ``cfg.data``) for evaluation:
+    at most ``max_workers`` loader workers, none persistent, and no synthetic-data generation."""
+    data_cfg = OmegaConf.merge(cfg.data if data is None else data)  # a copy
+    workers = min(int(data_cfg.get("num_workers", 0)), max_workers)
+    data_cfg = OmegaConf.merge(data_cfg, {"num_workers": workers, "persistent_workers": False, "synth": None})
+    return hydra.utils.instantiate(data_cfg)
