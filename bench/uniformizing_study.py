@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT / "src"))
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--data-root", default=str(ROOT / "data" / "synthetic_kitti"))
+    ap.add_argument("--img-ext", default=None, help="jpg | png (default: what the data root's synth_config.txt says, else jpg)")
     ap.add_argument("--size", default="64x192")
     ap.add_argument("--batch", type=int, default=4)
     ap.add_argument("--strategy", default="addv", choices=["addv", "ud", "sid", "continuous"])
@@ -67,7 +68,11 @@ def main() -> None:
     torch.manual_seed(args.seed)
     H, W = (int(v) for v in args.size.split("x"))
     root = Path(args.data_root)
-    dm = KittiDataModule(str(root), str(root / "splits"), H, W, batch_size=args.batch, num_workers=0, resampler="fast", seed=args.seed, val_depth_gt=False)
+    ext = args.img_ext
+    if ext is None:
+        config = root / "splits" / "synth_config.txt"
+        ext = next((line.split(":", 1)[1].strip() for line in config.read_text().splitlines() if line.startswith("ext:")), "jpg") if config.is_file() else "jpg"
+    dm = KittiDataModule(str(root), str(root / "splits"), H, W, batch_size=args.batch, num_workers=0, resampler="fast", seed=args.seed, val_depth_gt=False, img_ext=ext)
     dm.setup("fit")
     dm.setup("test")
     if args.strategy == "continuous":
