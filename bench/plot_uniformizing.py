@@ -2,7 +2,8 @@
 
     python bench/plot_uniformizing.py docs/data/uniformizing/*.json --out docs/img/uniformizing.png
 
-Four panels over training steps, one line per run (named by the file): the disparity spread within
+Panels over training steps (for continuous-head runs: the pinned share, the spread and the
+photometric gradient instead), one line per run (named by the file): the disparity spread within
 images (0 = constant depth), the mean max-probability of the volume (1/N = uniform), and the sizes of
 the photometric and the uniformizing gradients at the logits' bias; and a markdown table of the
 final test AbsRel against the constant-depth predictor (printed).
@@ -31,9 +32,13 @@ def main() -> None:
 
     runs = {p.stem: json.loads(p.read_text()) for p in args.runs}
     runs = {k: v for k, v in runs.items() if "records" in v}
-    panels = [("health/disp_spread", "disparity spread in an image", "linear"), ("health/max_prob", "mean max probability", "linear"),
-              ("grad_b/photometric", "|grad| photometric (logits bias)", "log"), ("grad_b/uniformizing", "|grad| α3·L_u (logits bias)", "log")]
-    fig, axes = plt.subplots(1, 4, figsize=(18, 3.8))
+    if all(run["args"]["strategy"] == "continuous" for run in runs.values()):  # no volume: the sigmoid's health
+        panels = [("health/pinned", "share of pixels pinned at a bound", "linear"), ("health/disp_spread", "disparity spread in an image", "linear"),
+                  ("grad_b/photometric", "|grad| photometric (last conv's bias)", "log")]
+    else:
+        panels = [("health/disp_spread", "disparity spread in an image", "linear"), ("health/max_prob", "mean max probability", "linear"),
+                  ("grad_b/photometric", "|grad| photometric (logits bias)", "log"), ("grad_b/uniformizing", "|grad| α3·L_u (logits bias)", "log")]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.8))
     for ax, (key, title, scale) in zip(axes, panels):
         for name, run in runs.items():
             steps = [r["step"] for r in run["records"] if key in r]

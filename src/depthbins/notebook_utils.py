@@ -10,7 +10,7 @@ import torch
 from omegaconf import OmegaConf
 from torch.utils.data import default_collate
 
-from depthbins.metrics.depth_errors import evaluate_image
+from depthbins.metrics.depth_errors import METRIC_NAMES, evaluate_image
 
 
 def _log_dir() -> Path:
@@ -59,5 +59,4 @@ def per_image_errors(module, cfg: dict) -> dict[str, np.ndarray]:
             rows.append(out[0].numpy())
             ratios.append(out[1].item())
     rows = np.array(rows)
-    names = ["abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"]
-    return {**{k: rows[:, i] for i, k in enumerate(names)}, "ratio": np.array(ratios)}
+    return {**{k: rows[:, i] for i, k in enumerate(METRIC_NAMES)}, "ratio": np.array(ratios)}

@@ -27,9 +27,10 @@ import yaml
 
 from depthbins.app.results import read_json
 from depthbins.files import atomic_write_text
+from depthbins.metrics.depth_errors import METRIC_NAMES
 
-ERRORS = ("abs_rel", "sq_rel", "rmse", "rmse_log")
-ACCURACIES = ("a1", "a2", "a3")
+ERRORS = METRIC_NAMES[:4]  # lower is better
+ACCURACIES = METRIC_NAMES[4:]  # higher is better
 HEADERS = {"abs_rel": "Abs Rel", "sq_rel": "Sq Rel", "rmse": "RMSE", "rmse_log": "RMSE log", "a1": "δ<1.25", "a2": "δ<1.25²", "a3": "δ<1.25³"}
 LATEX = {"a1": r"$\delta<1.25$", "a2": r"$\delta<1.25^2$", "a3": r"$\delta<1.25^3$"}
 TABLE1 = ERRORS + ACCURACIES
@@ -268,7 +269,6 @@ def group_by_seed(jobs: list[Job]) -> list[Row]:
 
 def _per_image(job: Job, metric: str = "abs_rel") -> dict[int, float] | None:
     from depthbins.app.results import read_per_image
-    from depthbins.metrics.depth_errors import METRIC_NAMES
 
     rows = read_per_image(job.path)
     if rows is None:
