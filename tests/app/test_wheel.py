@@ -4,9 +4,11 @@ finder, no repository on the path), run from another folder, it composes train, 
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -15,12 +17,31 @@ pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def _tracked_copy(dst: Path) -> Path:
+    """The repository's tracked files in ``dst``: setuptools builds in ``<source>/build``, which
+    must not be the checkout (a stale ``build/lib`` there would leak deleted modules into wheels)."""
+    listed = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, timeout=60)
+    names = [n for n in listed.stdout.decode().split("\0") if n] if listed.returncode == 0 else []
+    if names:
+        for name in names:
+            if (ROOT / name).is_file():
+                (dst / name).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(ROOT / name, dst / name)
+    else:  # not a git checkout (an sdist): everything but what builds and runs leave behind
+        shutil.copytree(ROOT, dst, dirs_exist_ok=True, ignore=shutil.ignore_patterns(".venv", ".git", "build", "logs", "data", "*.egg-info", "__pycache__"))
+    return dst
+
+
 def test_the_wheel_composes_train_eval_and_predict_configs(tmp_path):
     wheels = tmp_path / "wheels"
-    build = subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation", "-q", "-w", str(wheels)],
+    source = _tracked_copy(tmp_path / "source")
+    build = subprocess.run([sys.executable, "-m", "pip", "wheel", str(source), "--no-deps", "--no-build-isolation", "-q", "-w", str(wheels)],
                            capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stderr[-2000:]
     (wheel,) = wheels.glob("depthbins-*.whl")
+    with zipfile.ZipFile(wheel) as zf:  # exactly the package's modules: nothing stale, nothing missing
+        packaged = {n for n in zf.namelist() if n.startswith("depthbins/") and n.endswith(".py")}
+    assert packaged == {str(p.relative_to(ROOT / "src")) for p in (ROOT / "src" / "depthbins").rglob("*.py")}
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=300)
     python = venv / "bin" / "python"

@@ -1,1 +1,0 @@
-"""Thin command-line entry points (Hydra apps); the work happens in the library."""

@@ -1,7 +1,0 @@
-# ADDV (paper Sec. 3.2): probability estimator with sharpening temperature + adaptive bins generator.
-_target_: depthbins.discretization.AdaptiveBinsHead
-_partial_: true
-num_bins: ${bins}
-temperature: ${temperature}
-hidden_activation: none   # literal reading; elu|relu between the bins generator's conv and pooling
-logits_init: default   # zero: an exactly uniform start (docs/uniformizing.md)

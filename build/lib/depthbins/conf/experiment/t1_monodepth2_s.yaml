@@ -1,6 +1,0 @@
-# @package _global_
-# t1_monodepth2 trained with stereo (S) supervision (Monodepth2's Table 1 has M, S and MS rows).
-defaults:
-  - t1_monodepth2
-  - override /supervision: s
-tags: [table1, s]

@@ -1,6 +1,0 @@
-# @package _global_
-# t1_ud32 trained with stereo (S) supervision (Monodepth2's Table 1 has M, S and MS rows).
-defaults:
-  - t1_ud32
-  - override /supervision: s
-tags: [table1, s]

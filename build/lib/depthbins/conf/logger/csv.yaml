@@ -1,5 +1,0 @@
-csv:
-  _target_: lightning.pytorch.loggers.CSVLogger
-  save_dir: ${paths.output_dir}
-  name: csv
-  version: ""

@@ -1,1 +1,0 @@
-# no experiment tracker (plots go to <run dir>/plots)

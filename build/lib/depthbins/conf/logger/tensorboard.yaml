@@ -1,5 +1,0 @@
-tensorboard:
-  _target_: lightning.pytorch.loggers.TensorBoardLogger
-  save_dir: ${paths.output_dir}/tensorboard
-  name: null
-  version: ""

@@ -1,3 +1,0 @@
-defaults:
-  - default
-uniformizing_weight: 0.0

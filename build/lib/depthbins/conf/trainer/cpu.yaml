@@ -1,3 +1,0 @@
-defaults:
-  - default
-accelerator: cpu

@@ -1,5 +1,0 @@
-defaults:
-  - default
-accelerator: gpu
-devices: 1
-benchmark: true

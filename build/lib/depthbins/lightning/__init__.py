@@ -1,1 +1,0 @@
-"""Lightning wiring: the module, callbacks, atomic checkpoint I/O."""
