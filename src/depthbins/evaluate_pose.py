@@ -30,7 +30,7 @@ def evaluate_pose(cfg: DictConfig) -> dict[str, float]:
     from depthbins.data.kitti.odometry import KittiOdomDataset, odom_path_of, poses_path, read_poses
     from depthbins.data.kitti.raw_dataset import check_entries_exist
     from depthbins.data.kitti.splits import odom_test_file, read_split_file
-    from depthbins.stack import load_module
+    from depthbins.stack import load_module, resolve_device
     from depthbins.metrics.pose import snippet_ates
 
     single_log()
@@ -48,7 +48,7 @@ def evaluate_pose(cfg: DictConfig) -> dict[str, float]:
     height, width = int(train_cfg.data.height), int(train_cfg.data.width)
     dataset = KittiOdomDataset(root, entries, height, width, frame_offsets=(0, 1), num_scales=1, img_ext=cfg.data.img_ext, resampler=cfg.data.resampler)
     loader = DataLoader(dataset, batch_size=int(cfg.batch_size), shuffle=False, num_workers=int(cfg.num_workers))
-    device = torch.device("cuda" if torch.cuda.is_available() and cfg.device == "auto" else (cfg.device if cfg.device != "auto" else "cpu"))
+    device = resolve_device(cfg.device)
     pose_net = module.model.pose_net.to(device).eval()
     t0 = time.perf_counter()
     predictions = []

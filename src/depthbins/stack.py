@@ -64,6 +64,15 @@ def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_proces
     return module.eval(), cfg
 
 
+def resolve_device(name: str):
+    """``device=auto`` → CUDA when there is one, else the CPU; any other name as given."""
+    import torch
+
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
 def eval_datamodule(cfg: DictConfig, data: DictConfig | dict | None = None, max_workers: int = 2):
     """The DataModule of ``data`` (default: the checkpoint config's ``cfg.data``) for evaluation:
     at most ``max_workers`` loader workers, none persistent, and no synthetic-data generation."""

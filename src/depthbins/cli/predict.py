@@ -17,17 +17,15 @@ from depthbins.cli._hydra import hydra_app
 
 @hydra_app("predict")
 def main(cfg: DictConfig) -> None:
-    import torch
-
     from depthbins.config import ConfigError
-    from depthbins.stack import load_module
     from depthbins.predict import check_writable, frames, predict_frame, write_outputs
+    from depthbins.stack import load_module, resolve_device
 
     try:
         module, train_cfg = load_module(cfg.ckpt_path)
     except ConfigError as err:
         sys.exit(f"depthbins-predict: {err}")
-    device = ("cuda" if torch.cuda.is_available() else "cpu") if cfg.device == "auto" else cfg.device
+    device = resolve_device(cfg.device)
     module = module.to(device)
     source = Path(cfg.input)
     out_dir = Path(cfg.output_dir) if cfg.output_dir else source.parent / f"{source.stem}_depth"
