@@ -110,19 +110,18 @@ def yaml_seed(run_dir):
 
 def test_wandb_online_without_a_network_falls_back_to_offline(kitti_tree, tmp_path):
     import subprocess
-    import time
 
     from tests.app.helpers import BIN, env
 
     run_dir = tmp_path / "run"
     unreachable = dict(env(), WANDB_MODE="online", WANDB_BASE_URL="http://127.0.0.1:9", WANDB_API_KEY="0" * 40)
-    t0 = time.time()
     out = subprocess.run([str(BIN / "depthbins-train"), *data_args(kitti_tree), "debug=fast", "test=false", "logger=wandb",
                           "logger.wandb.mode=online", f"hydra.run.dir={run_dir}"], capture_output=True, text=True, env=unreachable, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "127.0.0.1:9 is unreachable" in out.stdout + out.stderr and "logging offline instead" in out.stdout + out.stderr
     assert list((run_dir / "wandb").glob("offline-run-*"))
-    assert time.time() - t0 < 90  # no long network timeout (it was ~110 s)
+    # no wall-clock bound here (the suite runs on loaded machines): the probe's own time limit is
+    # tested below, and the message above says the probe, not wandb's retrying init, decided
 
 
 def test_wandb_reachability_check_is_quick_and_says_why(monkeypatch):

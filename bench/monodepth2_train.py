@@ -1,0 +1,132 @@
+"""Monodepth2's own training loop on a depthbins KITTI-format data root: the yardstick for "does
+this set learn at this budget?".
+
+It builds Monodepth2's real ``trainer.Trainer`` (imported at run time from a checkout at
+``$MONODEPTH2_DIR`` through ``../shared/monodepth2-bench/md2_compat.py``; nothing of Monodepth2 is
+copied here) with ``--weights_init scratch``, feeds it Monodepth2's own ``KITTIRAWDataset`` over the
+root's ``splits/train_files.txt`` (its augmentation, its LANCZOS pyramid) and runs the body of its
+``run_epoch`` (``process_batch`` → ``zero_grad`` → ``backward`` → ``step``, the StepLR step per
+epoch) for ``--steps`` steps. Then Monodepth2's networks predict the test split's disparities and
+depthbins' Eigen metric (equal to Monodepth2's ``evaluate_depth.py`` to 1e-6, median scaling)
+scores them on the same images and with the same printout as ``bench/uniformizing_study.py``, so a
+depthbins run and this one compare line by line.
+
+    MONODEPTH2_DIR=/tmp/monodepth2 python bench/monodepth2_train.py --data-root /tmp/synth_b --size 96x320 \
+        --steps 500 --out docs/data/uniformizing/b96_monodepth2_lr1e-4_500.json
+
+Monodepth2 has no seed option; ``--seed`` seeds torch, numpy and ``random`` before the Trainer is
+built (its initialisation and the loader's shuffle and augmentation follow from them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import random
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+MD2_BENCH = Path(os.environ.get("MONODEPTH2_BENCH", ROOT.parent / "shared" / "monodepth2-bench" / "bench_monodepth2.py"))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data-root", default=str(ROOT / "data" / "synthetic_kitti"))
+    ap.add_argument("--img-ext", default=None, help="jpg | png (default: what the data root's synth_config.txt says, else jpg)")
+    ap.add_argument("--size", default="64x192")
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--lr", type=float, default=1e-4)
+    ap.add_argument("--steps", type=int, default=500)
+    ap.add_argument("--every", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--test-images", type=int, default=40)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--supervision", default="m", choices=["m", "s", "ms"], help="Monodepth2's M (frames 0 -1 1), S (--use_stereo --frame_ids 0), MS (--use_stereo, frames 0 -1 1)")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+
+    warnings.simplefilter("ignore")
+    sys.path.insert(0, str(MD2_BENCH.parent))
+    import md2_compat
+    import numpy as np
+    import torch
+
+    from depthbins.data.datamodule import KittiDataModule
+    from depthbins.geometry.disparity import disp_to_depth
+    from depthbins.metrics.eigen_metric import EigenDepthMetric
+    from depthbins.metrics.health import disparity_health
+
+    md2 = md2_compat.load()
+    torch.set_num_threads(args.threads)
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    H, W = (int(v) for v in args.size.split("x"))
+    root = Path(args.data_root)
+    ext = args.img_ext
+    if ext is None:
+        config = root / "splits" / "synth_config.txt"
+        ext = next((line.split(":", 1)[1].strip() for line in config.read_text().splitlines() if line.startswith("ext:")), "jpg") if config.is_file() else "jpg"
+    with tempfile.TemporaryDirectory(prefix="md2train_") as tmp:
+        opt = md2.options.MonodepthOptions().parser.parse_args(
+            ["--no_cuda", "--height", str(H), "--width", str(W), "--batch_size", str(args.batch), "--weights_init", "scratch",
+             "--num_workers", "0", "--learning_rate", str(args.lr), "--log_dir", tmp, "--data_path", str(root), "--model_name", "md2",
+             "--frame_ids", *(["0"] if args.supervision == "s" else ["0", "-1", "1"])]
+            + (["--png"] if ext == "png" else []) + (["--use_stereo"] if args.supervision != "m" else []))
+        with contextlib.redirect_stdout(io.StringIO()):
+            trainer = md2.trainer.Trainer(opt)
+    lines = (root / "splits" / "train_files.txt").read_text().split("\n")
+    lines = [line for line in lines if line.strip()]
+    dataset = md2.datasets.KITTIRAWDataset(str(root), lines, H, W, opt.frame_ids, 4, is_train=True, img_ext=f".{ext}")  # with "s" appended by Trainer
+    dataset.load_depth = False  # the loss never reads it (Monodepth2 only logs depth metrics with it)
+    loader = torch.utils.data.DataLoader(dataset, args.batch, shuffle=True, num_workers=0, drop_last=True)
+
+    trainer.set_train()
+    records, step, t0 = [], 0, time.time()
+    while step < args.steps:
+        trainer.model_lr_scheduler.step()  # run_epoch's first line (StepLR, 15 epochs)
+        for inputs in loader:
+            if step >= args.steps:
+                break
+            outputs, losses = trainer.process_batch(inputs)
+            trainer.model_optimizer.zero_grad()
+            losses["loss"].backward()
+            trainer.model_optimizer.step()
+            if step % args.every == 0 or step == args.steps - 1:
+                disp = outputs[("disp", 0)].detach()
+                health = disparity_health(disp)
+                records.append({"step": step, "loss": float(losses["loss"]), **{f"health/{k}": v for k, v in health.items()}})
+                print(f"step {step:4d} loss {float(losses['loss']):.4f} spread {health['disp_spread']:.3f} pinned {health['pinned']:.3f} "
+                      f"({time.time() - t0:.0f} s)", flush=True)
+            step += 1
+
+    dm = KittiDataModule(str(root), str(root / "splits"), H, W, batch_size=1, num_workers=0, val_depth_gt=False, img_ext=ext)
+    dm.setup("test")
+    trainer.set_eval()
+    stereo = args.supervision != "m"  # Monodepth2's --eval_stereo: x5.4 (STEREO_SCALE_FACTOR), no median scaling
+    metric = EigenDepthMetric(median_scaling=not stereo, scale_factor=5.4 if stereo else 1.0)
+    with torch.no_grad():
+        for i in range(min(args.test_images, len(dm.test_set))):
+            item = dm.test_set[i]
+            disp = trainer.models["depth"](trainer.models["encoder"](item["image"][None].float() / 255))[("disp", 0)]
+            scaled, _ = disp_to_depth(disp, opt.min_depth, opt.max_depth)
+            metric.update(scaled, [torch.as_tensor(dm.gt_depths[i])])
+    result = {k: float(v) for k, v in metric.compute().items()}
+    print(f"test AbsRel {result['abs_rel']:.3f} (constant-depth {result['const_abs_rel']:.3f}, ratio {result['abs_rel'] / result['const_abs_rel']:.2f}), "
+          f"RMSE {result['rmse']:.2f}, d1 {result['a1']:.3f}")
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        meta = {"monodepth2_commit": (Path(md2_compat.md2_dir()) / "MD2_COMMIT").read_text().strip() if (Path(md2_compat.md2_dir()) / "MD2_COMMIT").is_file() else None}
+        Path(args.out).write_text(json.dumps({"args": vars(args), **meta, "records": records, "test": result, "seconds": time.time() - t0}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
