@@ -53,7 +53,7 @@ def run(config: str, precision: str, channels_last: bool, compile_trunk: bool, d
 
     dev = torch.device(device)
     model = build(config, dev, channels_last, compile_trunk)
-    opt = torch.optim.Adam(model.parameters(), 1e-4)
+    opt = torch.optim.Adam(model.parameters(), 1e-4, fused=config != "md2-style")  # the job's fused Adam; Monodepth2's plain one
     Ks, inv_Ks = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
     K = [torch.from_numpy(k)[None].repeat(batch, 1, 1).to(dev) for k in Ks]
     inv_K = [torch.from_numpy(k)[None].repeat(batch, 1, 1).to(dev) for k in inv_Ks]

@@ -15,7 +15,8 @@ Each configuration runs in its own process (its peak RSS is its own), ``--rounds
 rotating order, and the table shows medians over the rounds: this VM's speed drifts by ±10–40 %
 over minutes, so only figures from one run compare. depthbins rows run as ``depthbins-train``
 runs them (allocator tuned, :mod:`depthbins.app.perf`; channels-last networks, ``model.channels_last``);
-``*-untuned`` and ``*+nchw`` rows show what each of the two buys.
+and with the job's fused Adam (``model.optimizer.fused``); ``*-untuned``, ``*+nchw`` and
+``*-unfused`` rows show what each of the three buys.
 Prints figures; asserts nothing.
 
     python bench/train_step.py [--batch 8] [--rounds 3] [--steps 4] [--configs ...]
@@ -40,7 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 H, W = 128, 416
 MD2_BENCH = Path(os.environ.get("MONODEPTH2_BENCH", ROOT.parent / "shared" / "monodepth2-bench" / "bench_monodepth2.py"))
-DEFAULT_CONFIGS = ["md2-real", "md2-style", "continuous", "addv-32", "addv-128", "continuous+nchw", "addv-128+nchw", "continuous-untuned"]
+DEFAULT_CONFIGS = ["md2-real", "md2-style", "continuous", "addv-32", "addv-128", "continuous+nchw", "addv-128+nchw", "continuous-untuned", "continuous-unfused"]
 
 
 def _rss_mib() -> float:
@@ -49,7 +50,8 @@ def _rss_mib() -> float:
 
 def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
     tuned = not config.endswith("-untuned")
-    config = config.removesuffix("-untuned")
+    fused = not config.endswith("-unfused")
+    config = config.removesuffix("-untuned").removesuffix("-unfused")
     if tuned and config != "md2-style":
         from depthbins.app.perf import tune_allocator
 
@@ -68,7 +70,8 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
     else:
         head = functools.partial(AdaptiveBinsHead, num_bins=int(config.split("-")[1]), temperature=0.5)
     model = DepthPoseModel(DepthNet(head, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective(), channels_last=channels_last)
-    opt = torch.optim.Adam(model.parameters(), 1e-4)
+    # the job's optimiser (conf/model/default.yaml: fused Adam); the restatement keeps Monodepth2's plain Adam
+    opt = torch.optim.Adam(model.parameters(), 1e-4, fused=fused and config != "md2-style")
     Ks, inv_Ks = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
     K = [torch.from_numpy(k)[None].repeat(batch, 1, 1) for k in Ks]
     inv_K = [torch.from_numpy(k)[None].repeat(batch, 1, 1) for k in inv_Ks]

@@ -128,3 +128,20 @@ def test_zeroed_intrinsics_are_a_calibration_error(kitti_copy):
     problems = [str(p) for p in check_dataset(root, split_dir, workers=1, decode=False)]
     assert any("'P_rect_02' has focal lengths" in p for p in problems)
     load_calibration.cache_clear()
+
+
+@pytest.mark.slow
+def test_the_health_guard_stops_a_stalled_run_with_its_reason(kitti_tree, tmp_path):
+    """The guard end to end: with a 3-step warm-up, a threshold every volume fails
+    (``uniform_max_prob=N``: max prob < 1) and ``on_failure=stop``, the run ends at its third step
+    with an error naming the step and the cause, recorded in status.json."""
+    from tests.app.helpers import data_args, status, train
+
+    run_dir = tmp_path / "run"
+    out = train(*data_args(kitti_tree), "debug=fast", "test=false", "discretization=addv", "bins=8", "trainer.max_steps=8", "trainer.log_every_n_steps=1",
+                "health.warmup_steps=3", "health.uniform_max_prob=8", "health.on_failure=stop", f"hydra.run.dir={run_dir}")
+    assert out.returncode == 1, (out.returncode, out.stderr[-3000:])
+    record = status(run_dir)
+    assert record["status"] == "failed" and "HealthError: step 2: " in record["error"] and "the volume is still uniform" in record["error"], record
+    assert "uniform" in [f["kind"] for f in record["health"]]
+    assert record["global_step"] < 8

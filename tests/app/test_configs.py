@@ -141,3 +141,26 @@ def test_unknown_strategy_group_is_a_hydra_error():
 
     with pytest.raises(MissingConfigException, match="discretization"):
         _compose("discretization=dorn")
+
+
+def test_configured_adam_is_fused_and_updates_like_the_default_one(tmp_path):
+    """``model.optimizer.fused``: one kernel instead of Adam's per-tensor loop, the same update."""
+    import torch
+
+    cfg = _compose(*_kitti(tmp_path))
+    params = [torch.nn.Parameter(torch.randn(s, generator=torch.Generator().manual_seed(i))) for i, s in enumerate([(8, 3, 3, 3), (8,), (300,)])]
+    fused = hydra.utils.instantiate(cfg.model.optimizer)(params)
+    assert fused.defaults["fused"] is True and fused.defaults["lr"] == 1e-4
+    ref_params = [torch.nn.Parameter(p.detach().clone()) for p in params]
+    plain = torch.optim.Adam(ref_params, lr=1e-4, foreach=False)
+    gen = torch.Generator().manual_seed(7)
+    for _ in range(5):
+        for p, q in zip(params, ref_params):
+            p.grad = torch.randn(p.shape, generator=gen) * 1e-2
+            q.grad = p.grad.clone()
+        fused.step()
+        plain.step()
+    for p, q in zip(params, ref_params):
+        torch.testing.assert_close(p.detach(), q.detach(), rtol=1e-6, atol=1e-7)
+    moved = max(float((p.detach() - torch.randn(p.shape, generator=torch.Generator().manual_seed(i))).abs().max()) for i, p in enumerate(params))
+    assert moved > 1e-4  # the steps did move the parameters (5 steps of lr 1e-4)

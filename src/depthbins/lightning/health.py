@@ -13,8 +13,10 @@ It reads the health numbers the LightningModule computes at every logging step
 - **collapsed volume** (discrete heads): ``top_bin_share > max_top_bin_share`` — nearly all pixels
   in one bin (the "model collapse" the paper's uniformizing loss is for).
 
-Each kind is reported once per run (with the step and the value); ``on_failure=stop`` raises
-:class:`HealthError` at the first one. The thresholds are defaults measured on healthy and stalled
+Each kind is reported once while it holds (with the step and the value); a finding that stops
+holding at a later check gets ``recovered_step`` (a slow start, not a stall: a stereo ADDV-32 run
+from scratch was still uniform at step 200 and learned by step 500), and is reported again if it
+comes back. ``on_failure=stop`` raises :class:`HealthError` at the first finding. The thresholds are defaults measured on healthy and stalled
 runs (``docs/uniformizing.md``); every one is a config key under ``health``.
 """
 
@@ -79,19 +81,27 @@ class HealthMonitor(L.Callback):
         if self.on_failure == "off" or not stats or stats.get("step") == self._seen_step:
             return
         self._seen_step = step = stats["step"]
-        if step < self.warmup_steps:
+        if step + 1 < self.warmup_steps:  # checked from the warmup_steps-th step on
             return
-        known = {f["kind"] for f in self.findings}
-        new = [f for f in self.diagnose(stats, step) if f["kind"] not in known]
-        if not new:
-            return
+        found = self.diagnose(stats, step)
+        now = {f["kind"] for f in found}
+        cleared = [f for f in self.active() if f["kind"] not in now]
+        for f in cleared:  # a slow start that came good: say so rather than leave a stale warning
+            f["recovered_step"] = step
+            log.info("health: step %d: %s no longer holds (flagged at step %d)", step, f["kind"], f["step"])
+        active = {f["kind"] for f in self.active()}
+        new = [f for f in found if f["kind"] not in active]
         self.findings += new
         for f in new:
             log.warning("health: step %d: %s; %s", step, f["message"], ADVICE)
-        if self.report is not None:
+        if (new or cleared) and self.report is not None:
             self.report(self.findings)
-        if self.on_failure == "stop":
+        if new and self.on_failure == "stop":
             raise HealthError(f"step {step}: " + "; ".join(f["message"] for f in new) + f". Stopped (health.on_failure=stop); {ADVICE}")
+
+    def active(self) -> list[dict]:
+        """The findings that still held at the last check (``recovered_step`` marks the others)."""
+        return [f for f in self.findings if "recovered_step" not in f]
 
     def state_dict(self) -> dict:
         return {"findings": self.findings}

@@ -150,9 +150,15 @@ class DepthModule(L.LightningModule):
         self._skip_update = True
         return sum(p.sum() for p in self.model.parameters() if p.requires_grad) * 0.0
 
+    def monitors_at(self, step: int) -> bool:
+        """Whether the step computes the monitors: on the steps whose logs Lightning writes (it writes
+        when ``(step + 1) % log_every_n_steps == 0``; computed at ``step % n == 0`` they reached the
+        dashboard n − 1 steps stale)."""
+        return self.monitor_every_n_steps > 0 and (int(step) + 1) % self.monitor_every_n_steps == 0
+
     def training_step(self, batch: dict, batch_idx: int) -> Tensor | None:
         target, sources, K = self.unpack(batch)
-        monitors = self.monitor_every_n_steps > 0 and self.global_step % self.monitor_every_n_steps == 0
+        monitors = self.monitors_at(self.global_step)
         with self.step_rng():
             frames = torch.cat([target[0][:, None], sources[0]], 1)
             seen = self.augment(frames) if self.augment is not None else frames
