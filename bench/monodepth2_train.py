@@ -34,6 +34,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
+sys.path.insert(0, str(ROOT / "bench"))
+from study_common import image_ext, score_test  # noqa: E402
 MD2_BENCH = Path(os.environ.get("MONODEPTH2_BENCH", ROOT.parent / "shared" / "monodepth2-bench" / "bench_monodepth2.py"))
 
 
@@ -60,8 +62,6 @@ def main() -> None:
     import torch
 
     from depthbins.data.datamodule import KittiDataModule
-    from depthbins.geometry.disparity import disp_to_depth
-    from depthbins.metrics.eigen_metric import EigenDepthMetric
     from depthbins.metrics.health import disparity_health
 
     md2 = md2_compat.load()
@@ -71,10 +71,7 @@ def main() -> None:
     torch.manual_seed(args.seed)
     H, W = (int(v) for v in args.size.split("x"))
     root = Path(args.data_root)
-    ext = args.img_ext
-    if ext is None:
-        config = root / "splits" / "synth_config.txt"
-        ext = next((line.split(":", 1)[1].strip() for line in config.read_text().splitlines() if line.startswith("ext:")), "jpg") if config.is_file() else "jpg"
+    ext = image_ext(root, args.img_ext)
     with tempfile.TemporaryDirectory(prefix="md2train_") as tmp:
         opt = md2.options.MonodepthOptions().parser.parse_args(
             ["--no_cuda", "--height", str(H), "--width", str(W), "--batch_size", str(args.batch), "--weights_init", "scratch",
@@ -112,16 +109,8 @@ def main() -> None:
     dm.setup("test")
     trainer.set_eval()
     stereo = args.supervision != "m"  # Monodepth2's --eval_stereo: x5.4 (STEREO_SCALE_FACTOR), no median scaling
-    metric = EigenDepthMetric(median_scaling=not stereo, scale_factor=5.4 if stereo else 1.0)
-    with torch.no_grad():
-        for i in range(min(args.test_images, len(dm.test_set))):
-            item = dm.test_set[i]
-            disp = trainer.models["depth"](trainer.models["encoder"](item["image"][None].float() / 255))[("disp", 0)]
-            scaled, _ = disp_to_depth(disp, opt.min_depth, opt.max_depth)
-            metric.update(scaled, [torch.as_tensor(dm.gt_depths[i])])
-    result = {k: float(v) for k, v in metric.compute().items()}
-    print(f"test AbsRel {result['abs_rel']:.3f} (constant-depth {result['const_abs_rel']:.3f}, ratio {result['abs_rel'] / result['const_abs_rel']:.2f}), "
-          f"RMSE {result['rmse']:.2f}, d1 {result['a1']:.3f}")
+    result = score_test(dm, lambda image: trainer.models["depth"](trainer.models["encoder"](image))[("disp", 0)], args.test_images,
+                        opt.min_depth, opt.max_depth, median_scaling=not stereo, scale_factor=5.4 if stereo else 1.0)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         meta = {"monodepth2_commit": (Path(md2_compat.md2_dir()) / "MD2_COMMIT").read_text().strip() if (Path(md2_compat.md2_dir()) / "MD2_COMMIT").is_file() else None}

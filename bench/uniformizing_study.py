@@ -24,6 +24,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
+sys.path.insert(0, str(ROOT / "bench"))
+from study_common import image_ext, score_test  # noqa: E402
 
 
 def main() -> None:
@@ -55,11 +57,9 @@ def main() -> None:
     from depthbins.data.augment import FrameColorJitter
     from depthbins.data.datamodule import KittiDataModule
     from depthbins.discretization import AdaptiveBinsHead, ContinuousHead, SpacingIncreasingHead, UniformHead
-    from depthbins.geometry.disparity import disp_to_depth
     from depthbins.lightning.module import DepthModule
     from depthbins.losses import SelfSupervisedObjective
     from depthbins.metrics.health import head_health
-    from depthbins.metrics.eigen_metric import EigenDepthMetric
     from depthbins.model import DepthPoseModel
     from depthbins.networks import DepthNet, PoseNet
 
@@ -68,10 +68,7 @@ def main() -> None:
     torch.manual_seed(args.seed)
     H, W = (int(v) for v in args.size.split("x"))
     root = Path(args.data_root)
-    ext = args.img_ext
-    if ext is None:
-        config = root / "splits" / "synth_config.txt"
-        ext = next((line.split(":", 1)[1].strip() for line in config.read_text().splitlines() if line.startswith("ext:")), "jpg") if config.is_file() else "jpg"
+    ext = image_ext(root, args.img_ext)
     dm = KittiDataModule(str(root), str(root / "splits"), H, W, batch_size=args.batch, num_workers=0, resampler="fast", seed=args.seed, val_depth_gt=False, img_ext=ext)
     dm.setup("fit")
     dm.setup("test")
@@ -122,16 +119,7 @@ def main() -> None:
                       f"({time.time() - t0:.0f} s)", flush=True)
             step += 1
     model.eval()
-    metric = EigenDepthMetric()
-    with torch.no_grad():
-        for i in range(min(args.test_images, len(dm.test_set))):
-            item = dm.test_set[i]
-            disp = model.depth_net(item["image"][None].float() / 255, scales=(0,))[0].disp
-            scaled, _ = disp_to_depth(disp, 0.1, 100.0)
-            metric.update(scaled, [torch.as_tensor(dm.gt_depths[i])])
-    result = {k: float(v) for k, v in metric.compute().items()}
-    print(f"test AbsRel {result['abs_rel']:.3f} (constant-depth {result['const_abs_rel']:.3f}, ratio {result['abs_rel'] / result['const_abs_rel']:.2f}), "
-          f"RMSE {result['rmse']:.2f}, d1 {result['a1']:.3f}")
+    result = score_test(dm, lambda image: model.depth_net(image, scales=(0,))[0].disp, args.test_images)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps({"args": vars(args), "records": records, "test": result, "seconds": time.time() - t0}, indent=1))
