@@ -35,24 +35,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 sys.path.insert(0, str(ROOT / "bench"))
-from study_common import image_ext, score_test  # noqa: E402
+from study_common import add_run_args, image_ext, score_test  # noqa: E402
 MD2_BENCH = Path(os.environ.get("MONODEPTH2_BENCH", ROOT.parent / "shared" / "monodepth2-bench" / "bench_monodepth2.py"))
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--data-root", default=str(ROOT / "data" / "synthetic_kitti"))
-    ap.add_argument("--img-ext", default=None, help="jpg | png (default: what the data root's synth_config.txt says, else jpg)")
-    ap.add_argument("--size", default="64x192")
-    ap.add_argument("--batch", type=int, default=4)
-    ap.add_argument("--lr", type=float, default=1e-4)
-    ap.add_argument("--steps", type=int, default=500)
-    ap.add_argument("--every", type=int, default=10)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--test-images", type=int, default=40)
-    ap.add_argument("--threads", type=int, default=1)
+    ap = add_run_args(argparse.ArgumentParser(), steps=500)
     ap.add_argument("--supervision", default="m", choices=["m", "s", "ms"], help="Monodepth2's M (frames 0 -1 1), S (--use_stereo --frame_ids 0), MS (--use_stereo, frames 0 -1 1)")
-    ap.add_argument("--out", default=None)
     args = ap.parse_args()
 
     warnings.simplefilter("ignore")

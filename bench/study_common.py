@@ -4,8 +4,28 @@ that their one-line results compare."""
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Callable
 from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def add_run_args(ap: argparse.ArgumentParser, steps: int) -> argparse.ArgumentParser:
+    """The options both scripts take with the same meaning and defaults (data, size, batch, lr,
+    budget, seed, threads, test images, output), so that their runs line up."""
+    ap.add_argument("--data-root", default=str(ROOT / "data" / "synthetic_kitti"))
+    ap.add_argument("--img-ext", default=None, help="jpg | png (default: what the data root's synth_config.txt says, else jpg)")
+    ap.add_argument("--size", default="64x192")
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--lr", type=float, default=1e-4)
+    ap.add_argument("--steps", type=int, default=steps)
+    ap.add_argument("--every", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--test-images", type=int, default=40)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", default=None)
+    return ap
 
 
 def image_ext(root: Path, ext: str | None) -> str:

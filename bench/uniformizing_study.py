@@ -25,15 +25,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 sys.path.insert(0, str(ROOT / "bench"))
-from study_common import image_ext, score_test  # noqa: E402
+from study_common import add_run_args, image_ext, score_test  # noqa: E402
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--data-root", default=str(ROOT / "data" / "synthetic_kitti"))
-    ap.add_argument("--img-ext", default=None, help="jpg | png (default: what the data root's synth_config.txt says, else jpg)")
-    ap.add_argument("--size", default="64x192")
-    ap.add_argument("--batch", type=int, default=4)
+    ap = add_run_args(argparse.ArgumentParser(), steps=300)
     ap.add_argument("--strategy", default="addv", choices=["addv", "ud", "sid", "continuous"])
     ap.add_argument("--bins", type=int, default=32)
     ap.add_argument("--tau", type=float, default=0.5)
@@ -42,13 +38,6 @@ def main() -> None:
     ap.add_argument("--alpha3", type=float, default=1.0)
     ap.add_argument("--alpha3-warmup", type=int, default=0)
     ap.add_argument("--logits-init", default="default")
-    ap.add_argument("--lr", type=float, default=1e-4)
-    ap.add_argument("--steps", type=int, default=300)
-    ap.add_argument("--every", type=int, default=10)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--test-images", type=int, default=40)
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--out", default=None)
     args = ap.parse_args()
 
     import torch

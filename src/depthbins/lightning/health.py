@@ -16,8 +16,9 @@ It reads the health numbers the LightningModule computes at every logging step
 Each kind is reported once while it holds (with the step and the value); a finding that stops
 holding at a later check gets ``recovered_step`` (a slow start, not a stall: a stereo ADDV-32 run
 from scratch was still uniform at step 200 and learned by step 500), and is reported again if it
-comes back. ``on_failure=stop`` raises :class:`HealthError` at the first finding. The thresholds are defaults measured on healthy and stalled
-runs (``docs/uniformizing.md``); every one is a config key under ``health``.
+comes back. ``on_failure=stop`` raises :class:`HealthError` at the first finding. The thresholds
+are defaults measured on healthy and stalled runs (``docs/uniformizing.md``); every one is a
+config key under ``health``.
 """
 
 from __future__ import annotations
