@@ -41,7 +41,8 @@ guard:
   nonfinite: stop
   max_consecutive_skips: 25
 # Stalled or collapsed models (constant or pinned disparity, a uniform or one-bin volume), checked at
-# every logging step after the warm-up: warn (log + status.json), stop, or off
+# every logging step after the warm-up, and models no better than a constant depth, checked at every
+# validation with depth ground truth: warn (log + status.json), stop, or off
 # (src/depthbins/lightning/health.py; thresholds measured in docs/uniformizing.md)
 health:
   _target_: depthbins.lightning.health.HealthMonitor
@@ -51,3 +52,4 @@ health:
   max_pinned: 0.5
   uniform_max_prob: 1.5
   max_top_bin_share: 0.9
+  max_const_ratio: 0.9     # at validations with depth GT: AbsRel above 0.9x the constant-depth predictor's = not learning

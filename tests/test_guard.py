@@ -145,3 +145,19 @@ def test_the_health_guard_stops_a_stalled_run_with_its_reason(kitti_tree, tmp_pa
     assert record["status"] == "failed" and "HealthError: step 2: " in record["error"] and "the volume is still uniform" in record["error"], record
     assert "uniform" in [f["kind"] for f in record["health"]]
     assert record["global_step"] < 8
+
+
+@pytest.mark.slow
+def test_the_health_guard_stops_a_run_that_validates_no_better_than_a_constant(kitti_tree, tmp_path):
+    """The validation check end to end: with ``max_const_ratio=0`` every model is "no better than a
+    constant", so the first validation after the warm-up (the end of epoch 1, step 2) ends the run
+    with the validation AbsRel and the constant predictor's named in the error and status.json."""
+    from tests.app.helpers import data_args, status, train
+
+    run_dir = tmp_path / "run"
+    out = train(*data_args(kitti_tree), "debug=fast", "test=false", "discretization=continuous", "trainer.max_steps=6", "trainer.max_epochs=3",
+                "+trainer.limit_train_batches=2", "health.warmup_steps=1", "health.min_spread=0", "health.max_pinned=1", "health.max_const_ratio=0", "health.on_failure=stop", f"hydra.run.dir={run_dir}")
+    assert out.returncode == 1, (out.returncode, out.stderr[-3000:])
+    record = status(run_dir)
+    assert record["status"] == "failed" and "HealthError: step 2: the model is not learning depth: validation AbsRel" in record["error"], record
+    assert [f["kind"] for f in record["health"]] == ["not_learning"] and record["global_step"] == 2

@@ -152,3 +152,47 @@ def test_module_monitors_on_the_steps_lightning_writes():
     assert [s for s in range(12) if module.monitors_at(s)] == [4, 9]
     module.monitor_every_n_steps = 0
     assert not any(module.monitors_at(s) for s in range(12))
+
+
+class _Trainer:
+    def __init__(self, step, metrics, sanity=False):
+        self.global_step, self.callback_metrics, self.sanity_checking = step, metrics, sanity
+
+
+def _validate(monitor, step, abs_rel, const=0.5, sanity=False):
+    metrics = {"val/abs_rel": torch.tensor(abs_rel), "val/const_abs_rel": torch.tensor(const), "val/loss": torch.tensor(0.1)}
+    monitor.on_validation_end(_Trainer(step, metrics, sanity), None)
+
+
+def test_a_model_no_better_than_a_constant_depth_is_not_learning():
+    """The validation check: AbsRel above max_const_ratio x the constant-depth predictor's (the
+    unseen-set continuous run at seed 0 ended at 1.02x with a healthy spread) is flagged; a
+    validation that learned clears it; no ground truth, the sanity pass and the warm-up judge nothing."""
+    monitor = HealthMonitor(warmup_steps=200, max_const_ratio=0.9)
+    assert monitor.diagnose_validation({"val/loss": torch.tensor(0.1)}, step=300) == []  # data.val_depth_gt=false
+    found = monitor.diagnose_validation({"val/abs_rel": 0.503, "val/const_abs_rel": 0.494}, step=300)
+    assert [f["kind"] for f in found] == ["not_learning"] and found[0]["value"] == pytest.approx(0.503 / 0.494)
+    assert "1.02x the constant-depth predictor's 0.494" in found[0]["message"]
+    assert monitor.diagnose_validation({"val/abs_rel": 0.44, "val/const_abs_rel": 0.494}, step=300) == []  # 0.89x
+    _validate(monitor, 0, 0.6, sanity=True)
+    _validate(monitor, 150, 0.6)  # inside the warm-up
+    assert monitor.findings == []
+    _validate(monitor, 343, 0.5)
+    assert [(f["kind"], f["step"]) for f in monitor.active()] == [("not_learning", 343)]
+    _feed(monitor, _Module(), 399)  # a healthy training step does not clear a validation finding
+    assert [f["kind"] for f in monitor.active()] == ["not_learning"]
+    _validate(monitor, 515, 0.2)
+    assert monitor.active() == [] and monitor.findings[0]["recovered_step"] == 515
+
+
+def test_a_validation_finding_stops_the_run_and_keeps_the_training_findings_apart():
+    monitor = HealthMonitor(warmup_steps=0, on_failure="stop")
+    with pytest.raises(HealthError, match=r"step 200: the model is not learning depth: validation AbsRel 0.495 is 0.99x"):
+        _validate(monitor, 200, 0.495)
+    warn = HealthMonitor(warmup_steps=0)
+    _feed(warn, _Module(), 49, disp_spread=0.001)
+    _validate(warn, 50, 0.1)  # a good validation does not clear the training-step finding
+    assert [f["kind"] for f in warn.active()] == ["constant"]
+    off = HealthMonitor(on_failure="off")
+    _validate(off, 999, 1.0)
+    assert off.findings == []

@@ -11,7 +11,13 @@ It reads the health numbers the LightningModule computes at every logging step
 - **uniform volume** (discrete heads): ``max_prob < uniform_max_prob / N`` — the volume has not left
   its uniform start;
 - **collapsed volume** (discrete heads): ``top_bin_share > max_top_bin_share`` — nearly all pixels
-  in one bin (the "model collapse" the paper's uniformizing loss is for).
+  in one bin (the "model collapse" the paper's uniformizing loss is for);
+- **not learning** (at each validation with depth ground truth, ``data.val_depth_gt``):
+  ``val/abs_rel > max_const_ratio × val/const_abs_rel`` — the model is no better than predicting one
+  (median-scaled) depth for every pixel. This one sees what the others cannot: a model whose output
+  varies and is not saturated, yet whose depths are no better than a constant (a continuous head on
+  an unseen set at seed 0 ended at 1.02× the constant predictor with a healthy spread; see
+  ``docs/uniformizing.md``). Checked only at validations, so only a later validation clears it.
 
 Each kind is reported once while it holds (with the step and the value); a finding that stops
 holding at a later check gets ``recovered_step`` (a slow start, not a stall: a stereo ADDV-32 run
@@ -44,14 +50,18 @@ class HealthMonitor(L.Callback):
     """Args: see the module docstring; ``report(list_of_findings)`` (set by the training job) records
     the findings in ``status.json``."""
 
+    TRAIN_KINDS = ("constant", "pinned", "uniform", "collapsed")
+    VAL_KINDS = ("not_learning",)
+
     def __init__(self, warmup_steps: int = 200, on_failure: str = "warn", min_spread: float = 0.02, max_pinned: float = 0.5,
-                 uniform_max_prob: float = 1.5, max_top_bin_share: float = 0.9):
+                 uniform_max_prob: float = 1.5, max_top_bin_share: float = 0.9, max_const_ratio: float = 0.9):
         if on_failure not in ON_FAILURE:
             raise ValueError(f"health.on_failure must be one of {ON_FAILURE}, got {on_failure!r}")
         self.warmup_steps = int(warmup_steps)
         self.on_failure = on_failure
         self.min_spread, self.max_pinned = float(min_spread), float(max_pinned)
         self.uniform_max_prob, self.max_top_bin_share = float(uniform_max_prob), float(max_top_bin_share)
+        self.max_const_ratio = float(max_const_ratio)
         self.findings: list[dict] = []
         self.report: Callable[[list[dict]], None] | None = None
         self._seen_step: int | None = None
@@ -77,6 +87,17 @@ class HealthMonitor(L.Callback):
             f["step"] = step
         return found
 
+    def diagnose_validation(self, metrics: dict, step: int) -> list[dict]:
+        """What a validation's Eigen metrics say (empty: nothing, or no ground truth to judge by)."""
+        if "val/abs_rel" not in metrics or "val/const_abs_rel" not in metrics:
+            return []
+        abs_rel, const = float(metrics["val/abs_rel"]), float(metrics["val/const_abs_rel"])
+        if not const > 0 or abs_rel <= self.max_const_ratio * const:
+            return []
+        return [{"kind": "not_learning", "value": abs_rel / const, "step": step,
+                 "message": f"the model is not learning depth: validation AbsRel {abs_rel:.3f} is {abs_rel / const:.2f}x the constant-depth "
+                            f"predictor's {const:.3f} (> health.max_const_ratio={self.max_const_ratio})"}]
+
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
         stats = getattr(pl_module, "last_health", None)
         if self.on_failure == "off" or not stats or stats.get("step") == self._seen_step:
@@ -84,9 +105,18 @@ class HealthMonitor(L.Callback):
         self._seen_step = step = stats["step"]
         if step + 1 < self.warmup_steps:  # checked from the warmup_steps-th step on
             return
-        found = self.diagnose(stats, step)
+        self._update(self.diagnose(stats, step), self.TRAIN_KINDS, step)
+
+    def on_validation_end(self, trainer, pl_module) -> None:
+        if self.on_failure == "off" or trainer.sanity_checking or trainer.global_step < self.warmup_steps:
+            return
+        self._update(self.diagnose_validation(trainer.callback_metrics, trainer.global_step), self.VAL_KINDS, trainer.global_step)
+
+    def _update(self, found: list[dict], checked: tuple[str, ...], step: int) -> None:
+        """Record ``found`` (the findings among the ``checked`` kinds at ``step``): new ones are
+        logged (and stop the run with ``on_failure=stop``), checked kinds that no longer hold recover."""
         now = {f["kind"] for f in found}
-        cleared = [f for f in self.active() if f["kind"] not in now]
+        cleared = [f for f in self.active() if f["kind"] in checked and f["kind"] not in now]
         for f in cleared:  # a slow start that came good: say so rather than leave a stale warning
             f["recovered_step"] = step
             log.info("health: step %d: %s no longer holds (flagged at step %d)", step, f["kind"], f["step"])
