@@ -16,7 +16,14 @@ rotating order, and the table shows medians over the rounds: this VM's speed dri
 over minutes, so only figures from one run compare. depthbins rows run as ``depthbins-train``
 runs them (allocator tuned, :mod:`depthbins.app.perf`; channels-last networks, ``model.channels_last``);
 and with the job's fused Adam (``model.optimizer.fused``); ``*-untuned``, ``*+nchw`` and
-``*-unfused`` rows show what each of the three buys.
+``*-unfused`` rows show what each of the three buys; ``*+compile`` rows run the photometric error
+through ``torch.compile`` (``loss.compile=true``; compiled in the warm-up steps, not timed).
+
+The ``nets-only`` row is the floor of any implementation of this step: the same depth and pose nets
+(continuous head), channels-last, forward and backward and the fused Adam update, with a trivial
+loss (the mean disparities plus the poses' sum) in place of the objective — the convolutions,
+BatchNorms and activations that the paper's networks cost whatever the loss code does. Its ratio to
+the real Monodepth2 step is the lowest ratio any loss implementation can reach on this machine.
 Prints figures; asserts nothing.
 
     python bench/train_step.py [--batch 8] [--rounds 3] [--steps 4] [--configs ...]
@@ -41,7 +48,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 H, W = 128, 416
 MD2_BENCH = Path(os.environ.get("MONODEPTH2_BENCH", ROOT.parent / "shared" / "monodepth2-bench" / "bench_monodepth2.py"))
-DEFAULT_CONFIGS = ["md2-real", "md2-style", "continuous", "addv-32", "addv-128", "continuous+nchw", "addv-128+nchw", "continuous-untuned", "continuous-unfused"]
+DEFAULT_CONFIGS = ["md2-real", "md2-style", "nets-only", "continuous", "addv-32", "addv-128", "continuous+nchw", "addv-128+nchw", "continuous-untuned",
+                   "continuous-unfused", "continuous+compile", "addv-32+compile", "addv-128+compile"]
 
 
 def _rss_mib() -> float:
@@ -51,7 +59,8 @@ def _rss_mib() -> float:
 def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
     tuned = not config.endswith("-untuned")
     fused = not config.endswith("-unfused")
-    config = config.removesuffix("-untuned").removesuffix("-unfused")
+    compiled = config.endswith("+compile")
+    config = config.removesuffix("-untuned").removesuffix("-unfused").removesuffix("+compile")
     if tuned and config != "md2-style":
         from depthbins.app.perf import tune_allocator
 
@@ -65,11 +74,11 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
     from depthbins.networks import DepthNet, PoseNet
 
     torch.manual_seed(0)
-    if config in ("continuous", "md2-style"):
+    if config in ("continuous", "md2-style", "nets-only"):
         head = ContinuousHead
     else:
         head = functools.partial(AdaptiveBinsHead, num_bins=int(config.split("-")[1]), temperature=0.5)
-    model = DepthPoseModel(DepthNet(head, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective(), channels_last=channels_last)
+    model = DepthPoseModel(DepthNet(head, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective(compile=compiled), channels_last=channels_last)
     # the job's optimiser (conf/model/default.yaml: fused Adam); the restatement keeps Monodepth2's plain Adam
     opt = torch.optim.Adam(model.parameters(), 1e-4, fused=fused and config != "md2-style")
     Ks, inv_Ks = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
@@ -90,6 +99,12 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
             Ts = {f: model.pose_net.relative_pose(frames[:, 0], colors[(f, 0)], f) for f in (-1, 1)}
             loss, _, _ = monodepth2_losses({s: o.disp for s, o in heads.items()}, colors, {0: K[0]}, {0: inv_K[0]}, Ts, [0, -1, 1], H, W)
             return loss
+    elif config == "nets-only":
+
+        def step():
+            target_aug = frames[:, 0].contiguous(memory_format=torch.channels_last) if channels_last else frames[:, 0]
+            heads = model.depth_net(target_aug)
+            return sum(o.disp.mean() for o in heads.values()) + model.poses(target_aug, frames[:, 1:]).sum()
     else:
 
         def step():

@@ -241,6 +241,47 @@ def test_objective_matches_monodepth2_compute_losses():
         assert agree > 0.999  # warps agree to ~1e-6; a tie may flip a pixel
 
 
+@pytest.mark.slow
+def test_the_compiled_objective_matches_monodepth2_and_the_eager_gradients():
+    """``loss.compile=true`` (the photometric error through torch.compile): the same objective as
+    Monodepth2's compute_losses to 1e-6 and the same disparity gradients as eager to round-off."""
+    colors, disps, Ks, inv_Ks, Ts = _scene()
+    torch.manual_seed(123)
+    r_total, _, _ = ref.monodepth2_losses(disps, colors, {0: Ks[0]}, {0: inv_Ks[0]}, Ts, [0, -1, 1], H, W)
+    grads = {}
+    for compiled in (False, True):
+        leaves = {s: d.clone().requires_grad_() for s, d in disps.items()}
+        torch.manual_seed(123)
+        out = SelfSupervisedObjective(uniformizing_weight=0.0, compile=compiled)(
+            {s: HeadOutput(disp=d) for s, d in leaves.items()}, [colors[(0, s)] for s in range(4)],
+            [torch.stack([colors[(-1, 0)], colors[(1, 0)]], 1)], torch.stack([Ts[-1], Ts[1]], 1), Ks)
+        torch.testing.assert_close(out.loss, r_total, atol=1e-6, rtol=1e-5)
+        out.loss.backward()
+        grads[compiled] = [leaves[s].grad for s in range(4)]
+    for eager, comp in zip(grads[False], grads[True]):
+        torch.testing.assert_close(comp, eager, atol=1e-9, rtol=1e-4)
+
+
+def test_a_failing_compiler_falls_back_to_the_eager_photometric_error(monkeypatch, caplog):
+    import depthbins.losses.photometric as photometric
+
+    def broken(*args):
+        raise RuntimeError("InvalidCxxCompiler: no working C++ compiler found")
+
+    from depthbins.compiling import CompiledOrEager
+
+    kernel = CompiledOrEager(photometric._photometric_kernel)
+    kernel.compiled = broken
+    monkeypatch.setattr(photometric, "compiled_form", lambda fn: kernel)
+    pred, tgt = torch.rand(1, 2, 3, 8, 10), torch.rand(1, 3, 8, 10)
+    with caplog.at_level("WARNING", logger="depthbins"):
+        out = photometric_error(pred, tgt, compiled=True)
+        again = photometric_error(pred, tgt, compiled=True)
+    torch.testing.assert_close(out, photometric_error(pred, tgt))
+    torch.testing.assert_close(again, out)
+    assert caplog.text.count("loss.compile: torch.compile of _photometric_kernel failed (RuntimeError: InvalidCxxCompiler") == 1
+
+
 def test_objective_uniformizing_term_and_gradients():
     colors, _, Ks, _, Ts = _scene()
     N = 8

@@ -16,3 +16,7 @@ align_corners: false         # Monodepth2 on current torch; true = consistent gr
 min_depth: ${min_depth}
 max_depth: ${max_depth}
 keep_maps: false
+# the photometric error (SSIM + L1) through torch.compile: same values to float32 round-off, a faster
+# step once compiled (tens of seconds at the first step on a CPU; eager with a warning if compiling
+# fails). On in the paper's experiment files (hours-long runs), off for the minutes-long jobs.
+compile: false

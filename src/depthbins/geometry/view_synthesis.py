@@ -22,6 +22,8 @@ import torch.nn.functional as F
 from kornia.geometry.depth import unproject_meshgrid
 from torch import Tensor
 
+from depthbins.compiling import compiled as compiled_form
+
 #: Monodepth2's epsilon in the perspective division.
 PROJECTION_EPS = 1e-7
 
@@ -110,9 +112,16 @@ def sanitize_grid(grid: Tensor) -> tuple[Tensor, Tensor]:
     return torch.where(finite, grid, torch.full_like(grid, 2.0)), ~finite.all()
 
 
-def synthesize_checked(sources: Tensor, depth: Tensor, T: Tensor, K: Tensor, rays: Tensor, align_corners: bool = False) -> tuple[Tensor, Tensor]:
-    """:func:`synthesize` with a sanitised grid: ``(warped (B, S, C, H, W), grid_nonfinite (0-d bool))``."""
+def checked_grid(depth: Tensor, rays: Tensor, K: Tensor, T: Tensor) -> tuple[Tensor, Tensor]:
+    """``sanitize_grid(project(backproject(depth, rays), K, T))``: ``(grid (B, S, H, W, 2), nonfinite)``."""
+    return sanitize_grid(project(backproject(depth, rays), K, T))
+
+
+def synthesize_checked(sources: Tensor, depth: Tensor, T: Tensor, K: Tensor, rays: Tensor, align_corners: bool = False,
+                       compiled: bool = False) -> tuple[Tensor, Tensor]:
+    """:func:`synthesize` with a sanitised grid: ``(warped (B, S, C, H, W), grid_nonfinite (0-d bool))``.
+    ``compiled``: the grid's arithmetic through ``torch.compile`` (:mod:`depthbins.compiling`)."""
     B, S, C, H, W = sources.shape
-    grid, nonfinite = sanitize_grid(project(backproject(depth, rays), K, T))
+    grid, nonfinite = (compiled_form(checked_grid) if compiled else checked_grid)(depth, rays, K, T)
     warped = warp(sources.reshape(B * S, C, H, W), grid.reshape(B * S, H, W, 2), align_corners)
     return warped.view(B, S, C, H, W), nonfinite

@@ -67,6 +67,10 @@ class SelfSupervisedObjective(nn.Module):
         align_corners: ``grid_sample`` convention (see :mod:`depthbins.geometry.view_synthesis`).
         min_depth, max_depth: the range of :func:`disp_to_depth`.
         keep_maps: return warped images and masks in ``maps`` (for logging).
+        compile: run the photometric error (SSIM + L1, the bulk of the loss's arithmetic) and the
+            sampling grid through ``torch.compile`` (:mod:`depthbins.compiling`): the same
+            values to float32 round-off, a faster step once compiled (tens of seconds at the first
+            step on a CPU); falls back to eager with a warning where compiling fails.
     """
 
     def __init__(
@@ -87,6 +91,7 @@ class SelfSupervisedObjective(nn.Module):
         min_depth: float = NET_MIN_DEPTH,
         max_depth: float = NET_MAX_DEPTH,
         keep_maps: bool = False,
+        compile: bool = False,
     ):
         super().__init__()
         if uniformizing_variant not in VARIANTS:
@@ -115,6 +120,7 @@ class SelfSupervisedObjective(nn.Module):
         self.min_depth = min_depth
         self.max_depth = max_depth
         self.keep_maps = keep_maps
+        self.compile = bool(compile)
 
     @float32_region
     def forward(
@@ -162,13 +168,14 @@ class SelfSupervisedObjective(nn.Module):
                 rays_cache[src_scale] = pixel_rays(K[src_scale], H, W)
                 stats_cache[src_scale] = target_statistics(tgt) if self.ssim_weight else None
             stats = stats_cache[src_scale]
-            warped, grid_nonfinite = synthesize_checked(src, depth, T, K[src_scale], rays_cache[src_scale], self.align_corners)
+            warped, grid_nonfinite = synthesize_checked(src, depth, T, K[src_scale], rays_cache[src_scale], self.align_corners,
+                                                         compiled=self.compile)
             terms[f"grid_nonfinite/{scale}"] = grid_nonfinite
-            reprojection = photometric_error(warped, tgt, self.ssim_weight, stats)
+            reprojection = photometric_error(warped, tgt, self.ssim_weight, stats, compiled=self.compile)
             identity = None
             if self.automask:
                 if src_scale not in identity_cache:
-                    identity_cache[src_scale] = photometric_error(src, tgt, self.ssim_weight, stats)
+                    identity_cache[src_scale] = photometric_error(src, tgt, self.ssim_weight, stats, compiled=self.compile)
                 identity = identity_cache[src_scale]
             loss_map, valid = min_reprojection(reprojection, identity, self.identity_noise, self.avg_reprojection)
             photometric = loss_map.mean()

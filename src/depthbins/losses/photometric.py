@@ -15,13 +15,15 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from depthbins.compiling import compiled as compiled_form
 from depthbins.losses.ssim import TargetStatistics, ssim_loss_to_target, target_statistics
 
 #: Monodepth2's tie-breaking noise on the identity reprojection error.
 IDENTITY_NOISE = 1e-5
 
 
-def photometric_error(pred: Tensor, target: Tensor, ssim_weight: float = 0.85, target_stats: TargetStatistics | None = None) -> Tensor:
+def photometric_error(pred: Tensor, target: Tensor, ssim_weight: float = 0.85, target_stats: TargetStatistics | None = None,
+                      compiled: bool = False) -> Tensor:
     """``pe`` of every source against the target.
 
     Args:
@@ -30,16 +32,27 @@ def photometric_error(pred: Tensor, target: Tensor, ssim_weight: float = 0.85, t
         ssim_weight: α₁ (0 disables SSIM, as Monodepth2's ``no_ssim``).
         target_stats: :func:`~depthbins.losses.ssim.target_statistics` of ``target``, to reuse
             across calls with the same target.
+        compiled: run the SSIM + L1 arithmetic through ``torch.compile``
+            (:mod:`depthbins.compiling`): the same values to float32 round-off; on a 2-core CPU at
+            416×128, B = 4 this error's forward + backward is 2.3× faster.
 
     Returns:
         ``(B, S, H, W)`` per-pixel error.
     """
     if pred.dim() != 5 or pred.shape[0] != target.shape[0] or pred.shape[2:] != target.shape[1:]:
         raise ValueError(f"pred must be (B, S, C, H, W) matching target (B, C, H, W); got {tuple(pred.shape)}, {tuple(target.shape)}")
-    l1 = (target.unsqueeze(1) - pred).abs().mean(2)
     if ssim_weight == 0:
-        return l1
-    ssim = ssim_loss_to_target(pred, target_stats if target_stats is not None else target_statistics(target)).mean(2)
+        return (target.unsqueeze(1) - pred).abs().mean(2)
+    stats = target_stats if target_stats is not None else target_statistics(target)
+    kernel = compiled_form(_photometric_kernel) if compiled else _photometric_kernel
+    return kernel(pred, target, stats.padded, stats.mean, stats.mean_sq, float(ssim_weight))
+
+
+def _photometric_kernel(pred: Tensor, target: Tensor, padded: Tensor, mean: Tensor, mean_sq: Tensor, ssim_weight: float) -> Tensor:
+    """α₁ SSIM-loss + (1 − α₁) L1, averaged over channels, ``(B, S, H, W)``; tensors only, so that
+    ``torch.compile`` traces it as one graph."""
+    l1 = (target.unsqueeze(1) - pred).abs().mean(2)
+    ssim = ssim_loss_to_target(pred, TargetStatistics(padded, mean, mean_sq)).mean(2)
     return ssim_weight * ssim + (1 - ssim_weight) * l1
 
 
