@@ -38,6 +38,8 @@ def main() -> None:
     ap.add_argument("--alpha3", type=float, default=1.0)
     ap.add_argument("--alpha3-warmup", type=int, default=0)
     ap.add_argument("--logits-init", default="default")
+    ap.add_argument("--save-weights", default=None, help="write the trained depth net's state dict here (to look at a failed run)")
+    ap.add_argument("--resampler", default="fast", choices=["fast", "exact"], help="data.resampler: fast (OpenCV INTER_AREA) or exact (Monodepth2's PIL chain)")
     args = ap.parse_args()
 
     import torch
@@ -58,7 +60,7 @@ def main() -> None:
     H, W = (int(v) for v in args.size.split("x"))
     root = Path(args.data_root)
     ext = image_ext(root, args.img_ext)
-    dm = KittiDataModule(str(root), str(root / "splits"), H, W, batch_size=args.batch, num_workers=0, resampler="fast", seed=args.seed, val_depth_gt=False, img_ext=ext)
+    dm = KittiDataModule(str(root), str(root / "splits"), H, W, batch_size=args.batch, num_workers=0, resampler=args.resampler, seed=args.seed, val_depth_gt=False, img_ext=ext)
     dm.setup("fit")
     dm.setup("test")
     if args.strategy == "continuous":
@@ -108,6 +110,8 @@ def main() -> None:
                       f"({time.time() - t0:.0f} s)", flush=True)
             step += 1
     model.eval()
+    if args.save_weights:
+        torch.save(model.depth_net.state_dict(), args.save_weights)
     result = score_test(dm, lambda image: model.depth_net(image, scales=(0,))[0].disp, args.test_images)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)

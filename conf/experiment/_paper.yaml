@@ -16,3 +16,4 @@ trainer:
   max_steps: -1
 loss:
   uniformizing_norm: abs     # the literal reading of ||.|| on a scalar (see losses/uniformizing.py)
+  compile: true              # the photometric error and sampling grid through torch.compile (same numbers, faster step)
