@@ -14,6 +14,11 @@ depthbins run and this one compare line by line.
     MONODEPTH2_DIR=/tmp/monodepth2 python bench/monodepth2_train.py --data-root /tmp/synth_b --size 96x320 \
         --steps 500 --out docs/data/uniformizing/b96_monodepth2_lr1e-4_500.json
 
+``--loop depthbins`` keeps Monodepth2's data (its ``KITTIRAWDataset``: its resampling, flips,
+colour jitter and shuffle) but trains depthbins' networks and objective (``DepthPoseModel``, the
+same Adam) on its batches — half of a bisection between the two loops (the other half is
+``bench/uniformizing_study.py``, depthbins' data and model).
+
 Monodepth2 has no seed option; ``--seed`` seeds torch, numpy and ``random`` before the Trainer is
 built (its initialisation and the loader's shuffle and augmentation follow from them).
 """
@@ -41,6 +46,8 @@ MD2_BENCH = Path(os.environ.get("MONODEPTH2_BENCH", ROOT.parent / "shared" / "mo
 
 def main() -> None:
     ap = add_run_args(argparse.ArgumentParser(), steps=500)
+    ap.add_argument("--loop", default="monodepth2", choices=["monodepth2", "depthbins"],
+                    help="whose networks and objective train on Monodepth2's batches")
     ap.add_argument("--supervision", default="m", choices=["m", "s", "ms"], help="Monodepth2's M (frames 0 -1 1), S (--use_stereo --frame_ids 0), MS (--use_stereo, frames 0 -1 1)")
     args = ap.parse_args()
 
@@ -75,19 +82,46 @@ def main() -> None:
     dataset.load_depth = False  # the loss never reads it (Monodepth2 only logs depth metrics with it)
     loader = torch.utils.data.DataLoader(dataset, args.batch, shuffle=True, num_workers=0, drop_last=True)
 
-    trainer.set_train()
+    if args.loop == "depthbins":
+        if args.supervision != "m":
+            raise SystemExit("--loop depthbins: monocular (M) only")
+        from depthbins.discretization import ContinuousHead
+        from depthbins.losses import SelfSupervisedObjective
+        from depthbins.model import DepthPoseModel
+        from depthbins.networks import DepthNet, PoseNet
+
+        torch.manual_seed(args.seed)
+        db_model = DepthPoseModel(DepthNet(ContinuousHead, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective(), channels_last=True)
+        db_opt = torch.optim.Adam(db_model.parameters(), args.lr)
+
+        def train_step(inputs):
+            target = [inputs[("color", 0, s)] for s in range(4)]
+            sources = [torch.stack([inputs[("color", f, 0)] for f in (-1, 1)], 1)]
+            K = [inputs[("K", s)] for s in range(4)]
+            out = db_model(target, sources, K, inputs[("color_aug", 0, 0)], torch.stack([inputs[("color_aug", f, 0)] for f in (-1, 1)], 1))
+            db_opt.zero_grad()
+            out.losses.loss.backward()
+            db_opt.step()
+            return out.heads[0].disp.detach(), out.losses.loss
+    else:
+        trainer.set_train()
+
+        def train_step(inputs):
+            outputs, losses = trainer.process_batch(inputs)
+            trainer.model_optimizer.zero_grad()
+            losses["loss"].backward()
+            trainer.model_optimizer.step()
+            return outputs[("disp", 0)].detach(), losses["loss"]
+
     records, step, t0 = [], 0, time.time()
     while step < args.steps:
         trainer.model_lr_scheduler.step()  # run_epoch's first line (StepLR, 15 epochs)
         for inputs in loader:
             if step >= args.steps:
                 break
-            outputs, losses = trainer.process_batch(inputs)
-            trainer.model_optimizer.zero_grad()
-            losses["loss"].backward()
-            trainer.model_optimizer.step()
+            disp, loss = train_step(inputs)
+            losses = {"loss": loss}
             if step % args.every == 0 or step == args.steps - 1:
-                disp = outputs[("disp", 0)].detach()
                 health = disparity_health(disp)
                 records.append({"step": step, "loss": float(losses["loss"]), **{f"health/{k}": v for k, v in health.items()}})
                 print(f"step {step:4d} loss {float(losses['loss']):.4f} spread {health['disp_spread']:.3f} pinned {health['pinned']:.3f} "
@@ -98,7 +132,12 @@ def main() -> None:
     dm.setup("test")
     trainer.set_eval()
     stereo = args.supervision != "m"  # Monodepth2's --eval_stereo: x5.4 (STEREO_SCALE_FACTOR), no median scaling
-    result = score_test(dm, lambda image: trainer.models["depth"](trainer.models["encoder"](image))[("disp", 0)], args.test_images,
+    if args.loop == "depthbins":
+        db_model.eval()
+        predict = lambda image: db_model.depth_net(image, scales=(0,))[0].disp  # noqa: E731
+    else:
+        predict = lambda image: trainer.models["depth"](trainer.models["encoder"](image))[("disp", 0)]  # noqa: E731
+    result = score_test(dm, predict, args.test_images,
                         opt.min_depth, opt.max_depth, median_scaling=not stereo, scale_factor=5.4 if stereo else 1.0)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
