@@ -44,6 +44,37 @@ from study_common import add_run_args, image_ext, score_test  # noqa: E402
 MD2_BENCH = Path(os.environ.get("MONODEPTH2_BENCH", ROOT.parent / "shared" / "monodepth2-bench" / "bench_monodepth2.py"))
 
 
+def build_trainer(md2, root: Path, H: int, W: int, batch: int, lr: float, ext: str, supervision: str, log_dir: str):
+    """Monodepth2's ``(options, Trainer)`` from scratch on ``root`` (CPU, no workers; its printout muted)."""
+    opt = md2.options.MonodepthOptions().parser.parse_args(
+        ["--no_cuda", "--height", str(H), "--width", str(W), "--batch_size", str(batch), "--weights_init", "scratch",
+         "--num_workers", "0", "--learning_rate", str(lr), "--log_dir", log_dir, "--data_path", str(root), "--model_name", "md2",
+         "--frame_ids", *(["0"] if supervision == "s" else ["0", "-1", "1"])]
+        + (["--png"] if ext == "png" else []) + (["--use_stereo"] if supervision != "m" else []))
+    with contextlib.redirect_stdout(io.StringIO()):
+        trainer = md2.trainer.Trainer(opt)
+    return opt, trainer
+
+
+def train_dataset(md2, root: Path, opt, ext: str):
+    """Monodepth2's ``KITTIRAWDataset`` over the root's ``splits/train_files.txt``, training mode, no depth."""
+    lines = [line for line in (Path(root) / "splits" / "train_files.txt").read_text().split("\n") if line.strip()]
+    dataset = md2.datasets.KITTIRAWDataset(str(root), lines, opt.height, opt.width, opt.frame_ids, 4, is_train=True, img_ext=f".{ext}")  # with "s" appended by Trainer
+    dataset.load_depth = False  # the loss never reads it (Monodepth2 only logs depth metrics with it)
+    return dataset
+
+
+def depthbins_batch(inputs: dict) -> tuple:
+    """A Monodepth2 batch (frames 0, -1, +1) as ``DepthPoseModel``'s arguments ``(target, sources, K,
+    target_aug, sources_aug)``."""
+    import torch
+
+    target = [inputs[("color", 0, s)] for s in range(4)]
+    sources = [torch.stack([inputs[("color", f, 0)] for f in (-1, 1)], 1)]
+    K = [inputs[("K", s)] for s in range(4)]
+    return target, sources, K, inputs[("color_aug", 0, 0)], torch.stack([inputs[("color_aug", f, 0)] for f in (-1, 1)], 1)
+
+
 def main() -> None:
     ap = add_run_args(argparse.ArgumentParser(), steps=500)
     ap.add_argument("--loop", default="monodepth2", choices=["monodepth2", "depthbins"],
@@ -69,17 +100,8 @@ def main() -> None:
     root = Path(args.data_root)
     ext = image_ext(root, args.img_ext)
     with tempfile.TemporaryDirectory(prefix="md2train_") as tmp:
-        opt = md2.options.MonodepthOptions().parser.parse_args(
-            ["--no_cuda", "--height", str(H), "--width", str(W), "--batch_size", str(args.batch), "--weights_init", "scratch",
-             "--num_workers", "0", "--learning_rate", str(args.lr), "--log_dir", tmp, "--data_path", str(root), "--model_name", "md2",
-             "--frame_ids", *(["0"] if args.supervision == "s" else ["0", "-1", "1"])]
-            + (["--png"] if ext == "png" else []) + (["--use_stereo"] if args.supervision != "m" else []))
-        with contextlib.redirect_stdout(io.StringIO()):
-            trainer = md2.trainer.Trainer(opt)
-    lines = (root / "splits" / "train_files.txt").read_text().split("\n")
-    lines = [line for line in lines if line.strip()]
-    dataset = md2.datasets.KITTIRAWDataset(str(root), lines, H, W, opt.frame_ids, 4, is_train=True, img_ext=f".{ext}")  # with "s" appended by Trainer
-    dataset.load_depth = False  # the loss never reads it (Monodepth2 only logs depth metrics with it)
+        opt, trainer = build_trainer(md2, root, H, W, args.batch, args.lr, ext, args.supervision, tmp)
+    dataset = train_dataset(md2, root, opt, ext)
     loader = torch.utils.data.DataLoader(dataset, args.batch, shuffle=True, num_workers=0, drop_last=True)
 
     if args.loop == "depthbins":
@@ -95,10 +117,7 @@ def main() -> None:
         db_opt = torch.optim.Adam(db_model.parameters(), args.lr)
 
         def train_step(inputs):
-            target = [inputs[("color", 0, s)] for s in range(4)]
-            sources = [torch.stack([inputs[("color", f, 0)] for f in (-1, 1)], 1)]
-            K = [inputs[("K", s)] for s in range(4)]
-            out = db_model(target, sources, K, inputs[("color_aug", 0, 0)], torch.stack([inputs[("color_aug", f, 0)] for f in (-1, 1)], 1))
+            out = db_model(*depthbins_batch(inputs))
             db_opt.zero_grad()
             out.losses.loss.backward()
             db_opt.step()
