@@ -17,7 +17,13 @@ depthbins run and this one compare line by line.
 ``--loop depthbins`` keeps Monodepth2's data (its ``KITTIRAWDataset``: its resampling, flips,
 colour jitter and shuffle) but trains depthbins' networks and objective (``DepthPoseModel``, the
 same Adam) on its batches — half of a bisection between the two loops (the other half is
-``bench/uniformizing_study.py``, depthbins' data and model).
+``bench/uniformizing_study.py``, depthbins' data and model). With ``--init monodepth2`` it starts
+from Monodepth2's Trainer's initial weights and goes on from the same random state, so it sees
+the batches and noise Monodepth2's run of the same ``--seed`` sees.
+
+``--channels-last`` runs Monodepth2's own networks channels-last: the same initialisation, batches
+and maths with other float32 round-off, to see whether a run's outcome survives a perturbation at
+round-off level.
 
 Monodepth2 has no seed option; ``--seed`` seeds torch, numpy and ``random`` before the Trainer is
 built (its initialisation and the loader's shuffle and augmentation follow from them).
@@ -41,6 +47,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 sys.path.insert(0, str(ROOT / "bench"))
 from study_common import add_run_args, image_ext, score_test  # noqa: E402
+MD2_PART = {"encoder.pth": "encoder", "depth.pth": "depth", "pose_encoder.pth": "pose_encoder", "pose.pth": "pose"}  # weight file -> Trainer.models key
 MD2_BENCH = Path(os.environ.get("MONODEPTH2_BENCH", ROOT.parent / "shared" / "monodepth2-bench" / "bench_monodepth2.py"))
 
 
@@ -80,6 +87,10 @@ def main() -> None:
     ap.add_argument("--loop", default="monodepth2", choices=["monodepth2", "depthbins"],
                     help="whose networks and objective train on Monodepth2's batches")
     ap.add_argument("--supervision", default="m", choices=["m", "s", "ms"], help="Monodepth2's M (frames 0 -1 1), S (--use_stereo --frame_ids 0), MS (--use_stereo, frames 0 -1 1)")
+    ap.add_argument("--init", default="own", choices=["own", "monodepth2"],
+                    help="--loop depthbins: its own initial draws, or Monodepth2's Trainer's (loaded; the same batches as Monodepth2's run of this seed)")
+    ap.add_argument("--channels-last", action="store_true",
+                    help="--loop monodepth2: its networks channels-last (the same maths, other round-off: the same run perturbed at float32 precision)")
     args = ap.parse_args()
 
     warnings.simplefilter("ignore")
@@ -112,8 +123,19 @@ def main() -> None:
         from depthbins.model import DepthPoseModel
         from depthbins.networks import DepthNet, PoseNet
 
+        from depthbins.networks.monodepth2_weights import FILES, load_monodepth2
+
+        states = torch.get_rng_state(), np.random.get_state(), random.getstate()
         torch.manual_seed(args.seed)
         db_model = DepthPoseModel(DepthNet(ContinuousHead, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective(), channels_last=True)
+        if args.init == "monodepth2":  # Monodepth2's initial weights, then the random state Monodepth2's own run goes on from
+            with tempfile.TemporaryDirectory(prefix="md2init_") as tmp:
+                for name in FILES:
+                    torch.save(trainer.models[MD2_PART[name]].state_dict(), f"{tmp}/{name}")
+                load_monodepth2(db_model, tmp)
+            torch.set_rng_state(states[0])
+            np.random.set_state(states[1])
+            random.setstate(states[2])
         db_opt = torch.optim.Adam(db_model.parameters(), args.lr)
 
         def train_step(inputs):
@@ -123,6 +145,9 @@ def main() -> None:
             db_opt.step()
             return out.heads[0].disp.detach(), out.losses.loss
     else:
+        if args.channels_last:
+            for net in trainer.models.values():
+                net.to(memory_format=torch.channels_last)
         trainer.set_train()
 
         def train_step(inputs):

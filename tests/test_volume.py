@@ -39,10 +39,12 @@ def _plain(x, w, b, bins, weights, scope="image"):
     return soft_argmax(prob, bins), occ
 
 
-@pytest.fixture(params=[False, True], ids=["one_chunk", "chunk_per_image"])
+@pytest.fixture(params=["one_chunk", "chunk_per_image", "recomputed"])
 def chunking(request, monkeypatch):
-    if request.param:
+    if request.param != "one_chunk":
         monkeypatch.setattr(volume_module, "CHUNK_BYTES", 1)  # every image its own chunk
+    if request.param == "recomputed":
+        monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)  # the occupancy recomputes the volume
     return request.param
 
 
@@ -138,3 +140,19 @@ def test_no_volume_is_stored_for_the_backward():
         disp, volume = volume_head(x.requires_grad_(True), w, b, bins)
         occ, _ = bin_occupancy(None, weights, "image", volume)
     assert (2, 64, 16, 24) not in sizes and max(torch.Size(s).numel() for s in sizes) == x.numel()
+
+
+@pytest.mark.parametrize("cache_bytes, kept", [(0, False), (2 * 64 * 16 * 24 * 4, True)])
+def test_only_a_small_volume_is_kept_for_the_occupancy(cache_bytes, kept, monkeypatch):
+    """Between the forward and the occupancy the head keeps its probabilities only up to
+    ``CACHE_BYTES``; a larger volume is recomputed — the same occupancy either way."""
+    monkeypatch.setattr(volume_module, "CACHE_BYTES", cache_bytes)
+    x, w, b, bins, weights, _ = _inputs(torch.float32, B=2, N=64, H=16, W=24, C=4)
+    disp, volume = volume_head(x.requires_grad_(True), w, b, bins)
+    assert (volume.cache is not None) == kept
+    if kept:
+        assert sum(t.numel() for t in volume.cache) == 2 * 64 * 16 * 24
+    occ, _ = bin_occupancy(None, weights, "image", volume)
+    expected, _ = bin_occupancy(torch.softmax(F.conv2d(x.detach(), w, b), 1), weights, "image")
+    torch.testing.assert_close(occ, expected)
+    assert volume.cache is None  # dropped once read

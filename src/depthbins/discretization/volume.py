@@ -12,8 +12,9 @@ Here no full volume ever exists in training. :func:`volume_head` takes the head'
 small maps, see :data:`CHUNK_BYTES`), computes the logits ``y``, ``P = softmax(y)`` and
 ``d = Σₙ bₙ Pₙ``. The occupancy ``Tₙ = Σₓ w(x) Pₙ(x)`` needs the auto-mask weights ``w``, known
 only after ``d`` was used for warping: the forward keeps its chunks of ``P`` until
-:meth:`Volume.weighted_sum` has read them, then they are dropped — nothing of the volume is saved
-for the backward. The backward recomputes ``P`` chunk by chunk and applies, per chunk,
+:meth:`Volume.weighted_sum` has read them, then they are dropped — or, for a volume larger than
+:data:`CACHE_BYTES`, keeps nothing and the occupancy recomputes ``P`` chunk by chunk. Nothing of
+the volume is saved for the backward. The backward recomputes ``P`` chunk by chunk and applies, per chunk,
 
     ∂L/∂yₙ = Pₙ · ( g_d (bₙ − d) + w (g_Tₙ − Σₘ Pₘ g_Tₘ) ),    ∂L/∂bₙ = Σₓ g_d Pₙ,
 
@@ -22,7 +23,8 @@ does not compute a gradient itself: it leaves ``(g_T, w)`` in the :class:`Volume
 backward — which autograd runs after it, because it needs the gradient of the ``token`` output the
 occupancy consumed — folds them into the same pass.
 
-The price is one more forward pass of the logits convolution per step; the gain is the memory (no
+The price is one more forward pass of the logits convolution per step (two for a volume
+recomputed for the occupancy); the gain is the memory (no
 volume and no gradient of it at the backward's peak) and the page faults. Values and
 gradients equal the unfused operations to float32 round-off (``tests/test_volume.py``, float64
 ``gradcheck``). Channels-last features keep their layout throughout. Evaluation does not come here:
@@ -38,6 +40,14 @@ from torch import Tensor
 #: Largest chunk of the volume computed at once (bytes): one image at scale 0 of 416×128 with
 #: N = 64 fits, so chunks stay below glibc's mmap threshold and are reused rather than faulted in.
 CHUNK_BYTES = 16 * 2**20
+
+#: Largest volume (bytes, all images of one head call) whose forward chunks are kept for the
+#: occupancy; a larger one is recomputed chunk by chunk when the occupancy reads it.
+#: Keeping them saves one pass of the logits convolution per step; holding a 128-bin volume at
+#: 416×128, B = 8 (290 MB over the four scales) through the photometric loss raised the step's peak
+#: memory to 1.08–1.13× the continuous head's, recomputing it brings that to 1.03–1.04×
+#: (``bench/train_step.py``).
+CACHE_BYTES = 32 * 2**20
 
 
 def is_channels_last(t: Tensor) -> bool:
@@ -143,11 +153,13 @@ class _VolumeHead(torch.autograd.Function):
         N, H, W = weight.shape[0], x.shape[2] - 2, x.shape[3] - 2
         volume = Volume(x, weight, bias, N, (B, N, H, W))
         disp = x.new_empty(B, 1, H, W)
-        volume.cache = []
+        keep = B * N * H * W * x.element_size() <= CACHE_BYTES
+        volume.cache = [] if keep else None
         for sl in volume.chunks():
             prob = volume.chunk_prob(sl)
             disp[sl] = contract_bins(prob, bins[sl])
-            volume.cache.append(prob)  # for the occupancy, which comes before the backward
+            if keep:
+                volume.cache.append(prob)  # for the occupancy, which comes before the backward
         token = x.new_zeros(())
         volume.token = token
         box.append(volume)
