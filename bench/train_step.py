@@ -17,7 +17,12 @@ over minutes, so only figures from one run compare. depthbins rows run as ``dept
 runs them (allocator tuned, :mod:`depthbins.app.perf`; channels-last networks, ``model.channels_last``);
 and with the job's fused Adam (``model.optimizer.fused``); ``*-untuned``, ``*+nchw`` and
 ``*-unfused`` rows show what each of the three buys; ``*+compile`` rows run the photometric error
-through ``torch.compile`` (``loss.compile=true``; compiled in the warm-up steps, not timed).
+through ``torch.compile`` (``loss.compile=true``; compiled in the warm-up steps, not timed);
+``addv-*-cached`` rows keep every scale's probability volume from the head's forward until the
+uniformizing loss reads it (``discretization.volume.CACHE_BYTES`` unlimited) instead of recomputing
+the large ones — one convolution pass less, the volume held through the photometric loss. The
+``vs cont.`` column divides a row's peak RSS by the continuous row's of the same kind (compiled or
+not).
 
 The ``nets-only`` row is the floor of any implementation of this step: the same depth and pose nets
 (continuous head), channels-last, forward and backward and the fused Adam update, with a trivial
@@ -49,7 +54,7 @@ sys.path.insert(0, str(ROOT))
 H, W = 128, 416
 MD2_BENCH = Path(os.environ.get("MONODEPTH2_BENCH", ROOT.parent / "shared" / "monodepth2-bench" / "bench_monodepth2.py"))
 DEFAULT_CONFIGS = ["md2-real", "md2-style", "nets-only", "continuous", "addv-32", "addv-128", "continuous+nchw", "addv-128+nchw", "continuous-untuned",
-                   "continuous-unfused", "continuous+compile", "addv-32+compile", "addv-128+compile"]
+                   "continuous-unfused", "continuous+compile", "addv-32+compile", "addv-128+compile", "addv-128-cached+compile"]
 
 
 def _rss_mib() -> float:
@@ -60,7 +65,13 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
     tuned = not config.endswith("-untuned")
     fused = not config.endswith("-unfused")
     compiled = config.endswith("+compile")
-    config = config.removesuffix("-untuned").removesuffix("-unfused").removesuffix("+compile")
+    config = config.removesuffix("+compile")
+    cached = config.endswith("-cached")
+    config = config.removesuffix("-untuned").removesuffix("-unfused").removesuffix("-cached")
+    if cached:
+        from depthbins.discretization import volume
+
+        volume.CACHE_BYTES = float("inf")
     if tuned and config != "md2-style":
         from depthbins.app.perf import tune_allocator
 
@@ -178,7 +189,8 @@ def main() -> None:
     rss = {k: statistics.median(x["peak_rss_mib"] for x in v) for k, v in results.items()}
     for (config, batch), runs in results.items():
         times = [x["median_s"] for x in runs]
-        real, style, cont = med.get(("md2-real", batch)), med.get(("md2-style", batch)), rss.get(("continuous", batch))
+        real, style = med.get(("md2-real", batch)), med.get(("md2-style", batch))
+        cont = rss.get(("continuous+compile" if config.endswith("+compile") else "continuous", batch))
         vs_real = f"{med[config, batch] / real:.2f}x" if real else "-"
         vs_style = f"{med[config, batch] / style:.2f}x" if style else "-"
         vs_cont = f"{rss[config, batch] / cont:.2f}x" if cont else "-"

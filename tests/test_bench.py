@@ -1,0 +1,30 @@
+"""The training-step benchmark's own smoke run: configurations in its one-process mode (the
+figures themselves are ``make bench``'s, never asserted here)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _one(config: str) -> dict:
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "train_step.py"), "--steps", "1", "--one", config, "1", "1"],
+                         capture_output=True, text=True, cwd=ROOT, env={**os.environ, "BENCH_THREADS": "1"}, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_the_training_step_benchmark_runs_with_and_without_the_cached_suffix():
+    """The script's one-configuration mode, with the ``-cached`` suffix parsed off (at B = 1 an
+    8-bin volume is under ``CACHE_BYTES`` either way: the same step, the same loss; the recomputed
+    occupancy's values are ``tests/test_volume.py``'s)."""
+    cached, plain = _one("addv-8-cached"), _one("addv-8")
+    for result in (cached, plain):
+        assert result["median_s"] > 0 and result["peak_rss_mib"] > 0
+    assert 0 < plain["loss"] < 10
+    assert abs(cached["loss"] - plain["loss"]) <= 1e-5 * plain["loss"]
