@@ -18,5 +18,8 @@ max_depth: ${max_depth}
 keep_maps: false
 # the photometric error (SSIM + L1) through torch.compile: same values to float32 round-off, a faster
 # step once compiled (tens of seconds at the first step on a CPU; eager with a warning if compiling
-# fails). On in the paper's experiment files (hours-long runs), off for the minutes-long jobs.
+# fails). On in the paper's experiment files (hours-long runs), off for the minutes-long jobs: at the
+# main job's scale (ADDV-32, 64x192, B 4, 1 CPU thread) it took a step from 2.46 s to 1.89 s after a
+# 57 s first step: about 18 % of the main job's time net, but every short run (the test suite's
+# dozens) would pay the compile; `loss.compile=true` turns it on for any job.
 compile: false
