@@ -43,10 +43,11 @@ CHUNK_BYTES = 16 * 2**20
 
 #: Largest volume (bytes, all images of one head call) whose forward chunks are kept for the
 #: occupancy; a larger one is recomputed chunk by chunk when the occupancy reads it.
-#: Keeping them saves one pass of the logits convolution per step; holding a 128-bin volume at
-#: 416×128, B = 8 (290 MB over the four scales) through the photometric loss raised the step's peak
-#: memory to 1.08–1.13× the continuous head's, recomputing it brings that to 1.03–1.04×
-#: (``bench/train_step.py``).
+#: Keeping them saves one pass of the logits convolution per step; but a 128-bin volume at
+#: 416×128, B = 8 is 290 MB over the four scales, held through the photometric loss. Recomputing
+#: it took ADDV-128's peak RSS from 1.15× to 1.09× the continuous head's (compiled loss, 2
+#: threads; 1.08× to 1.04× eager, 1 thread) at no measurable cost in step time
+#: (``bench/train_step.py``, rows ``addv-128+compile`` and ``addv-128-cached+compile``).
 CACHE_BYTES = 32 * 2**20
 
 
