@@ -156,3 +156,26 @@ def test_only_a_small_volume_is_kept_for_the_occupancy(cache_bytes, kept, monkey
     expected, _ = bin_occupancy(torch.softmax(F.conv2d(x.detach(), w, b), 1), weights, "image")
     torch.testing.assert_close(occ, expected)
     assert volume.cache is None  # dropped once read
+
+
+def test_the_volume_is_freed_without_the_cyclic_collector_after_the_backward():
+    """The fused head's output, its autograd node and the Volume reference each other; the backward
+    cuts the cycle so that the volume (and the features it holds) goes with the step's last
+    reference, not at the next run of Python's cyclic GC (a training loop grew ~65 MB a step)."""
+    import gc
+    import weakref
+
+    x, w, b, bins, weights, _ = _inputs(torch.float32, B=2, N=8, H=6, W=8, C=3)
+    enabled = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    try:
+        disp, volume = volume_head(x.requires_grad_(True), w, b, bins)
+        occ, _ = bin_occupancy(None, weights, "image", volume)
+        (disp.sum() + occ.sum()).backward()
+        alive = weakref.ref(volume)
+        del disp, volume, occ
+        assert alive() is None
+    finally:
+        if enabled:
+            gc.enable()

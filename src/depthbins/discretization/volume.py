@@ -172,6 +172,11 @@ class _VolumeHead(torch.autograd.Function):
     def backward(ctx, g_disp: Tensor | None, _g_token):
         x, weight, bias, bins, disp = ctx.saved_tensors
         volume = ctx.volume
+        # token -> this node -> ctx -> volume -> token is a reference cycle that only Python's
+        # cyclic collector frees (and it runs rarely in a training loop: the features it holds grew
+        # the resident set by ~65 MB a step at 416x128, B = 8); cut it here (the occupancy, which
+        # needs the token, has been computed by now; a repeated backward still finds the volume).
+        volume.token = None
         pending, volume.pending = volume.pending, []
         volume.cache = None
         need_x, need_w, need_b, need_bins = ctx.needs_input_grad[:4]
