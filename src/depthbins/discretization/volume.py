@@ -45,8 +45,7 @@ CHUNK_BYTES = 16 * 2**20
 #: occupancy; a larger one is recomputed chunk by chunk when the occupancy reads it.
 #: Keeping them saves one pass of the logits convolution per step; but a 128-bin volume at
 #: 416×128, B = 8 is 290 MB over the four scales, held through the photometric loss. Recomputing
-#: it took ADDV-128's peak RSS from 1.15× to 1.09× the continuous head's (compiled loss, 2
-#: threads; 1.08× to 1.04× eager, 1 thread) at no measurable cost in step time
+#: it lowered ADDV-128's peak RSS by 181 MiB at no measurable cost in step time
 #: (``bench/train_step.py``, rows ``addv-128+compile`` and ``addv-128-cached+compile``).
 CACHE_BYTES = 32 * 2**20
 
