@@ -24,7 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 sys.path.insert(0, str(ROOT / "bench"))
-from monodepth2_train import MD2_BENCH, MD2_PART, build_trainer, depthbins_batch, train_dataset  # noqa: E402
+from monodepth2_train import MD2_BENCH, MD2_PART, build_trainer, depthbins_batch, load_trainer_weights, train_dataset  # noqa: E402
 from study_common import image_ext  # noqa: E402
 
 
@@ -50,7 +50,7 @@ def main() -> None:
     from depthbins.losses import SelfSupervisedObjective
     from depthbins.model import DepthPoseModel
     from depthbins.networks import DepthNet, PoseNet
-    from depthbins.networks.monodepth2_weights import FILES, load_monodepth2
+    from depthbins.networks.monodepth2_weights import FILES
 
     md2 = md2_compat.load()
     torch.manual_seed(0)
@@ -60,10 +60,8 @@ def main() -> None:
         opt, trainer = build_trainer(md2, root, H, W, args.batch, args.lr, ext, "m", tmp)
         batches = iter(torch.utils.data.DataLoader(train_dataset(md2, root, opt, ext), args.batch, shuffle=True, drop_last=True))
         inputs = next(batches)
-        for name in FILES:
-            torch.save(trainer.models[MD2_PART[name]].state_dict(), f"{tmp}/{name}")
-        model = DepthPoseModel(DepthNet(ContinuousHead, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective(), channels_last=args.channels_last)
-        load_monodepth2(model, tmp)
+    model = DepthPoseModel(DepthNet(ContinuousHead, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective(), channels_last=args.channels_last)
+    load_trainer_weights(trainer, model)
     trainer.set_train()
     model.train()
     torch.manual_seed(5)  # the same tie-breaking noise for both

@@ -63,6 +63,19 @@ def build_trainer(md2, root: Path, H: int, W: int, batch: int, lr: float, ext: s
     return opt, trainer
 
 
+def load_trainer_weights(trainer, model) -> None:
+    """Monodepth2's Trainer's current weights into a depthbins ``DepthPoseModel`` (through a weights
+    folder and ``load_monodepth2``, the path a user's Monodepth2 weights take)."""
+    import torch
+
+    from depthbins.networks.monodepth2_weights import FILES, load_monodepth2
+
+    with tempfile.TemporaryDirectory(prefix="md2weights_") as tmp:
+        for name in FILES:
+            torch.save(trainer.models[MD2_PART[name]].state_dict(), f"{tmp}/{name}")
+        load_monodepth2(model, tmp)
+
+
 def train_dataset(md2, root: Path, opt, ext: str):
     """Monodepth2's ``KITTIRAWDataset`` over the root's ``splits/train_files.txt``, training mode, no depth."""
     lines = [line for line in (Path(root) / "splits" / "train_files.txt").read_text().split("\n") if line.strip()]
@@ -123,16 +136,11 @@ def main() -> None:
         from depthbins.model import DepthPoseModel
         from depthbins.networks import DepthNet, PoseNet
 
-        from depthbins.networks.monodepth2_weights import FILES, load_monodepth2
-
         states = torch.get_rng_state(), np.random.get_state(), random.getstate()
         torch.manual_seed(args.seed)
         db_model = DepthPoseModel(DepthNet(ContinuousHead, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective(), channels_last=True)
         if args.init == "monodepth2":  # Monodepth2's initial weights, then the random state Monodepth2's own run goes on from
-            with tempfile.TemporaryDirectory(prefix="md2init_") as tmp:
-                for name in FILES:
-                    torch.save(trainer.models[MD2_PART[name]].state_dict(), f"{tmp}/{name}")
-                load_monodepth2(db_model, tmp)
+            load_trainer_weights(trainer, db_model)
             torch.set_rng_state(states[0])
             np.random.set_state(states[1])
             random.setstate(states[2])
