@@ -138,3 +138,25 @@ def test_seeds_are_grouped_and_compared_paired_with_a_bootstrap_interval(tmp_pat
     assert "✓" in (tmp_path / "report.md").read_text()
     with pytest.raises(SystemExit, match="baseline='discretization=nope' matches no row"):
         main([str(tmp_path), "--baseline", "discretization=nope"])
+
+
+def test_non_finite_metrics_and_an_unreadable_status_are_named_not_averaged(tmp_path, capsys):
+    from depthbins.report import render_seeds
+
+    _job(tmp_path, 0, ["discretization=ud", "seed=0"], M)
+    _job(tmp_path, 1, ["discretization=ud", "seed=1"], {**M, "abs_rel": float("nan"), "rmse": float("inf")})
+    _job(tmp_path, 2, ["discretization=ud", "seed=2"], {**M, "abs_rel": 0.15})
+    (tmp_path / "2" / "status.json").write_text('{"status": "comp')  # cut by a full disk
+    _job(tmp_path, 3, ["discretization=sid", "seed=0"], {k: float("nan") for k in M})
+    jobs = collect(tmp_path)
+    assert jobs[1].metrics.keys() == M.keys() - {"abs_rel", "rmse"} and jobs[3].status == "non-finite metrics"
+    md = render_seeds(jobs, "markdown")
+    (ud_row,) = [line for line in md.splitlines() if line.startswith("| discretization=ud |")]
+    assert ud_row.startswith("| discretization=ud | 3 | **0.140 ± 0.014** |")  # mean of 0.13 and 0.15: the NaN is left out, not averaged
+    assert "nan" not in md.split("Warnings:")[0]
+    assert "- 1 (discretization=ud, seed=1): left out of the table, not finite: abs_rel=nan, rmse=inf" in md
+    assert "- 2 (discretization=ud, seed=2): unreadable status.json (JSONDecodeError" in md
+    assert "- 3 (discretization=sid, seed=0): non-finite metrics: left out of the table, not finite: abs_rel=nan" in md
+    main([str(tmp_path)])
+    err = capsys.readouterr().err
+    assert f"warning: {tmp_path / '1'}: left out of the table, not finite" in err and f"{tmp_path / '2'}: unreadable status.json" in err

@@ -210,3 +210,21 @@ def test_a_non_finite_checkpoint_is_never_written(tmp_path):
     with pytest.raises(NonFiniteCheckpoint, match=r"refused to write .*last.ckpt at step 7: 2 of 3 tensors hold NaN/Inf \(first: state_dict.v\)"):
         io.save_checkpoint(bad, path)
     assert path.read_bytes() == before
+
+
+def test_a_partial_checkpoint_left_by_a_killed_save_is_removed_by_the_next_save(tmp_path):
+    import subprocess
+    import sys
+
+    from depthbins.lightning.checkpointing import AtomicCheckpointIO, remove_stale_temporaries
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True).stdout.strip()
+    stale = tmp_path / f".last.ckpt.tmp-{dead}"
+    stale.write_bytes(b"\0" * 1024)  # what SIGKILL during torch.save leaves
+    mine = tmp_path / f".other.ckpt.tmp-{os.getpid()}"
+    mine.write_bytes(b"")  # this process's own temporary is never touched
+    notes = tmp_path / ".notes.tmp-x"
+    notes.write_text("keep")  # not a pid: not ours to judge
+    AtomicCheckpointIO().save_checkpoint({"state_dict": {"w": torch.ones(3)}, "global_step": 1}, tmp_path / "last.ckpt")
+    assert not stale.exists() and mine.exists() and notes.exists() and (tmp_path / "last.ckpt").is_file()
+    assert remove_stale_temporaries(tmp_path) == []

@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +45,7 @@ class Job:
     status: str
     metrics: dict[str, float] = field(default_factory=dict)
     error: str | None = None
+    notes: list[str] = field(default_factory=list)  # what the table cannot show: non-finite metrics left out, an unreadable status
 
 
 #: A job whose status says "running" but whose heartbeat is older than this is reported as stale.
@@ -123,10 +125,17 @@ def collect(sweep_dir: str | Path) -> list[Job]:
             overrides = {}
         state, detail = job_state(d)
         data, _ = read_json(d / "metrics.json")
-        metrics = {k[5:]: v for k, v in (data or {}).get("metrics", {}).items() if k.startswith("test/")}
+        found = {k[5:]: v for k, v in (data or {}).get("metrics", {}).items() if k.startswith("test/")}
+        metrics = {k: float(v) for k, v in found.items() if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)}
+        notes = []
+        if len(metrics) < len(found):
+            notes.append("left out of the table, not finite: " + ", ".join(f"{k}={found[k]}" for k in found if k not in metrics))
+        if state == "unreadable":
+            notes.append(str(detail))  # "unreadable status.json (…)"
         if state == "completed" and not metrics:
-            state = "no metrics"
-        jobs.append(Job(d, overrides, state, metrics, detail))
+            state = "no metrics" if not found else "non-finite metrics"
+            detail = notes[0] if found else detail
+        jobs.append(Job(d, overrides, state, metrics, detail, notes))
     planned = planned_jobs(sweep_dir)
     if planned:
         present = {j.path.name for j in jobs}
@@ -186,6 +195,7 @@ def render(jobs: list[Job], fmt: str = "markdown", columns: tuple[str, ...] | No
         out.write("|---|" + "---:|" * len(columns) + "\n")
         for j in done:
             out.write(f"| {_label(j, keys)} | " + " | ".join(cell(j, c, lambda t: f"**{t}**") for c in columns) + " |\n")
+        out.write(_warnings(jobs))
         if missing:
             out.write("\nNot in the table:\n")
             for j in missing:
@@ -207,6 +217,12 @@ def render(jobs: list[Job], fmt: str = "markdown", columns: tuple[str, ...] | No
     else:
         raise ValueError(f"format must be markdown, latex or csv, got {fmt!r}")
     return out.getvalue()
+
+
+def _warnings(jobs: list[Job], prefix: str = "- ") -> str:
+    """A line per job in the table with something the table cannot show (:attr:`Job.notes`)."""
+    lines = [f"{prefix}{j.path.name} ({', '.join(f'{k}={v}' for k, v in j.overrides.items())}): {'; '.join(j.notes)}" for j in jobs if j.metrics and j.notes]
+    return ("\nWarnings:\n" + "\n".join(lines) + "\n") if lines else ""
 
 
 # ---------------------------------------------------------------------------- multi-seed rows
@@ -367,6 +383,7 @@ def render_seeds(jobs: list[Job], fmt: str = "markdown", columns: tuple[str, ...
                       "95 % interval from a two-way bootstrap over seeds and images; ✓: the interval excludes 0.\n")
             if one_seed:
                 out.write("(Rows with one common seed: the interval covers image variation only, not seed variation.)\n")
+        out.write(_warnings(jobs))
         if missing:
             out.write("\nNot in the table:\n")
             for j in missing:

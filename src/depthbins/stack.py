@@ -22,6 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from depthbins.config import ConfigError
 from depthbins.data.errors import DataError
 from depthbins.files import load_torch_file
+from depthbins.safe_config import checked
 
 
 def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_process: bool = False, fast_inference: bool = True,
@@ -30,7 +31,8 @@ def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_proces
 
     Args:
         ckpt_path: a ``depthbins-train`` checkpoint (full or weights-only); loaded with
-            ``weights_only=True``, so a pickled object inside is refused, never run.
+            ``weights_only=True``, so a pickled object inside is refused, never run; its config is
+            data (:mod:`depthbins.safe_config`): a ``_target_`` that is not depthbins' own is refused.
         post_process: Monodepth2's flip post-processing in ``test_step``.
         fast_inference: test and predict on a BatchNorm-folded, channels-last copy (same outputs
             to ~1e-6); ``False`` runs the plain network.
@@ -51,7 +53,7 @@ def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_proces
         raise ConfigError(str(err)) from None
     if "depthbins_config" not in checkpoint:
         raise ConfigError(f"{ckpt_path} was not written by depthbins-train (no 'depthbins_config' inside)")
-    cfg = OmegaConf.create(checkpoint["depthbins_config"])
+    cfg = checked(checkpoint["depthbins_config"], str(ckpt_path))  # data: it never chooses the code that runs
     OmegaConf.update(cfg, "model.depth_net.pretrained", False)  # the weights come from the checkpoint
     options: dict[str, Any] = {"post_process": bool(post_process), "fast_inference": bool(fast_inference)}
     if median_scaling is not None:
@@ -60,7 +62,7 @@ def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_proces
         options["eval_scale_factor"] = float(scale_factor)
     module = hydra.utils.instantiate(cfg.model, **options)
     module.load_state_dict(checkpoint["state_dict"])
-    module.hydra_config = checkpoint["depthbins_config"]
+    module.hydra_config = OmegaConf.to_container(cfg)
     return module.eval(), cfg
 
 
@@ -73,10 +75,11 @@ def resolve_device(name: str):
     return torch.device(name)
 
 
-def eval_datamodule(cfg: DictConfig, data: DictConfig | dict | None = None, max_workers: int = 2):
+def eval_datamodule(cfg: DictConfig, data: DictConfig | dict | None = None, max_workers: int = 2, source: str = "the checkpoint"):
     """The DataModule of ``data`` (default: the checkpoint config's ``cfg.data``) for evaluation:
-    at most ``max_workers`` loader workers, none persistent, and no synthetic-data generation."""
-    data_cfg = OmegaConf.merge(cfg.data if data is None else data)  # a copy
+    at most ``max_workers`` loader workers, none persistent, and no synthetic-data generation.
+    The data config is checked like the model's (:func:`~depthbins.safe_config.checked`)."""
+    data_cfg = checked(cfg.data if data is None else data, source, "data")  # a resolved copy
     workers = min(int(data_cfg.get("num_workers", 0)), max_workers)
     data_cfg = OmegaConf.merge(data_cfg, {"num_workers": workers, "persistent_workers": False, "synth": None})
     return hydra.utils.instantiate(data_cfg)

@@ -146,3 +146,106 @@ def test_resume_without_any_checkpoint_says_it_starts_again(kitti_tree, tmp_path
     assert c.returncode == 0, c.stderr[-3000:]
     assert "has no intact full-state checkpoint; the run starts again from step 0" in c.stdout + c.stderr
     assert _ckpt(broken)["global_step"] == 3 and status(broken)["resumed_from"] is None
+
+
+def test_resume_into_another_directory_is_refused_and_writes_nothing(kitti_tree, tmp_path):
+    a, b, empty = tmp_path / "a", tmp_path / "b", tmp_path / "empty"
+    for run in (a, b):
+        out = train(*data_args(kitti_tree), "debug=fast", "test=false", f"hydra.run.dir={run}")
+        assert out.returncode == 0, out.stderr[-2000:]
+    files = {run: {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file() and p.name != LOCK_FILE} for run in (a, b)}
+    for target in (b, empty):
+        out = train(f"resume={a}", f"hydra.run.dir={target}", "trainer.max_steps=4")
+        assert out.returncode == 1 and f"resume={a} continues that run in its own directory" in out.stderr, out.stderr[-2000:]
+    assert not empty.exists()
+    for run in (a, b):
+        assert files[run] == {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file() and p.name != LOCK_FILE}
+
+
+def test_an_extension_survives_a_stop_and_the_checkpoint_records_the_config_that_trained(reference, kitti_tree, tmp_path):
+    # a run of 4 steps extended to 8 and stopped at 7: the record says max_steps=8 and a plain resume finishes it
+    kill = ["+callbacks.kill._target_=depthbins.lightning.callbacks.SignalAtStep", "+callbacks.kill.step=7", "+callbacks.kill.signal=SIGTERM"]
+    run2 = tmp_path / "run2"
+    first = train(*data_args(kitti_tree), *[c for c in COMMON if not c.startswith("trainer.max_steps")], "trainer.max_steps=4",
+                  f"hydra.run.dir={run2}", *kill)
+    assert first.returncode == 0, first.stderr[-3000:]
+    stopped = train(f"resume={run2}", "trainer.max_steps=8")
+    assert stopped.returncode == 143, stopped.stderr[-3000:]
+    state = _ckpt(run2)
+    assert state["global_step"] == 7 and state["depthbins_config"]["trainer"]["max_steps"] == 8
+    assert {"key": "trainer.max_steps", "value": 8} in state["depthbins_resume_overrides"]
+    again = train(f"resume={run2}")
+    assert again.returncode == 0 and "nothing to train" not in again.stdout + again.stderr, again.stderr[-3000:]
+    assert status(run2)["status"] == "completed"
+    _assert_same_state(reference, _ckpt(run2))
+
+
+def test_resume_keeps_the_model_and_accepts_the_runs_own_values_restated(kitti_tree, tmp_path):
+    run = tmp_path / "run"
+    args = [*data_args(kitti_tree), "debug=fast", "test=false", "bins=8"]
+    first = train(*args, f"hydra.run.dir={run}")
+    assert first.returncode == 0, first.stderr[-2000:]
+    for change, says in (("max_depth=50", "max_depth is part of what the run is"), ("min_depth=1", "min_depth is part of what the run is"),
+                         ("data=synthetic", "cannot switch the config group 'data' of an existing run (it was composed with data=kitti)")):
+        out = train(f"resume={run}", change)
+        assert out.returncode != 0 and says in out.stderr, (change, out.stderr[-2000:])
+    same = train(f"resume={run}", *args, "max_depth=100.0", "trainer.max_steps=3")  # the original command, resume= appended
+    assert same.returncode == 0, same.stderr[-2000:]
+    assert _ckpt(run)["global_step"] == 3 and _ckpt(run)["depthbins_config"]["max_depth"] == 100.0
+
+
+def test_a_killed_trainer_frees_its_directory_even_while_its_loader_worker_lives(tmp_path):
+    """The lock is this process's: a forked child (a DataLoader worker) drops its copy at once."""
+    import subprocess
+    import sys
+    import time
+
+    from depthbins.app.rundir import RunLock, RunLocked
+
+    folder = tmp_path / "run"
+    script = (
+        "import os, sys, time, multiprocessing as mp\n"
+        "from depthbins.app.rundir import RunLock\n"
+        f"lock = RunLock({str(folder)!r}).acquire()\n"
+        "child = mp.get_context('fork').Process(target=time.sleep, args=(60,), daemon=False)\n"
+        "child.start()\n"
+        "print(child.pid, flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    child_pid = int(parent.stdout.readline())
+    try:
+        with pytest.raises(RunLocked, match=f"pid {parent.pid}"):
+            RunLock(folder).acquire()
+        parent.kill()
+        parent.wait(timeout=30)
+        os.kill(child_pid, 0)  # the orphaned worker still lives
+        t0 = time.time()
+        lock = RunLock(folder).acquire()  # and the directory is free at once
+        assert time.time() - t0 < 1
+        lock.release()
+    finally:
+        try:
+            os.kill(child_pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+def test_a_signal_during_validation_lets_the_validation_finish_and_log_its_metrics(kitti_tree, tmp_path):
+    run = tmp_path / "run"
+    args = [c for c in COMMON if not c.startswith(("++trainer.limit_val_batches", "trainer.max_steps", "trainer.max_epochs"))]
+    kill = ["+callbacks.kill._target_=depthbins.lightning.callbacks.SignalAtStep", "+callbacks.kill.step=5",
+            "+callbacks.kill.signal=SIGUSR1", "+callbacks.kill.during=validation"]
+    b = train(*data_args(kitti_tree), *args, "trainer.max_steps=-1", "trainer.max_epochs=2", "++trainer.limit_val_batches=2",
+              "data.eval_batch_size=1", f"hydra.run.dir={run}", *kill)
+    assert b.returncode == 138, b.stderr[-3000:]
+    record = status(run)
+    assert record["status"] == "interrupted" and record["global_step"] == 5
+    import csv
+
+    with open(run / "csv" / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert any(r.get("val/loss") and r.get("val/abs_rel") for r in rows), rows  # epoch 0's validation, whole, before the stop
+    c = train(f"resume={run}")
+    assert c.returncode == 0, c.stderr[-3000:]
+    assert status(run)["status"] == "completed" and _ckpt(run)["global_step"] == 10

@@ -138,3 +138,53 @@ def test_wandb_reachability_check_is_quick_and_says_why(monkeypatch):
     monkeypatch.setenv("NETRC", "/nonexistent")
     monkeypatch.setenv("HOME", "/nonexistent")
     assert "no wandb API key" in wandb_unreachable(timeout=1.0)
+
+
+def test_wandb_server_that_accepts_and_never_answers_is_caught_by_the_probe(monkeypatch):
+    import socket
+    import threading
+    import time
+
+    from depthbins.app.train import wandb_unreachable
+
+    silent = socket.socket()
+    silent.bind(("127.0.0.1", 0))
+    silent.listen(4)  # the kernel completes the TCP handshake; nobody ever answers
+    answering = socket.socket()
+    answering.bind(("127.0.0.1", 0))
+    answering.listen(4)
+
+    def answer():
+        conn, _ = answering.accept()
+        conn.recv(1024)
+        conn.sendall(b"HTTP/1.1 404 Not Found\r\nContent-Length: 0\r\n\r\n")
+        conn.close()
+
+    threading.Thread(target=answer, daemon=True).start()
+    monkeypatch.setenv("WANDB_API_KEY", "0" * 40)
+    try:
+        monkeypatch.setenv("WANDB_BASE_URL", f"http://127.0.0.1:{silent.getsockname()[1]}")
+        t0 = time.time()
+        why = wandb_unreachable(timeout=0.5)
+        assert why.startswith(f"127.0.0.1:{silent.getsockname()[1]} accepts connections but does not answer within"), why
+        assert time.time() - t0 < 3
+        monkeypatch.setenv("WANDB_BASE_URL", f"http://127.0.0.1:{answering.getsockname()[1]}")
+        assert wandb_unreachable(timeout=2.0) is None  # any HTTP answer, even a 404, is a server that answers
+    finally:
+        silent.close()
+        answering.close()
+
+
+def test_a_rejected_config_leaves_no_run_behind_and_a_full_disk_is_said_in_words(kitti_tree, tmp_path):
+    run_dir = tmp_path / "run"
+    bad = train(*data_args(kitti_tree), "debug=fast", "test=false", "bins=0", f"hydra.run.dir={run_dir}")
+    assert bad.returncode == 1 and "bins=0: the number of bins must be an integer >= 2; nothing was written" in bad.stderr
+    assert not (run_dir / ".hydra").exists() and not (run_dir / "status.json").exists()
+    full = tmp_path / "full"
+    full.mkdir()
+    (full / ".depthbins.lock").symlink_to("/dev/full")  # the run's first write lands on a full device
+    out = train(*data_args(kitti_tree), "debug=fast", "test=false", f"hydra.run.dir={full}")
+    assert out.returncode == 1 and f"no space left on the device for {full / '.depthbins.lock'}" in out.stderr, out.stderr[-2000:]
+    assert "Traceback" not in out.stderr and sorted(p.name for p in full.iterdir()) == [".depthbins.lock"]
+    good = train(*data_args(kitti_tree), "debug=fast", "test=false", "bins=8", f"hydra.run.dir={run_dir}")  # the corrected command
+    assert good.returncode == 0, good.stderr[-2000:]

@@ -145,3 +145,43 @@ def test_checker_never_modifies_the_data(kitti_copy):
     before = {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
     _problems(root, split_dir)
     assert before == {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
+
+
+def test_a_text_file_named_png_is_not_called_a_truncated_png(kitti_copy):
+    root, split_dir = kitti_copy
+    e = _first(split_dir)
+    p = image_path(root, e.folder, e.frame, e.side)
+    p.write_text("this is a note, not an image")  # a .jpg by name
+    assert f"{p}: not a JPG image (it starts with b'this is a no', not the format's signature)" in _problems(root, split_dir)
+    from depthbins.data.check import read_image_checked
+
+    png = p.with_suffix(".png")
+    png.write_text("hello")
+    assert read_image_checked(png) == (None, "not a PNG image (it starts with b'hello', not the format's signature)")
+    cut = p.with_name("cut.png")
+    cv2.imwrite(str(cut), np.zeros((8, 8, 3), np.uint8))
+    cut.write_bytes(cut.read_bytes()[:-12])
+    assert read_image_checked(cut)[1] == "truncated PNG (no IEND chunk)"
+
+
+@pytest.mark.parametrize("resampler", ["exact", "fast"])
+def test_a_wrongly_sized_test_image_is_refused_by_the_evaluation_loader_too(kitti_copy, resampler):
+    root, split_dir = kitti_copy
+    e = _first(split_dir, "test_files.txt")
+    p = image_path(root, e.folder, e.frame, e.side)
+    cv2.imwrite(str(p), np.zeros((50, 100, 3), np.uint8))
+    dm = KittiDataModule(str(root), str(split_dir), 64, 192, resampler=resampler)
+    dm.setup("test")
+    index = next(i for i, t in enumerate(dm.test_set.entries) if (t.folder, t.frame, t.side) == (e.folder, e.frame, e.side))
+    with pytest.raises(DataError, match=rf"{p}: image is 100x50.*the calibration says"):
+        dm.test_set[index]
+
+
+def test_a_truncated_validation_scan_is_refused_before_training(kitti_copy):
+    root, split_dir = kitti_copy
+    e = _first(split_dir, "val_files.txt")
+    v = velodyne_path(root, e.folder, e.frame)
+    v.write_bytes(v.read_bytes()[:-3])
+    with pytest.raises(DataError, match=rf"1 Velodyne scan\(s\) of the validation frames in .*val_files.txt cannot be read:\n  {v}: truncated"):
+        KittiDataModule(str(root), str(split_dir), 64, 192).setup("fit")
+    KittiDataModule(str(root), str(split_dir), 64, 192, val_depth_gt=False).setup("fit")  # the way out it names

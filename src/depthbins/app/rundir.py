@@ -38,6 +38,7 @@ import secrets
 import socket
 import sys
 import time
+import weakref
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -62,8 +63,31 @@ class RunLocked(RuntimeError):
     """Another live process holds the directory."""
 
 
+#: The locks this process holds; a forked child (a DataLoader worker) closes its copies at once.
+_HELD: weakref.WeakSet = weakref.WeakSet()
+
+
+def _drop_inherited_locks() -> None:
+    """In a forked child: close the inherited lock descriptors. A flock belongs to the open file
+    description that fork shares, so a worker that kept its copy would hold the lock after the
+    trainer died (SIGKILL) until the worker noticed; closing (never unlocking) leaves the parent's
+    lock as it is."""
+    for lock in list(_HELD):
+        if lock._fd is not None:
+            try:
+                os.close(lock._fd)
+            except OSError:
+                pass
+            lock._fd = None
+
+
+os.register_at_fork(after_in_child=_drop_inherited_locks)
+
+
 class RunLock:
-    """An exclusive, process-lifetime lock on a run (or sweep) directory; see the module docstring."""
+    """An exclusive, process-lifetime lock on a run (or sweep) directory; see the module docstring.
+    The lock stays with this process: forked children drop their copy (:func:`_drop_inherited_locks`)
+    and exec'd ones never get it (the descriptor is not inheritable)."""
 
     def __init__(self, folder: str | Path):
         self.folder = Path(folder).resolve()
@@ -90,6 +114,7 @@ class RunLock:
             raise RunLocked(f"{self.folder} is in use by another depthbins process ({holder}); wait for it to end, "
                             "or choose another directory (hydra.run.dir=… / hydra.sweep.dir=…)") from None
         self._fd = fd
+        _HELD.add(self)
         if claim:
             self.claim()
         return self
@@ -100,8 +125,9 @@ class RunLock:
         fd = self._fd
         info = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.time(), "token": _TOKEN,
                 "command": " ".join(Path(sys.argv[0]).name.split() + sys.argv[1:])[:500]}
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
+        data = (json.dumps(info) + "\n").encode()
+        os.pwrite(fd, data, 0)  # written first, so that a full disk says ENOSPC here
+        os.ftruncate(fd, len(data))
         os.environ[LOCK_ENV] = f"{self.folder}|{_TOKEN}"
 
     def release(self) -> None:
@@ -165,18 +191,40 @@ def _fail(message: str) -> None:
     sys.exit(1)
 
 
+def _validate_first(config: DictConfig) -> None:
+    """A new training run's config is validated before Hydra writes the directory, so a rejected
+    value (``bins=0``) leaves no half-made run behind that would refuse the corrected command.
+    Values that only resolve inside the job are validated there (``app/train.py``)."""
+    from depthbins.config import ConfigError, validate
+
+    try:
+        validate(config)
+    except ConfigError as err:
+        _fail(f"{err}; nothing was written")
+    except Exception:  # noqa: BLE001 - an interpolation that needs the running job: checked there
+        return
+
+
 def _take(folder: Path, occupied, advice: str) -> RunLock:
     """Lock ``folder`` or exit: held by a live process (named), or ``occupied()`` names what is
     already there. The holder record is written only once both checks pass."""
+    from depthbins.files import describe_write_failure
+
     try:  # first the lock: a live holder is the more useful thing to name
         lock = RunLock(folder).acquire(claim=False)
     except RunLocked as err:
         _fail(str(err))
+    except OSError as err:  # the first write of the run: a full disk or a read-only mount is said here, in words
+        _fail(describe_write_failure(Path(folder) / LOCK_FILE, err) + "; nothing was written")
     marker = occupied()
     if marker is not None:
         lock.release()
         _fail(f"{folder} already holds a {'sweep' if marker == 'multirun.yaml' else 'run'} ({marker}); {advice}")
-    lock.claim()
+    try:
+        lock.claim()
+    except OSError as err:
+        lock.release()
+        _fail(describe_write_failure(lock.path, err) + "; nothing else was written")
     return lock
 
 
@@ -204,7 +252,12 @@ class RunDirCallback(_HydraCallback):
             if not (Path(str(resume)) / ".hydra" / "config.yaml").is_file():
                 _fail(f"resume={resume}: {Path(str(resume)) / '.hydra' / 'config.yaml'} is missing, so this is not a depthbins run "
                       "directory (resume= takes the folder that holds .hydra/, checkpoints/ and status.json); nothing was written")
+            if Path(str(resume)).resolve() != run_dir:
+                _fail(f"resume={resume} continues that run in its own directory, but hydra.run.dir={run_dir} names another; "
+                      "drop hydra.run.dir (a resumed run keeps its directory, checkpoints and records); nothing was written")
         new_run = resume in (None, "", "None", "null") and OmegaConf.select(config, "task_name", default=None) == "train"
+        if new_run:
+            _validate_first(config)
         self.run_lock = _take(run_dir, lambda: holds_a_run(run_dir) if new_run else None,
                               f"a new run would overwrite its config and results. Continue it with resume={run_dir}, or choose another hydra.run.dir")
 

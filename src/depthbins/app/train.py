@@ -26,13 +26,14 @@ from omegaconf import DictConfig, OmegaConf
 from depthbins.app.ddp import multirun_ddp_scope
 from depthbins.app.logs import single_log
 from depthbins.app.results import METRICS_FILE, Status, format_table, read_json, write_metrics, write_per_image
-from depthbins.app.resume import ApplyResumeOverrides, find_resume_checkpoint, resume_config
+from depthbins.app.resume import ApplyResumeOverrides, find_resume_checkpoint, resume_config, resume_record
 from depthbins.app.rundir import RunLocked, inherited_lock, lock_job_dir
 from depthbins.config import ConfigError, validate
 from depthbins.files import load_torch_file
 from depthbins.lightning import preemption
-from depthbins.lightning.checkpointing import AtomicCheckpointIO
+from depthbins.lightning.checkpointing import AtomicCheckpointIO, remove_stale_temporaries
 from depthbins.metrics.depth_errors import METRIC_NAMES
+from depthbins.safe_config import checked
 
 log = logging.getLogger("depthbins")
 
@@ -61,10 +62,33 @@ def wandb_unreachable(timeout: float = WANDB_TIMEOUT_S) -> str | None:
                 return f"no wandb API key for {host} (WANDB_API_KEY or `wandb login`)"
         except (FileNotFoundError, netrc.NetrcParseError, OSError):
             return f"no wandb API key for {host} (WANDB_API_KEY or `wandb login`)"
+    deadline = time.monotonic() + timeout
+    left = lambda: max(deadline - time.monotonic(), 0.05)  # noqa: E731 - one budget for connect, TLS and the answer
     try:
-        socket.create_connection((host, port), timeout=timeout).close()
+        sock = socket.create_connection((host, port), timeout=timeout)
     except OSError as err:
         return f"{host}:{port} is unreachable ({err or 'timed out'} within {timeout:.0f} s)"
+    # a server (or a proxy, a firewall) that accepts connections and never answers would pass a bare
+    # connect, and wandb would then hang for minutes: wait for the first byte of an HTTP answer
+    try:
+        if url.scheme == "https":
+            import ssl
+
+            sock.settimeout(left())
+            try:
+                sock = ssl.create_default_context().wrap_socket(sock, server_hostname=host)
+            except ssl.SSLCertVerificationError:
+                return None  # it answers; its certificate is wandb's business (REQUESTS_CA_BUNDLE, …)
+        sock.settimeout(left())
+        sock.sendall(f"HEAD / HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n".encode())
+        if not sock.recv(1):
+            return f"{host}:{port} closed the connection without answering"
+    except (socket.timeout, TimeoutError):
+        return f"{host}:{port} accepts connections but does not answer within {timeout:.0f} s"
+    except OSError as err:
+        return f"{host}:{port} does not answer ({err})"
+    finally:
+        sock.close()
     return None
 
 
@@ -175,18 +199,26 @@ def train(cfg: DictConfig) -> float | None:
 def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, flag) -> float | None:
     resuming = bool(cfg.get("resume"))
     restored: dict = {}
+    record: list[dict] = []
+    ckpt_path = start_step = None
     if resuming:  # refused resumes leave the run's own status and results untouched
-        cfg, restored = resume_config(cfg, Path(cfg.resume), overrides)
+        resume_dir = Path(str(cfg.resume))
+        if resume_dir.resolve() != run_dir.resolve():
+            raise ConfigError(f"resume={resume_dir} continues that run in its own directory, but this job's directory is {run_dir}; "
+                              "drop hydra.run.dir (a resumed run keeps its directory, checkpoints and records)")
+        ckpt_path, notes = find_resume_checkpoint(run_dir)
+        cfg, restored, record = resume_config(cfg, resume_dir, overrides, resume_record(ckpt_path))
+        cfg = checked(cfg, f"resume={resume_dir} ({resume_dir / '.hydra' / 'config.yaml'})")  # a run folder from outside chooses no code
         validate(cfg)
     status = None if child else Status(run_dir, resumed=resuming or None, overrides=overrides)
     with task_wrapper(status), multirun_ddp_scope():
         if not resuming:
             validate(cfg)
-        ckpt_path = start_step = None
         if resuming:
-            ckpt_path, notes = find_resume_checkpoint(run_dir)
             for note in notes:
                 log.warning("resume: %s", note)
+            for stale in remove_stale_temporaries(run_dir / "checkpoints"):
+                log.warning("resume: removed %s, a partial checkpoint that a killed save left behind", stale.name)
             if ckpt_path is None:
                 log.warning("resume: %s has no intact full-state checkpoint; the run starts again from step 0", run_dir / "checkpoints")
             else:
@@ -197,7 +229,8 @@ def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, fl
         L.seed_everything(cfg.seed, workers=True)
         datamodule = hydra.utils.instantiate(cfg.data)
         model = hydra.utils.instantiate(cfg.model)
-        model.hydra_config = OmegaConf.to_container(cfg, resolve=True)
+        model.hydra_config = OmegaConf.to_container(cfg, resolve=True)  # the config that trains, resume overrides included
+        model.resume_overrides = record
         loggers = build_loggers(cfg, run_dir)
         callbacks = [
             hydra.utils.instantiate(c)

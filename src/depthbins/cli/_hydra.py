@@ -12,22 +12,7 @@ import hydra
 from omegaconf import OmegaConf
 
 import depthbins.app.rundir  # noqa: F401  (registers ${depthbins_run_token:} before composition)
-
-def find_config_dir() -> Path:
-    """Where the configs are: ``$DEPTHBINS_CONFIG_DIR``; else the repository's top-level ``conf/``
-    (a source checkout or an editable install, where it is the source); else the copy a wheel
-    ships as package data (``depthbins/conf``, read through ``importlib.resources``). User config
-    folders add to it as usual (``--config-dir``, ``hydra.searchpath``)."""
-    if os.environ.get("DEPTHBINS_CONFIG_DIR"):
-        return Path(os.environ["DEPTHBINS_CONFIG_DIR"]).resolve()
-    checkout = Path(__file__).resolve().parents[3] / "conf"
-    if (checkout / "train.yaml").is_file():
-        return checkout
-    from importlib.resources import files
-
-    packaged = Path(str(files("depthbins").joinpath("conf")))  # an installed wheel is unzipped on disk
-    return packaged.resolve() if (packaged / "train.yaml").is_file() else checkout
-
+from depthbins.safe_config import find_config_dir  # user config folders add to it (--config-dir, hydra.searchpath)
 
 #: The config folder the entry points compose from (see :func:`find_config_dir`).
 CONFIG_DIR = find_config_dir()

@@ -27,7 +27,11 @@ def main(argv: list[str] | None = None) -> None:
         paths = write_report(args.sweep_dir, args.out, args.baseline)
     except (FileNotFoundError, ValueError) as err:
         sys.exit(f"depthbins-report: {err}")
-    print(render_any(collect_many(args.sweep_dir), "markdown", args.baseline))
+    jobs = collect_many(args.sweep_dir)
+    print(render_any(jobs, "markdown", args.baseline))
+    for job in jobs:
+        for note in job.notes:
+            print(f"depthbins-report: warning: {job.path}: {note}", file=sys.stderr)
     print("wrote " + ", ".join(str(p) for p in paths.values()))
 
 

@@ -26,7 +26,8 @@ from depthbins.data.kitti.ground_truth import load_gt_depths
 from depthbins.data.kitti.layout import calib_dir, camera_of, frames_needed, image_path, velodyne_path
 from depthbins.data.kitti.splits import SPLIT_FILES, SplitEntry, parse_split_lines
 
-_JPEG_END = b"\xff\xd9"
+_JPEG_START, _JPEG_END = b"\xff\xd8", b"\xff\xd9"
+_PNG_START = b"\x89PNG\r\n\x1a\n"
 _PNG_END = b"IEND\xaeB`\x82"
 
 
@@ -63,11 +64,13 @@ def read_image_checked(path: Path) -> tuple[np.ndarray | None, str | None]:
         return None, f"cannot read ({err})"
     if data.size == 0:
         return None, "empty file"
-    suffix = path.suffix.lower()
-    tail = data[-16:].tobytes()
-    if suffix in (".jpg", ".jpeg") and _JPEG_END not in tail:
+    head, tail = data[:8].tobytes(), data[-16:].tobytes()
+    kind = "png" if head.startswith(_PNG_START) else "jpeg" if head.startswith(_JPEG_START) else None
+    if kind is None and path.suffix.lower() in (".png", ".jpg", ".jpeg"):  # judged by content, not by name
+        return None, f"not a {path.suffix[1:].upper()} image (it starts with {data[:12].tobytes()!r}, not the format's signature)"
+    if kind == "jpeg" and _JPEG_END not in tail:
         return None, "truncated JPEG (no end-of-image marker)"
-    if suffix == ".png" and _PNG_END not in tail:
+    if kind == "png" and _PNG_END not in tail:
         return None, "truncated PNG (no IEND chunk)"
     img = cv2.imdecode(data, cv2.IMREAD_COLOR)
     if img is None:

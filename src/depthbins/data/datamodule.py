@@ -197,6 +197,8 @@ class KittiDataModule(L.LightningDataModule):
         entries = read_split_file(path)[:limit] if limit else read_split_file(path)
         check_entries_exist(self.root, entries, self.frame_offsets, self.img_ext, str(path), self.stereo, self._path_of())
         has_velo = (self.root / entries[0].folder / "velodyne_points").is_dir()
+        if not is_train and self.val_depth_gt and has_velo and self.layout != "odometry":
+            self._check_velodyne(entries, str(path))
         dataset_class = KittiRawDataset
         if self.layout == "odometry":
             from depthbins.data.kitti.odometry import KittiOdomDataset as dataset_class
@@ -206,6 +208,18 @@ class KittiDataModule(L.LightningDataModule):
             depth_gt_shape=self.depth_gt_shape if (not is_train and self.val_depth_gt and has_velo) else None,
             seed=self.seed, cache_dir=self.cache_dir, stereo=self.stereo,
         )
+
+    def _check_velodyne(self, entries, source: str) -> None:
+        """Every validation frame's scan is read at every validation: a truncated one is refused
+        now, not hours in, at the first validation (which would end the run between checkpoints)."""
+        from depthbins.data.kitti.layout import velodyne_path
+        from depthbins.data.kitti.velodyne import velodyne_problem
+
+        bad = [p for p in (velodyne_problem(velodyne_path(self.root, e.folder, e.frame)) for e in entries) if p]
+        if bad:
+            more = f"\n  … and {len(bad) - 20} more" if len(bad) > 20 else ""
+            raise DataError(f"{len(bad)} Velodyne scan(s) of the validation frames in {source} cannot be read:\n  "
+                            + "\n  ".join(bad[:20]) + more + "\nRun depthbins-check-data for a full report, or data.val_depth_gt=false.")
 
     def setup(self, stage: str | None = None) -> None:
         if not self.root.is_dir():

@@ -66,8 +66,9 @@ def load_pyramid(path: str | Path, sizes: Sequence[tuple[int, int]], resampler: 
         raise ValueError(f"data.resampler must be one of {RESAMPLERS}, got {resampler!r}")
     reduce = reduce_factor(native_shape, sizes[0], resampler, Path(path).suffix.lstrip(".")) if native_shape else 1
     native = decode_image(path, reduce)
-    if native_shape is not None and reduce == 1 and native.shape[:2] != tuple(native_shape):
-        raise DataError(f"{path}: image is {native.shape[1]}x{native.shape[0]}, the calibration says {native_shape[1]}x{native_shape[0]}")
+    if native_shape is not None and any(abs(got * reduce - int(n)) >= reduce for got, n in zip(native.shape[:2], native_shape)):  # 1/reduce, rounded
+        size = f"{native.shape[1]}x{native.shape[0]}" if reduce == 1 else f"{native.shape[1]}x{native.shape[0]} at 1/{reduce} scale"
+        raise DataError(f"{path}: image is {size}, the calibration says {native_shape[1]}x{native_shape[0]}")
     if resampler == "exact":
         if flip:
             native = np.ascontiguousarray(native[:, ::-1])

@@ -116,19 +116,31 @@ class DepthVisualizer(L.Callback):
 class SignalAtStep(L.Callback):
     """Fault injection for the resume tests: send ``signal`` (a name: SIGKILL, SIGTERM, SIGINT,
     SIGUSR1) to this process once ``global_step`` reaches ``step`` — a real signal, delivered by the
-    kernel like a scheduler's. After the step, before its checkpoint (checkpoint callbacks run last).
+    kernel like a scheduler's. After the step, before its checkpoint (checkpoint callbacks run last);
+    ``during="validation"``: after the first batch of the first validation from that step on.
     It fires once per run directory (a marker file), so the resumed run, which has the same config,
     runs through."""
 
-    def __init__(self, step: int, signal: str = "SIGKILL"):
+    def __init__(self, step: int, signal: str = "SIGKILL", during: str = "train"):
+        if during not in ("train", "validation"):
+            raise ValueError(f"during={during!r}: must be train or validation")
         self.step = int(step)
         self.signal = getattr(signal_module, str(signal))
+        self.during = during
 
-    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+    def _fire(self, trainer) -> None:
         marker = Path(trainer.default_root_dir) / f".signalled_at_step_{self.step}"
         if trainer.global_step >= self.step and not marker.exists():
             marker.touch()
             os.kill(os.getpid(), self.signal)
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        if self.during == "train":
+            self._fire(trainer)
+
+    def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
+        if self.during == "validation" and batch_idx == 0 and not trainer.sanity_checking:  # the first of several batches
+            self._fire(trainer)
 
 
 class KillAtStep(SignalAtStep):

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ from lightning.pytorch.plugins.io import TorchCheckpointIO
 from depthbins.files import WriteError, describe_write_failure
 
 LAST = "last.ckpt"
+log = logging.getLogger("depthbins")
 
 
 class NonFiniteCheckpoint(RuntimeError):
@@ -60,9 +62,36 @@ def checkpoint_bytes(checkpoint: dict) -> int:
     return sum(t.numel() * t.element_size() for _, t in _tensors(checkpoint))
 
 
+def remove_stale_temporaries(folder: Path) -> list[Path]:
+    """Delete the ``.<name>.tmp-<pid>`` files that a save killed mid-write (SIGKILL, a dead node) left
+    in ``folder``. The run holds its directory's lock (:mod:`depthbins.app.rundir`), so a temporary
+    of any other pid belongs to a dead writer. Returns what was removed."""
+    removed = []
+    for tmp in Path(folder).glob(".*.tmp-*"):
+        pid = tmp.name.rpartition(".tmp-")[2]
+        if pid.isdigit() and int(pid) != os.getpid() and tmp.is_file():
+            try:
+                tmp.unlink()
+                removed.append(tmp)
+            except OSError:
+                pass
+    return removed
+
+
 class AtomicCheckpointIO(TorchCheckpointIO):
+    """See the module docstring. The first save into a folder also clears the temporaries a killed
+    save left there (:func:`remove_stale_temporaries`)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._swept: set[Path] = set()
+
     def save_checkpoint(self, checkpoint: dict[str, Any], path, storage_options: Any | None = None) -> None:
         path = Path(path)
+        if path.parent not in self._swept and path.parent.is_dir():
+            self._swept.add(path.parent)
+            for stale in remove_stale_temporaries(path.parent):
+                log.warning("removed %s, a partial checkpoint that a killed save left behind", stale)
         bad, count = non_finite_entries(checkpoint)
         if bad:
             step = checkpoint.get("global_step", "?")

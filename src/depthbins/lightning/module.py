@@ -89,6 +89,7 @@ class DepthModule(L.LightningModule):
         self.test_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor, per_image=True)
         self.test_per_image: tuple[Tensor, Tensor] | None = None  # (indices, errors) of the last test run
         self.hydra_config: dict | None = None  # set by the entry point; stored in checkpoints
+        self.resume_overrides: list[dict] = []  # the resume overrides the run trains under (app/resume.py)
         self.post_process = post_process
         self.fast_inference = fast_inference
         self.save_hyperparameters(ignore=["depth_net", "pose_net", "objective", "optimizer", "scheduler", "augment", "guard"])
@@ -244,6 +245,13 @@ class DepthModule(L.LightningModule):
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         if self.hydra_config is not None:
             checkpoint["depthbins_config"] = self.hydra_config
+        if self.resume_overrides:
+            checkpoint["depthbins_resume_overrides"] = self.resume_overrides
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
-        self.hydra_config = checkpoint.get("depthbins_config", self.hydra_config)
+        # the entry point's config wins: a resumed run records the config it trains with (its
+        # overrides merged), not the one the checkpoint was written under
+        if self.hydra_config is None:
+            self.hydra_config = checkpoint.get("depthbins_config")
+        if not self.resume_overrides:
+            self.resume_overrides = list(checkpoint.get("depthbins_resume_overrides") or [])

@@ -6,8 +6,10 @@ depthbins
 
 1. records the signal (the handler does nothing else: a signal can arrive in the middle of a CUDA
    call or a checkpoint write);
-2. at the next step boundary — the end of the current training step (or validation/test batch) —
-   saves the full state to ``last.ckpt`` (:class:`~depthbins.lightning.checkpointing.LastCheckpoint`);
+2. at the next step boundary — the end of the current training step, or of the current validation
+   when the signal comes during one (a validation stopped half-way would lose its metrics: a
+   resumed run does not repeat it), or of the current test batch — saves the full state to
+   ``last.ckpt`` (:class:`~depthbins.lightning.checkpointing.LastCheckpoint`);
 3. raises :class:`Preempted`, which records ``status: "interrupted"`` in ``status.json`` and exits
    with ``128 + signal`` (143 for SIGTERM, 130 for SIGINT, 138 for SIGUSR1), the status shells
    and schedulers expect from a process that a signal ended.
@@ -118,8 +120,15 @@ class Preemption(L.Callback):
             self._stop(trainer, save=True)
 
     def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
-        if not trainer.sanity_checking and self._requested(trainer):
-            self._stop(trainer, save=trainer.state.fn == "fit")
+        # inside fit, a validation runs to its end (below): stopped half-way, its metrics would be
+        # lost, since a resumed run does not repeat a validation it finds under way
+        if trainer.state.fn != "fit" and not trainer.sanity_checking and self._requested(trainer):
+            self._stop(trainer, save=False)
+
+    def on_validation_end(self, trainer, pl_module) -> None:
+        # after the validation's metrics reached the loggers and the callback metrics
+        if trainer.state.fn == "fit" and not trainer.sanity_checking and self._requested(trainer):
+            self._stop(trainer, save=True)
 
     def on_test_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
         if self._requested(trainer):

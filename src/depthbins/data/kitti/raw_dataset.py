@@ -198,7 +198,9 @@ class KittiTestDataset(Dataset):
     def __getitem__(self, index: int) -> dict:
         e = self.entries[index]
         path = image_path(self.root, e.folder, e.frame, e.side, self.img_ext)
-        (img,) = cached_pyramid(self.cache, path, [self.size], self.resampler)
+        cam_to_cam, _ = load_calibration(str(calib_dir(self.root, e.folder)))
+        # the calibration's size, as training checks it: a wrongly sized test image is refused, not scored
+        (img,) = cached_pyramid(self.cache, path, [self.size], self.resampler, native_shape=image_size(cam_to_cam, camera_of(e.side)))
         return {"image": _chw(img), "index": index}
 
 

@@ -39,6 +39,16 @@ def load_velodyne_points(path: str | Path) -> np.ndarray:
     return np.fromfile(path, dtype=np.float32).reshape(-1, 4)
 
 
+def velodyne_problem(path: str | Path) -> str | None:
+    """What :func:`load_velodyne_points` would refuse in ``path`` (missing, empty is fine, truncated),
+    from its size alone — so a whole split can be checked before training in milliseconds."""
+    path = Path(path)
+    if not path.is_file():
+        return f"{path}: Velodyne file is missing"
+    size = path.stat().st_size
+    return f"{path}: truncated Velodyne file ({size} bytes is not a multiple of 16 = 4 float32 per point)" if size % 16 else None
+
+
 def velo_to_image(cam_to_cam, velo_to_cam, camera: int = 2) -> np.ndarray:
     """3×4 projection ``P_rect · R_rect_00 · T_velo→cam``."""
     R_rect = np.eye(4)
