@@ -14,3 +14,10 @@ median_scaling: null      # null: as the checkpoint was trained (supervision=s|m
 scale_factor: null        # null: as trained (5.4 for stereo-trained models); a number overrides
 fast_inference: true      # BatchNorm folded + channels-last copy of the depth net: same outputs (1e-6), faster
 precision: 32-true        # bf16-mixed: faster on CPUs/GPUs with bf16 units; the metrics move by bf16 round-off
+# AUSE/AURG (Poggi et al. 2020) of uncertainty sources: auto = the volume's (entropy, std, depth_std)
+# for a discrete head, none for the continuous one; none; or names, e.g. [entropy,post] (post: the
+# flip difference, every head, a second forward pass). src/depthbins/discretization/uncertainty.py
+uncertainty: auto
+# Monodepth2's disps.npy (N x h x w scaled disparity at the network's resolution, as --save_pred_disps)
+# and one uncertainty_<source>.npy per source, beside metrics.json, for external evaluators
+save_predictions: false

@@ -10,6 +10,7 @@ output_dir: null          # default: <input>_depth next to the input
 force: false              # replace existing outputs
 device: auto
 video_stride: 1           # every n-th frame of a video
+uncertainty: auto         # maps written per frame: auto (discrete heads: entropy, std, depth_std in m), none, or names, e.g. [entropy,post]
 
 hydra:
   output_subdir: null

@@ -9,7 +9,7 @@ import lightning as L
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from depthbins.app.results import format_table, write_metrics, write_per_image
+from depthbins.app.results import format_table, format_uncertainty_table, write_metrics, write_per_image, write_predictions, write_sparsification_plot
 from depthbins.stack import eval_datamodule, load_module
 
 __all__ = ["evaluate_checkpoint", "load_module"]
@@ -20,7 +20,8 @@ def evaluate_checkpoint(cfg: DictConfig) -> dict[str, float]:
 
     single_log()
     module, train_cfg = load_module(cfg.ckpt_path, post_process=bool(cfg.post_process), fast_inference=bool(cfg.get("fast_inference", True)),
-                                    median_scaling=cfg.get("median_scaling"), scale_factor=cfg.get("scale_factor"))
+                                    median_scaling=cfg.get("median_scaling"), scale_factor=cfg.get("scale_factor"),
+                                    uncertainty=cfg.get("uncertainty", "auto"), save_predictions=bool(cfg.get("save_predictions", False)))
     overrides = [o.split("=")[0] for o in HydraConfig.get().overrides.task]
     if "data" in {o.lstrip("+~") for o in overrides}:  # data=<group>: that config as given
         data_cfg = cfg.data
@@ -34,13 +35,22 @@ def evaluate_checkpoint(cfg: DictConfig) -> dict[str, float]:
     trainer.test(module, datamodule=datamodule, verbose=False)
     seconds = time.perf_counter() - t0
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/")}
-    print(f"\n{cfg.ckpt_path} on {data_cfg.split_dir} ({seconds:.1f} s):\n" + format_table(metrics))
+    sources = module.uncertainty_sources
+    print(f"\n{cfg.ckpt_path} on {data_cfg.split_dir} ({seconds:.1f} s):\n" + format_table(metrics)
+          + (f"\n\nUncertainty ({', '.join(sources)}):\n" + format_uncertainty_table(metrics, sources) if sources else ""))
     ckpt = Path(cfg.ckpt_path)
     out = ckpt.parent / f"{ckpt.stem}.eval"
     if (out / "metrics.json").exists():
         out = ckpt.parent / f"{ckpt.stem}.eval_{time.strftime('%Y%m%d_%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
-    write_metrics(out, metrics, {"ckpt_path": str(ckpt), "split_dir": str(data_cfg.split_dir), "seconds": seconds})
-    write_per_image(out, module.test_per_image)
-    print(f"wrote {out / 'metrics.json'} and metrics.csv")
+    extra = {"ckpt_path": str(ckpt), "split_dir": str(data_cfg.split_dir), "seconds": seconds, "uncertainty": list(sources),
+             "post_process": bool(cfg.post_process)}
+    write_metrics(out, metrics, extra)
+    write_per_image(out, module.test_per_image, module.test_uncertainty, sources)
+    written = ["metrics.json", "metrics.csv", "per_image.csv"]
+    if sources and module.test_uncertainty is not None:
+        written.append(write_sparsification_plot(out, module.test_uncertainty[0], sources, f"{ckpt.name}: sparsification").name)
+    if module.test_predictions is not None:
+        written += [p.name for p in write_predictions(out, module.test_predictions)]
+    print(f"wrote {', '.join(written)} to {out}")
     return metrics

@@ -91,3 +91,30 @@ def plot_disparity_histograms(h: DisparityHistograms, ax=None, title: str | None
     if title:
         ax.set_title(title, fontsize=8)
     return fig if fig is not None else ax.figure
+
+
+def plot_sparsification(curves: dict[str, np.ndarray], sources, title: str | None = None):
+    """The sparsification curves of :meth:`~depthbins.metrics.sparsification.SparsificationMetric.curves`:
+    one panel per metric (AbsRel, RMSE, δ<1.25 outliers), each source solid, the oracle dashed and
+    the random ranking dotted; x is the share of the most uncertain pixels removed. Returns the figure."""
+    import matplotlib.pyplot as plt
+
+    from depthbins.metrics.sparsification import UNCERTAINTY_METRICS
+
+    labels = {"abs_rel": "AbsRel", "rmse": "RMSE (m)", "a1": "1 − δ<1.25"}
+    x = curves["x"]
+    fig, axes = plt.subplots(1, len(UNCERTAINTY_METRICS), figsize=(4 * len(UNCERTAINTY_METRICS), 3))
+    for k, (ax, m) in enumerate(zip(axes, UNCERTAINTY_METRICS)):
+        for src in sources:
+            ax.plot(x, curves[src][k], label=src)
+        ax.plot(x, curves["oracle"][k], "k--", label="oracle")
+        ax.plot(x, np.full_like(x, curves["random"][k]), "k:", label="random")
+        ax.set_xlabel("fraction of pixels removed (most uncertain first)")
+        ax.set_ylabel(labels[m])
+        ax.set_xlim(0, 1)
+        ax.set_ylim(bottom=0)
+    axes[0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    return fig

@@ -2,8 +2,9 @@
 
 Any input size: frames are resized to the model's training resolution (INTER_AREA), and the scaled
 disparity is resized back (bilinear) before inverting, so every output has the input's size. Depth
-is in the model's (self-supervised, scale-ambiguous) units. Discrete heads also give per-pixel
-entropy and the standard deviation of the bins (normalised disparity) from the probability volume.
+is in the model's (self-supervised, scale-ambiguous) units. With uncertainty sources (``uncertainty=``,
+by default the volume's for a discrete head: entropy, the bins' standard deviation and the same in
+metres; ``post`` for any head) each map is written too (:mod:`depthbins.discretization.uncertainty`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import torch
 import torch.nn.functional as F
 
 from depthbins.data.check import read_image_checked
-from depthbins.discretization.uncertainty import bin_std, entropy
+from depthbins.discretization.uncertainty import UncertaintyInputs, compute_sources, needs_flip
 from depthbins.files import WriteError, describe_write_failure
 from depthbins.plots import colormap
 
@@ -98,20 +99,22 @@ def check_writable(out_dir: Path) -> None:
 
 
 @torch.no_grad()
-def predict_frame(module, rgb: np.ndarray, height: int, width: int) -> dict[str, np.ndarray]:
-    """One RGB frame → ``disp`` (scaled disparity), ``depth``, and for discrete heads ``entropy``,
-    ``std`` — all at the frame's own size, float32."""
+def predict_frame(module, rgb: np.ndarray, height: int, width: int, sources: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+    """One RGB frame → ``disp`` (scaled disparity), ``depth``, and one map per uncertainty source
+    (default: the module's, i.e. the volume's for a discrete head; ``depth_std`` in metres) — all at
+    the frame's own size, float32."""
     H, W = rgb.shape[:2]
+    sources = module.uncertainty_sources if sources is None else tuple(sources)
     small = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA)
     x = torch.from_numpy(small).permute(2, 0, 1)[None].float().div(255).to(module.device)
     out = module.inference_net()(x, scales=(0,))[0]
     scaled, _ = module.depth_net.to_depth(out.disp)
-    scaled = F.interpolate(scaled, (H, W), mode="bilinear", align_corners=False)
-    result = {"disp": scaled[0, 0].cpu().numpy(), "depth": (1 / scaled)[0, 0].cpu().numpy()}
-    if out.prob is not None:
-        up = lambda t: F.interpolate(t, (H, W), mode="bilinear", align_corners=False)[0, 0].cpu().numpy()  # noqa: E731
-        result["entropy"] = up(entropy(out.prob))
-        result["std"] = up(bin_std(out.prob, out.bins))
+    flipped = module.depth_net.to_depth(module.predict_disp(x.flip(-1)))[0].flip(-1) if needs_flip(sources) else None
+    maps = compute_sources(sources, UncertaintyInputs(scaled, out.prob, out.bins, module.depth_net.to_depth, flipped))
+    up = lambda t: F.interpolate(t, (H, W), mode="bilinear", align_corners=False)[0, 0].cpu().numpy()  # noqa: E731
+    scaled = up(scaled)
+    result = {"disp": scaled, "depth": 1 / scaled}
+    result.update({f"uncertainty/{name}": up(m) for name, m in maps.items()})
     return result
 
 
@@ -120,24 +123,37 @@ def _imwrite(path: Path, rgb: np.ndarray) -> None:
         raise WriteError(0, describe_write_failure(path, OSError("cv2.imwrite returned False")))
 
 
+#: The percentile of an uncertainty map that its colour bar's top stands for (robust to outliers).
+UNCERTAINTY_VMAX_PERCENTILE = 99
+
+
 def write_outputs(out_dir: Path, name: str, result: dict[str, np.ndarray], force: bool) -> list[Path]:
-    """``<name>_disp.png``, ``<name>_depth.npy`` and (discrete heads) ``<name>_entropy.png`` and
-    ``<name>_uncertainty.npz``. Existing outputs are replaced only with ``force``; every write is
-    checked (:class:`~depthbins.files.WriteError` says where and why it failed)."""
+    """``<name>_disp.png``, ``<name>_depth.npy`` and, with uncertainty sources, ``<name>_<source>.png``
+    (magma, 0 to the map's 99th percentile) and ``<name>_uncertainty.npz`` (every source's map at
+    the input's size, and ``<source>_range``: the colour bar's ``[min, max]`` in the source's unit).
+    Existing outputs are replaced only with ``force``; every write is checked
+    (:class:`~depthbins.files.WriteError` says where and why it failed)."""
+    sources = [k.split("/", 1)[1] for k in result if k.startswith("uncertainty/")]
     paths = {"disp": out_dir / f"{name}_disp.png", "depth": out_dir / f"{name}_depth.npy"}
-    if "entropy" in result:
-        paths["entropy"] = out_dir / f"{name}_entropy.png"
+    for source in sources:
+        paths[source] = out_dir / f"{name}_{source}.png"
+    if sources:
         paths["uncertainty"] = out_dir / f"{name}_uncertainty.npz"
     existing = [p for p in paths.values() if p.exists()]
     if existing and not force:
         raise FileExistsError(f"{existing[0]} exists; pass force=true to replace the outputs")
     _imwrite(paths["disp"], colormap(result["disp"]))
+    arrays = {}
+    for source in sources:
+        u = result[f"uncertainty/{source}"].astype(np.float32)
+        arrays[source] = u
+        arrays[f"{source}_range"] = np.array([0.0, float(np.percentile(u, UNCERTAINTY_VMAX_PERCENTILE)) or 1.0], np.float32)
     try:
         np.save(paths["depth"], result["depth"].astype(np.float32))
-        if "entropy" in result:
-            np.savez_compressed(paths["uncertainty"], entropy=result["entropy"].astype(np.float32), std=result["std"].astype(np.float32))
+        if sources:
+            np.savez_compressed(paths["uncertainty"], **arrays)
     except OSError as err:
         raise WriteError(err.errno or 0, describe_write_failure(out_dir / name, err)) from None
-    if "entropy" in result:
-        _imwrite(paths["entropy"], colormap(result["entropy"], 99))
+    for source in sources:
+        _imwrite(paths[source], colormap(arrays[source], UNCERTAINTY_VMAX_PERCENTILE))
     return list(paths.values())

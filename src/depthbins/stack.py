@@ -26,7 +26,7 @@ from depthbins.safe_config import checked
 
 
 def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_process: bool = False, fast_inference: bool = True,
-                median_scaling: bool | None = None, scale_factor: float | None = None):
+                median_scaling: bool | None = None, scale_factor: float | None = None, uncertainty: Any = "auto", save_predictions: bool = False):
     """Rebuild the LightningModule a checkpoint was trained with and load its weights.
 
     Args:
@@ -37,6 +37,10 @@ def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_proces
         fast_inference: test and predict on a BatchNorm-folded, channels-last copy (same outputs
             to ~1e-6); ``False`` runs the plain network.
         median_scaling, scale_factor: the Eigen protocol's scaling; ``None`` keeps the trained values.
+        uncertainty: the sources the test scores with AUSE/AURG (``auto``: the volume's, for a
+            discrete head; ``none``; names, e.g. ``[entropy, post]``); see
+            :mod:`depthbins.discretization.uncertainty`.
+        save_predictions: keep the test's disparities and uncertainty maps (``module.test_predictions``).
 
     Returns:
         ``(module in eval mode, the training config as a DictConfig)``.
@@ -60,7 +64,11 @@ def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_proces
         options["eval_median_scaling"] = bool(median_scaling)
     if scale_factor is not None:
         options["eval_scale_factor"] = float(scale_factor)
-    module = hydra.utils.instantiate(cfg.model, **options)
+    module = hydra.utils.instantiate(cfg.model, **options, save_predictions=bool(save_predictions))
+    try:
+        module.set_uncertainty(OmegaConf.to_container(uncertainty) if OmegaConf.is_config(uncertainty) else uncertainty)
+    except ValueError as err:
+        raise ConfigError(f"{err} ({ckpt_path})") from None
     module.load_state_dict(checkpoint["state_dict"])
     module.hydra_config = OmegaConf.to_container(cfg)
     return module.eval(), cfg

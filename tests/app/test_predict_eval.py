@@ -9,6 +9,7 @@ import subprocess
 import cv2
 import numpy as np
 import pytest
+import torch
 
 from tests.app.helpers import BIN, data_args, env, train
 
@@ -43,7 +44,9 @@ def test_eval_prints_table_and_writes_next_to_checkpoint(tiny_ckpt):
     plain = json.loads((second / "metrics.json").read_text())["metrics"]
     assert plain.keys() == metrics.keys()
     for key, value in metrics.items():
-        assert plain[key] == pytest.approx(value, rel=1e-5, abs=1e-7), key
+        # an uncertainty's ranking of near-equal pixels moves with the inference copy's 1e-6 round-off
+        tolerance = dict(abs=1e-4) if key.startswith(("test/ause", "test/aurg")) else dict(rel=1e-5, abs=1e-7)
+        assert plain[key] == pytest.approx(value, **tolerance), key
     import time
 
     time.sleep(1.1)  # result folders are time-stamped to the second
@@ -144,3 +147,71 @@ def test_one_builder_for_the_evaluation_stack(tiny_ckpt):
     assert dm.num_workers == 0
     dm.setup("test")
     assert len(dm.test_set) == len(dm.gt_depths) > 0
+
+
+def test_eval_scores_the_volumes_uncertainty_without_being_asked_and_saves_predictions(tiny_ckpt, kitti_tree):
+    import csv
+
+    from depthbins.data.kitti.ground_truth import load_gt_depths
+    from depthbins.metrics.depth_errors import scaled_depths, valid_indices
+    from tests.metrics.test_sparsification import restated
+
+    out = _run("depthbins-eval", f"ckpt_path={tiny_ckpt}", "save_predictions=true", "uncertainty=[entropy,depth_std,post]")
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "Uncertainty (entropy, depth_std, post):" in out.stdout and re.search(r"source \| AUSE AbsRel \| AURG AbsRel", out.stdout)
+    folder = sorted(tiny_ckpt.parent.glob("last.eval*"), key=lambda p: p.stat().st_mtime)[-1]
+    metrics = json.loads((folder / "metrics.json").read_text())["metrics"]
+    assert {f"test/{k}_{m}/{s}" for k in ("ause", "aurg") for m in ("abs_rel", "rmse", "a1") for s in ("entropy", "depth_std", "post")} <= metrics.keys()
+    assert (folder / "sparsification.png").is_file()
+    with open(folder / "per_image.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert "ause_abs_rel/entropy" in rows[0] and "aurg_a1/post" in rows[0]
+    # the saved predictions, scored again from the files alone (Monodepth2's resize, mask and median
+    # scaling, then the protocol restated with masks) give the recorded figures
+    disps = np.load(folder / "disps.npy")
+    gts = load_gt_depths(kitti_tree[1] / "gt_depths.npz")
+    assert disps.shape == (len(gts), 64, 192)
+    for source in ("entropy", "depth_std", "post"):
+        unc = np.load(folder / f"uncertainty_{source}.npy")
+        assert unc.shape == disps.shape and (unc >= 0).all()
+        per = []
+        for disp, u, gt in zip(disps, unc, gts):
+            gt = torch.from_numpy(gt.astype(np.float32))
+            index = valid_indices(gt)
+            g, p, _ = scaled_depths(torch.from_numpy(disp), gt, index=index)
+            u_full = cv2.resize(u, (gt.shape[1], gt.shape[0])).reshape(-1)[index.numpy()]
+            per.append(restated(g.numpy(), p.numpy(), u_full.astype(np.float64)))
+        for k, m in enumerate(("abs_rel", "rmse", "a1")):
+            assert metrics[f"test/ause_{m}/{source}"] == pytest.approx(np.mean([r[m][0] for r in per]), abs=1e-4), (source, m)
+            assert metrics[f"test/aurg_{m}/{source}"] == pytest.approx(np.mean([r[m][1] for r in per]), abs=1e-4), (source, m)
+    default = _run("depthbins-eval", f"ckpt_path={tiny_ckpt}")  # the volume's sources, unasked
+    assert default.returncode == 0 and "Uncertainty (entropy, std, depth_std):" in default.stdout
+    bad = _run("depthbins-eval", f"ckpt_path={tiny_ckpt}", "uncertainty=[entropy,wobble]")
+    assert bad.returncode != 0 and "uncertainty=wobble: unknown source; choose from entropy, std, depth_std, post" in bad.stderr
+
+
+def test_the_continuous_head_is_scored_on_post_and_refuses_volume_sources(kitti_tree, tmp_path):
+    run_dir = tmp_path / "continuous"
+    trained = train(*data_args(kitti_tree), "debug=fast", "discretization=continuous", "test=false", f"hydra.run.dir={run_dir}")
+    assert trained.returncode == 0, trained.stderr[-2000:]
+    ckpt = run_dir / "checkpoints" / "last.ckpt"
+    plain = _run("depthbins-eval", f"ckpt_path={ckpt}")
+    assert plain.returncode == 0 and "Uncertainty" not in plain.stdout
+    post = _run("depthbins-eval", f"ckpt_path={ckpt}", "uncertainty=post")
+    assert post.returncode == 0 and "Uncertainty (post):" in post.stdout, post.stderr[-2000:]
+    volume = _run("depthbins-eval", f"ckpt_path={ckpt}", "uncertainty=[std,entropy]")
+    assert volume.returncode != 0
+    assert "uncertainty=std,entropy reads a probability volume, which the ContinuousHead does not have; its sources: post" in volume.stderr
+
+
+def test_predict_writes_each_chosen_source_with_its_colour_range(tiny_ckpt, tmp_path):
+    img = (np.random.default_rng(2).random((70, 130, 3)) * 255).astype(np.uint8)
+    cv2.imwrite(str(tmp_path / "x.png"), img)
+    out = _run("depthbins-predict", f"ckpt_path={tiny_ckpt}", f"input={tmp_path / 'x.png'}", f"output_dir={tmp_path / 'o'}",
+               "uncertainty=[depth_std,post]")
+    assert out.returncode == 0, out.stderr[-2000:]
+    unc = np.load(tmp_path / "o" / "x_uncertainty.npz")
+    assert sorted(unc.files) == ["depth_std", "depth_std_range", "post", "post_range"]
+    assert unc["depth_std"].shape == (70, 130) and (unc["depth_std"] >= 0).all() and unc["depth_std"].max() < 100  # metres
+    assert unc["post_range"][0] == 0 and unc["post_range"][1] == pytest.approx(np.percentile(unc["post"], 99), rel=1e-5)
+    assert cv2.imread(str(tmp_path / "o" / "x_post.png")).shape == (70, 130, 3) and not (tmp_path / "o" / "x_entropy.png").exists()

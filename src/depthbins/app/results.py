@@ -119,24 +119,40 @@ def write_metrics(run_dir: Path, metrics: dict[str, float], extra: dict, merge: 
 PER_IMAGE_CSV = "per_image.csv"
 
 
-def write_per_image(run_dir: Path, per_image) -> Path | None:
+def uncertainty_keys(sources) -> list[str]:
+    """``ause_<metric>/<source>``, ``aurg_<metric>/<source>`` for every source, in table order."""
+    from depthbins.metrics.sparsification import UNCERTAINTY_METRICS
+
+    return [f"{kind}_{m}/{src}" for src in sources for m in UNCERTAINTY_METRICS for kind in ("ause", "aurg")]
+
+
+def write_per_image(run_dir: Path, per_image, uncertainty=None, sources=()) -> Path | None:
     """``per_image.csv``: one row per test image (its index in ``test_files.txt`` and the seven
-    errors), for paired comparisons between runs (:mod:`depthbins.report`)."""
+    errors, then each uncertainty source's AUSE/AURG), for paired comparisons between runs
+    (:mod:`depthbins.report`). ``uncertainty``: the module's ``test_uncertainty``."""
     if per_image is None:
         return None
     index, errors = per_image
+    extra: dict[int, list[float]] = {}
+    columns = uncertainty_keys(sources) if uncertainty is not None else []
+    if columns:
+        _, u_index, scores = uncertainty
+        extra = {int(i): row.reshape(-1).tolist() for i, row in zip(u_index.tolist(), scores)}  # (S, M, 2) → source, metric, (ause, aurg)
     buf = io.StringIO()
     writer = csv.writer(buf)
-    writer.writerow(["index", *METRIC_NAMES])
+    writer.writerow(["index", *METRIC_NAMES, *columns])
     for i, row in zip(index.tolist(), errors.tolist()):
-        writer.writerow([i, *(f"{v:.8g}" for v in row)])
+        more = extra.get(int(i), [float("nan")] * len(columns)) if columns else []
+        writer.writerow([i, *(f"{v:.8g}" for v in row), *(f"{v:.8g}" for v in more)])
     path = Path(run_dir) / PER_IMAGE_CSV
     atomic_write_text(path, buf.getvalue())
     return path
 
 
-def read_per_image(run_dir: Path) -> dict[int, list[float]] | None:
-    """``{index: [7 errors]}`` from a run's ``per_image.csv`` (``None`` if it has none)."""
+def read_per_image(run_dir: Path, column: str | None = None) -> dict[int, list[float]] | dict[int, float] | None:
+    """``{index: [7 errors, …]}`` from a run's ``per_image.csv`` (``None`` if it has none); with
+    ``column`` (``abs_rel``, ``ause_abs_rel/entropy`` …), ``{index: value}`` of that column
+    (``None`` if the file has no such column)."""
     path = Path(run_dir) / PER_IMAGE_CSV
     try:
         rows = list(csv.reader(io.StringIO(path.read_text())))
@@ -144,7 +160,26 @@ def read_per_image(run_dir: Path) -> dict[int, list[float]] | None:
         return None
     if not rows or rows[0][:1] != ["index"]:
         return None
+    if column is not None:
+        if column not in rows[0]:
+            return None
+        k = rows[0].index(column)
+        return {int(r[0]): float(r[k]) for r in rows[1:] if r}
     return {int(r[0]): [float(v) for v in r[1:]] for r in rows[1:] if r}
+
+
+def format_uncertainty_table(metrics: dict[str, float], sources, prefix: str = "test/") -> str:
+    """AUSE (lower is better) and AURG (higher is better) of each source for AbsRel, RMSE and
+    δ<1.25 (as the outlier share), one row per source."""
+    from depthbins.metrics.sparsification import UNCERTAINTY_METRICS
+
+    labels = {"abs_rel": "AbsRel", "rmse": "RMSE", "a1": "1-d<1.25"}
+    heads = ["source"] + [f"{kind} {labels[m]}" for m in UNCERTAINTY_METRICS for kind in ("AUSE", "AURG")]
+    rows = [[src] + [f"{metrics.get(f'{prefix}{kind}_{m}/{src}', float('nan')):.4f}" for m in UNCERTAINTY_METRICS for kind in ("ause", "aurg")]
+            for src in sources]
+    widths = [max(len(r[i]) for r in [heads, *rows]) for i in range(len(heads))]
+    lines = [" | ".join(c.rjust(w) for c, w in zip(r, widths)) for r in [heads, *rows]]
+    return "\n".join(lines + ["(sparsification of the errors by each uncertainty: AUSE lower is better, AURG higher; Poggi et al. 2020)"])
 
 
 def format_table(metrics: dict[str, float], prefix: str = "test/") -> str:
@@ -162,3 +197,39 @@ def format_table(metrics: dict[str, float], prefix: str = "test/") -> str:
     if prefix + "count" in metrics:
         extra.append(f"{int(metrics[prefix + 'count'])} images")
     return "\n".join(lines + (["(" + "; ".join(extra) + ")"] if extra else []))
+
+
+SPARSIFICATION_PNG = "sparsification.png"
+
+
+def write_sparsification_plot(out_dir: Path, curves: dict, sources, title: str | None = None) -> Path:
+    """``sparsification.png``: the mean curves per source against the oracle and random ranking."""
+    import cv2
+
+    from depthbins.files import WriteError, describe_write_failure
+    from depthbins.plots import figure_to_array, plot_sparsification
+
+    path = Path(out_dir) / SPARSIFICATION_PNG
+    image = figure_to_array(plot_sparsification(curves, sources, title))
+    if not cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR)):
+        raise WriteError(0, describe_write_failure(path, OSError("cv2.imwrite returned False")))
+    return path
+
+
+def write_predictions(out_dir: Path, predictions) -> list[Path]:
+    """Monodepth2's ``disps.npy`` — ``(N, h, w)`` scaled disparity at the network's resolution in
+    test-list order, as its ``evaluate_depth.py --save_pred_disps`` writes and ``--ext_disp_to_eval``
+    reads — and ``uncertainty_<source>.npy`` of the same shape per source."""
+    import numpy as np
+
+    from depthbins.files import WriteError, describe_write_failure
+
+    index, disps, maps = predictions
+    paths = [Path(out_dir) / "disps.npy"] + [Path(out_dir) / f"uncertainty_{name}.npy" for name in maps]
+    for path, array in zip(paths, [disps, *maps.values()]):
+        try:
+            with open(path, "wb") as f:
+                np.save(f, array.numpy().astype(np.float32))
+        except OSError as err:
+            raise WriteError(err.errno or 0, describe_write_failure(path, err, array.numel() * 4)) from None
+    return paths

@@ -25,7 +25,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from depthbins.app.ddp import multirun_ddp_scope
 from depthbins.app.logs import single_log
-from depthbins.app.results import METRICS_FILE, Status, format_table, read_json, write_metrics, write_per_image
+from depthbins.app.results import (METRICS_FILE, Status, format_table, format_uncertainty_table, read_json, write_metrics, write_per_image,
+                                   write_sparsification_plot)
 from depthbins.app.resume import ApplyResumeOverrides, find_resume_checkpoint, resume_config, resume_record
 from depthbins.app.rundir import RunLocked, inherited_lock, lock_job_dir
 from depthbins.config import ConfigError, validate
@@ -263,8 +264,12 @@ def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, fl
             trainer.test(model, datamodule=datamodule)
             metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/")})
             if trainer.is_global_zero:
-                print("\nEigen evaluation (test split):\n" + format_table(metrics))
-                write_per_image(run_dir, model.test_per_image)
+                sources = model.uncertainty_sources
+                print("\nEigen evaluation (test split):\n" + format_table(metrics)
+                      + (f"\n\nUncertainty ({', '.join(sources)}):\n" + format_uncertainty_table(metrics, sources) if sources else ""))
+                write_per_image(run_dir, model.test_per_image, model.test_uncertainty, sources)
+                if sources and model.test_uncertainty is not None:
+                    write_sparsification_plot(run_dir, model.test_uncertainty[0], sources, "test split: sparsification")
         if trainer.is_global_zero and metrics:
             extra = {"overrides": overrides, "global_step": trainer.global_step}
             metrics = write_metrics(run_dir, metrics, extra, merge=resuming)

@@ -1,10 +1,26 @@
-"""Per-pixel uncertainty from a probability volume (the paper's future work).
+"""Per-pixel uncertainty: the sources that evaluation scores (AUSE/AURG) and prediction writes.
 
-``entropy`` is 0 for one-hot volumes and ``log N`` (its maximum) for uniform ones; ``std`` is the
-standard deviation of the bins under the per-pixel distribution, in normalised disparity.
+A *source* is one function of :class:`UncertaintyInputs` that returns a ``(B, 1, H, W)`` map
+(larger = less certain), registered with :func:`uncertainty_source`; a new one (a log-variance
+head, an ensemble) is one more decorated function. Those that read the probability volume exist for
+the discrete heads only; ``post`` needs a second forward pass on the mirrored image.
+
+- ``entropy``: ``−Σₙ Pₙ log Pₙ`` (nats): 0 for a one-hot volume, ``log N`` for a uniform one;
+- ``std``: the standard deviation of the bins under ``P`` (normalised disparity, the bins' space);
+- ``depth_std``: the same in metres, the bins taken through the run's depth conversion
+  (``DepthNet.to_depth``): ``sqrt(Σₙ Pₙ (zₙ − z̄)²)`` with ``zₙ`` the depth of bin ``n`` and
+  ``z̄ = Σₙ Pₙ zₙ`` — the unit a user thresholds on;
+- ``post``: Poggi et al.'s post-processing uncertainty ``|d − flip(d_flipped)|`` on the scaled
+  disparity of the image and of its mirror (their definition, not min–max normalised). It ranks
+  pixels for every head, the continuous one included. The depth it is scored against is the one
+  evaluation uses: the image's own prediction, or with ``post_process=true`` Monodepth2's blend of
+  the two passes (Poggi's "Post" row).
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor
@@ -15,8 +31,116 @@ def entropy(prob: Tensor, eps: float = 1e-12) -> Tensor:
     return -(prob * torch.log(prob.clamp_min(eps))).sum(1, keepdim=True)
 
 
+def _per_image_bins(bins: Tensor, batch: int) -> Tensor:
+    """``(B, N, 1, 1)`` from per-image ``(B, N)`` or shared ``(N,)`` bins."""
+    bins = bins if bins.dim() == 2 else bins[None].expand(batch, -1)
+    return bins[:, :, None, None]
+
+
 def bin_std(prob: Tensor, bins: Tensor) -> Tensor:
-    """``(B, N, H, W)``, bins ``(B, N)`` → ``(B, 1, H, W)``: ``sqrt(Σₙ Pₙ (bₙ − d)²)``, d the soft-argmax."""
-    b = bins[:, :, None, None]
+    """``(B, N, H, W)``, bins ``(B, N)`` or ``(N,)`` → ``(B, 1, H, W)``: ``sqrt(Σₙ Pₙ (bₙ − d)²)``, d the soft-argmax."""
+    b = _per_image_bins(bins, prob.shape[0]).to(prob.dtype)
     mean = (prob * b).sum(1, keepdim=True)
     return ((prob * (b - mean) ** 2).sum(1, keepdim=True)).clamp_min(0).sqrt()
+
+
+@dataclass
+class UncertaintyInputs:
+    """What the sources read, at the network's resolution.
+
+    Attributes:
+        scaled: ``(B, 1, H, W)`` scaled disparity of the image's own pass.
+        prob: ``(B, N, H, W)`` probability volume (discrete heads), else ``None``.
+        bins: ``(B, N)`` or ``(N,)`` bins in normalised disparity (discrete heads), else ``None``.
+        to_depth: the run's conversion, normalised disparity → ``(scaled disparity, depth)``.
+        scaled_flipped: ``(B, 1, H, W)`` scaled disparity of the mirrored image, mirrored back
+            (when a source needs it), else ``None``.
+    """
+
+    scaled: Tensor
+    prob: Tensor | None = None
+    bins: Tensor | None = None
+    to_depth: Callable[[Tensor], tuple[Tensor, Tensor]] | None = None
+    scaled_flipped: Tensor | None = None
+
+
+@dataclass(frozen=True)
+class UncertaintySource:
+    name: str
+    fn: Callable[[UncertaintyInputs], Tensor]
+    needs_volume: bool = False
+    needs_flip: bool = False
+    unit: str = ""
+
+
+#: Every source by name (:func:`uncertainty_source` adds to it).
+SOURCES: dict[str, UncertaintySource] = {}
+
+
+def uncertainty_source(name: str, *, needs_volume: bool = False, needs_flip: bool = False, unit: str = ""):
+    """Register ``fn(inputs) -> (B, 1, H, W)`` as the source ``name``."""
+
+    def register(fn: Callable[[UncertaintyInputs], Tensor]) -> Callable[[UncertaintyInputs], Tensor]:
+        SOURCES[name] = UncertaintySource(name, fn, needs_volume, needs_flip, unit)
+        return fn
+
+    return register
+
+
+@uncertainty_source("entropy", needs_volume=True, unit="nats")
+def _entropy(x: UncertaintyInputs) -> Tensor:
+    return entropy(x.prob)
+
+
+@uncertainty_source("std", needs_volume=True, unit="normalised disparity")
+def _std(x: UncertaintyInputs) -> Tensor:
+    return bin_std(x.prob, x.bins)
+
+
+@uncertainty_source("depth_std", needs_volume=True, unit="m")
+def _depth_std(x: UncertaintyInputs) -> Tensor:
+    _, depth = x.to_depth(_per_image_bins(x.bins, x.prob.shape[0]).to(x.prob.dtype))  # (B, N, 1, 1) metres
+    mean = (x.prob * depth).sum(1, keepdim=True)
+    return (x.prob * (depth - mean) ** 2).sum(1, keepdim=True).clamp_min(0).sqrt()
+
+
+@uncertainty_source("post", needs_flip=True, unit="scaled disparity")
+def _post(x: UncertaintyInputs) -> Tensor:
+    return (x.scaled - x.scaled_flipped).abs()
+
+
+#: What ``uncertainty=auto`` means: the volume's sources for a discrete head, none for the continuous one.
+VOLUME_SOURCES = tuple(name for name, s in SOURCES.items() if s.needs_volume)
+
+
+def resolve_sources(requested, discrete: bool, head: str = "this head") -> tuple[str, ...]:
+    """The source names of an ``uncertainty=`` value: ``auto`` (default), ``none``, a name, a
+    comma-separated string or a list. Raises ``ValueError`` naming an unknown source, or a volume
+    source asked of a head without a volume (with the sources it has)."""
+    if requested is None or requested == "auto":
+        return VOLUME_SOURCES if discrete else ()
+    if isinstance(requested, str):
+        requested = [] if requested in ("none", "") else [r.strip() for r in requested.split(",") if r.strip()]
+    names = tuple(dict.fromkeys(str(r) for r in requested))  # order kept, duplicates dropped
+    unknown = [n for n in names if n not in SOURCES]
+    if unknown:
+        raise ValueError(f"uncertainty={','.join(unknown)}: unknown source; choose from {', '.join(SOURCES)} (or auto, none)")
+    if not discrete:
+        volume = [n for n in names if SOURCES[n].needs_volume]
+        if volume:
+            has = ", ".join(n for n, s in SOURCES.items() if not s.needs_volume)
+            raise ValueError(f"uncertainty={','.join(volume)} reads a probability volume, which {head} does not have; its sources: {has}")
+    return names
+
+
+def needs_volume(names: Sequence[str]) -> bool:
+    return any(SOURCES[n].needs_volume for n in names)
+
+
+def needs_flip(names: Sequence[str]) -> bool:
+    return any(SOURCES[n].needs_flip for n in names)
+
+
+def compute_sources(names: Sequence[str], inputs: UncertaintyInputs) -> dict[str, Tensor]:
+    """``{name: (B, 1, H, W)}`` for every requested source."""
+    return {n: SOURCES[n].fn(inputs) for n in names}

@@ -19,6 +19,7 @@ import torch
 from torch import Tensor
 
 from depthbins.data.augment import FrameColorJitter
+from depthbins.discretization.uncertainty import UncertaintyInputs, compute_sources, needs_flip, resolve_sources
 from depthbins.lightning.guard import NonFiniteGuard
 from depthbins.losses.objective import SelfSupervisedObjective
 from depthbins.metrics.depth_errors import batch_post_process_disparity
@@ -50,6 +51,11 @@ class DepthModule(L.LightningModule):
     post_process: Monodepth2's flip post-processing in ``test_step`` (``depthbins-eval post_process=true``).
     fast_inference: test/predict on an :func:`~depthbins.networks.inference.inference_copy`
         (``depthbins-eval fast_inference=false`` runs the plain network).
+    uncertainty: the uncertainty sources the test scores with AUSE/AURG
+        (:mod:`~depthbins.discretization.uncertainty`): ``auto`` (the volume's sources for a
+        discrete head, none for the continuous one), ``none``, or names; see :meth:`set_uncertainty`.
+    save_predictions: keep the test's scaled disparities and uncertainty maps in
+        :attr:`test_predictions` (``depthbins-eval save_predictions=true`` writes them).
     """
 
     def __init__(
@@ -71,6 +77,8 @@ class DepthModule(L.LightningModule):
         stereo: bool = False,
         post_process: bool = False,
         fast_inference: bool = True,
+        uncertainty: str | Sequence[str] | None = "auto",
+        save_predictions: bool = False,
     ):
         super().__init__()
         # plain Python values only: checkpoints must load with torch.load(weights_only=True)
@@ -86,13 +94,27 @@ class DepthModule(L.LightningModule):
         self._skip_update = False
         self.last_health: dict | None = None  # health numbers of the last logging step
         self.val_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor)
-        self.test_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor, per_image=True)
+        self._eval_scaling = (eval_median_scaling, eval_scale_factor)
+        self.save_predictions = bool(save_predictions)
+        self.test_predictions: tuple[Tensor, Tensor, dict[str, Tensor]] | None = None  # (indices, disps, {source: maps})
+        self._kept: list = []
         self.test_per_image: tuple[Tensor, Tensor] | None = None  # (indices, errors) of the last test run
+        self.test_uncertainty: tuple | None = None  # (mean curves, indices, per-image AUSE/AURG) of the last test run
         self.hydra_config: dict | None = None  # set by the entry point; stored in checkpoints
         self.resume_overrides: list[dict] = []  # the resume overrides the run trains under (app/resume.py)
         self.post_process = post_process
         self.fast_inference = fast_inference
-        self.save_hyperparameters(ignore=["depth_net", "pose_net", "objective", "optimizer", "scheduler", "augment", "guard"])
+        self.set_uncertainty(uncertainty)
+        self.save_hyperparameters(ignore=["depth_net", "pose_net", "objective", "optimizer", "scheduler", "augment", "guard", "uncertainty", "save_predictions"])
+
+    def set_uncertainty(self, requested: str | Sequence[str] | None) -> tuple[str, ...]:
+        """Choose the sources the test scores (``ValueError`` names an unknown one, or a volume
+        source asked of the continuous head with the sources it has) and rebuild the test metric."""
+        head = self.depth_net.decoder.head(0)
+        names = resolve_sources(requested, getattr(head, "num_bins", None) is not None, f"the {type(head).__name__}")
+        self.uncertainty_sources = names
+        self.test_metric = EigenDepthMetric(*self._eval_scaling, per_image=True, uncertainty_sources=names)
+        return names
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -199,12 +221,19 @@ class DepthModule(L.LightningModule):
 
     def test_step(self, batch: dict, batch_idx: int) -> None:
         image = batch["image"].float().div_(255)
-        scaled, _ = self.depth_net.to_depth(self.predict_disp(image))
+        names = self.uncertainty_sources
+        out = self.inference_net()(image, scales=(0,))[0]
+        scaled, _ = self.depth_net.to_depth(out.disp)
+        flipped = None
+        if self.post_process or needs_flip(names):  # one mirrored pass serves both
+            flipped = self.depth_net.to_depth(self.predict_disp(image.flip(-1)))[0].flip(-1)
+        maps = compute_sources(names, UncertaintyInputs(scaled, out.prob, out.bins, self.depth_net.to_depth, flipped)) if names else None
         if self.post_process:  # Monodepth2's flip post-processing, on the scaled disparity
-            flipped, _ = self.depth_net.to_depth(self.predict_disp(image.flip(-1)))
-            scaled = batch_post_process_disparity(scaled[:, 0], flipped[:, 0].flip(-1))[:, None]
+            scaled = batch_post_process_disparity(scaled[:, 0], flipped[:, 0])[:, None]
         gts = self.trainer.datamodule.gt_depths
-        self.test_metric.update(scaled, [torch.from_numpy(np.asarray(gts[int(i)], dtype=np.float32)) for i in batch["index"]], batch["index"])
+        self.test_metric.update(scaled, [torch.from_numpy(np.asarray(gts[int(i)], dtype=np.float32)) for i in batch["index"]], batch["index"], maps)
+        if self.save_predictions:
+            self._kept.append((torch.as_tensor(batch["index"]).cpu(), scaled[:, 0].float().cpu(), {k: v[:, 0].float().cpu() for k, v in (maps or {}).items()}))
 
     def on_test_start(self) -> None:
         self.drop_inference_net()
@@ -221,6 +250,20 @@ class DepthModule(L.LightningModule):
     def on_test_epoch_end(self) -> None:
         self.log_dict({f"test/{k}": v.float() for k, v in self.test_metric.compute().items()}, sync_dist=True)
         self.test_per_image = self.test_metric.per_image()
+        sparsification = self.test_metric.sparsification
+        self.test_uncertainty = None if sparsification is None else (sparsification.curves(), *sparsification.per_image())
+        if self.test_uncertainty is not None and self.trainer.loggers and self.trainer.is_global_zero:  # the curves on the dashboard
+            from depthbins.lightning.callbacks import log_images
+            from depthbins.plots import figure_to_array, plot_sparsification
+
+            log_images(self.trainer, {"test/sparsification": figure_to_array(plot_sparsification(self.test_uncertainty[0], self.uncertainty_sources))},
+                       self.global_step)
+        if self._kept:
+            index = torch.cat([k[0] for k in self._kept])
+            order = index.argsort()
+            self.test_predictions = (index[order], torch.cat([k[1] for k in self._kept])[order],
+                                     {n: torch.cat([k[2][n] for k in self._kept])[order] for n in self._kept[0][2]})
+            self._kept = []
         self.test_metric.reset()
 
     # ------------------------------------------------------------------ optimisation

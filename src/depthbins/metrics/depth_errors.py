@@ -79,6 +79,31 @@ def valid_indices(gt_depth: Tensor, crop: str = "garg", min_depth: float = EVAL_
     return valid_mask(gt_depth, crop, min_depth, max_depth).flatten().nonzero().squeeze(1)
 
 
+def scaled_depths(
+    pred_disp: Tensor,
+    gt_depth: Tensor,
+    median_scaling: bool = True,
+    scale_factor: float = 1.0,
+    crop: str = "garg",
+    min_depth: float = EVAL_MIN_DEPTH,
+    max_depth: float = EVAL_MAX_DEPTH,
+    index: Tensor | None = None,
+) -> tuple[Tensor, Tensor, Tensor] | None:
+    """The protocol up to the errors: ``(gt (K,), scaled and clamped prediction (K,), median ratio)``
+    over the valid pixels (float64), or ``None`` when no pixel is valid. Arguments as :func:`evaluate_image`."""
+    H, W = gt_depth.shape[-2:]
+    index = valid_indices(gt_depth, crop, min_depth, max_depth) if index is None else index
+    if index.numel() == 0:
+        return None
+    disp = resize_disparity(pred_disp, (H, W)).flatten().to(gt_depth.device)
+    pred, gt = (1 / disp[index]).double() * scale_factor, gt_depth.flatten()[index].double()
+    ratio = torch.ones((), dtype=torch.float64, device=gt.device)
+    if median_scaling:
+        ratio = numpy_median(gt) / numpy_median(pred)
+        pred = pred * ratio
+    return gt, pred.clamp(min_depth, max_depth), ratio
+
+
 def evaluate_image(
     pred_disp: Tensor,
     gt_depth: Tensor,
@@ -101,17 +126,10 @@ def evaluate_image(
     Returns:
         ``(errors (7,), median ratio)`` or ``None`` when no pixel is valid.
     """
-    H, W = gt_depth.shape[-2:]
-    index = valid_indices(gt_depth, crop, min_depth, max_depth) if index is None else index
-    if index.numel() == 0:
+    out = scaled_depths(pred_disp, gt_depth, median_scaling, scale_factor, crop, min_depth, max_depth, index)
+    if out is None:
         return None
-    disp = resize_disparity(pred_disp, (H, W)).flatten().to(gt_depth.device)
-    pred, gt = (1 / disp[index]).double() * scale_factor, gt_depth.flatten()[index].double()
-    ratio = torch.ones((), dtype=torch.float64, device=gt.device)
-    if median_scaling:
-        ratio = numpy_median(gt) / numpy_median(pred)
-        pred = pred * ratio
-    pred = pred.clamp(min_depth, max_depth)
+    gt, pred, ratio = out
     return compute_errors(gt, pred), ratio
 
 

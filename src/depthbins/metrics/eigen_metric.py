@@ -13,21 +13,30 @@ import torch
 from torch import Tensor
 from torchmetrics import Metric
 
-from depthbins.metrics.depth_errors import METRIC_NAMES, constant_depth_errors, evaluate_image, valid_indices
+from depthbins.metrics.depth_errors import METRIC_NAMES, compute_errors, constant_depth_errors, resize_disparity, scaled_depths, valid_indices
+from depthbins.metrics.sparsification import SparsificationMetric
 
 
 class EigenDepthMetric(Metric):
     """``update(pred_disp (B, 1, h, w) or (B, h, w), gt_depths: list of (H, W) or (B, H, W))``;
     ``compute()`` → dict of the 7 metrics, ``ratio_mean``, ``ratio_std``, ``count`` and the
-    constant-depth baseline's ``abs_rel`` (``const_abs_rel``)."""
+    constant-depth baseline's ``abs_rel`` (``const_abs_rel``).
+
+    With ``uncertainty_sources``, ``update(..., uncertainty={source: (B, 1, h, w)})`` also scores
+    each map's ranking of the errors (:class:`~depthbins.metrics.sparsification.SparsificationMetric`)
+    on the same pixels and the same scaled prediction: each map is resized to the ground truth's
+    size with OpenCV's bilinear resize (Poggi's ``evaluate.py``) and masked like the depth; its
+    ``ause_<metric>/<source>`` and ``aurg_<metric>/<source>`` join ``compute()``'s dict."""
 
     full_state_update = False
     higher_is_better = None
 
-    def __init__(self, median_scaling: bool = True, scale_factor: float = 1.0, crop: str = "garg", per_image: bool = False, **kwargs):
+    def __init__(self, median_scaling: bool = True, scale_factor: float = 1.0, crop: str = "garg", per_image: bool = False,
+                 uncertainty_sources: Sequence[str] = (), **kwargs):
         super().__init__(**kwargs)
         self.median_scaling, self.scale_factor, self.crop = median_scaling, scale_factor, crop
         self.keep_per_image = per_image
+        self.sparsification = SparsificationMetric(uncertainty_sources, per_image=per_image, **kwargs) if uncertainty_sources else None
         if per_image:  # the rows of every image, for paired comparisons between runs (depthbins-report)
             self.add_state("image_index", default=[], dist_reduce_fx="cat")
             self.add_state("image_errors", default=[], dist_reduce_fx="cat")
@@ -37,22 +46,33 @@ class EigenDepthMetric(Metric):
         self.add_state("ratio_sum", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("ratio_sq_sum", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
 
-    def update(self, pred_disp: Tensor, gt_depths: Sequence[Tensor] | Tensor, indices: Sequence[int] | Tensor | None = None) -> None:
-        """``indices``: the images' positions in the test list (kept with ``per_image=True``)."""
+    def update(self, pred_disp: Tensor, gt_depths: Sequence[Tensor] | Tensor, indices: Sequence[int] | Tensor | None = None,
+               uncertainty: dict[str, Tensor] | None = None) -> None:
+        """``indices``: the images' positions in the test list (kept with ``per_image=True``);
+        ``uncertainty``: ``{source: (B, 1, h, w)}`` for every source the metric was built with."""
         if pred_disp.dim() == 4:
             pred_disp = pred_disp[:, 0]
         if indices is None:
             indices = [-1] * len(pred_disp)
-        for disp, gt, image in zip(pred_disp, gt_depths, indices):
+        if self.sparsification is not None:
+            missing = [s for s in self.sparsification.sources if not uncertainty or s not in uncertainty]
+            if missing:
+                raise ValueError(f"EigenDepthMetric.update: no uncertainty map for {', '.join(missing)}")
+        for j, (disp, gt, image) in enumerate(zip(pred_disp, gt_depths, indices)):
             gt = torch.as_tensor(gt).cpu()  # the protocol runs per image on the CPU (Monodepth2's OpenCV resize)
             if gt.dim() == 3:
                 gt = gt[0]
             index = valid_indices(gt, self.crop)
-            out = evaluate_image(disp, gt, self.median_scaling, self.scale_factor, self.crop, index=index)
+            out = scaled_depths(disp, gt, self.median_scaling, self.scale_factor, self.crop, index=index)
             if out is None:
                 continue
             device = self.error_sum.device
-            errors, ratio = out[0].to(device), out[1].to(device)
+            gt_valid, pred_valid, ratio = out
+            errors, ratio = compute_errors(gt_valid, pred_valid).to(device), ratio.to(device)
+            if self.sparsification is not None:
+                maps = {s: resize_disparity(uncertainty[s][j].reshape(uncertainty[s].shape[-2:]), gt.shape).flatten()[index]
+                        for s in self.sparsification.sources}
+                self.sparsification.update([gt_valid], [pred_valid], [maps], [int(image)])
             if self.keep_per_image:
                 self.image_index.append(torch.as_tensor([int(image)], device=device))
                 self.image_errors.append(errors[None])
@@ -83,4 +103,11 @@ class EigenDepthMetric(Metric):
         result["ratio_std"] = torch.sqrt((self.ratio_sq_sum / n - ratio_mean**2).clamp_min(0))
         result["count"] = self.count
         result["const_abs_rel"] = self.const_sum[0] / n
+        if self.sparsification is not None:
+            result.update(self.sparsification.compute())
         return result
+
+    def reset(self) -> None:
+        super().reset()
+        if self.sparsification is not None:
+            self.sparsification.reset()
