@@ -26,6 +26,7 @@ bench: install
 	$(BIN)/python bench/loader.py
 	$(BIN)/python bench/evaluation.py
 	$(BIN)/python bench/eval_e2e.py
+	$(BIN)/python bench/uncertainty_eval.py
 
 train: install
 	WANDB_MODE=$${WANDB_MODE:-offline} $(BIN)/depthbins-train

@@ -28,3 +28,10 @@ def test_the_training_step_benchmark_runs_with_and_without_the_cached_suffix():
         assert result["median_s"] > 0 and result["peak_rss_mib"] > 0
     assert 0 < plain["loss"] < 10
     assert abs(cached["loss"] - plain["loss"]) <= 1e-5 * plain["loss"]
+
+
+def test_the_uncertainty_evaluation_benchmark_runs_and_prints_its_verdict():
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "uncertainty_eval.py"), "--frames", "3", "--batch", "3", "--rounds", "2"],
+                         capture_output=True, text=True, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "ADDV-32, entropy+std+depth_std" in out.stdout and "target <= 1.3x: " in out.stdout and "continuous, post" in out.stdout

@@ -160,3 +160,44 @@ def test_non_finite_metrics_and_an_unreadable_status_are_named_not_averaged(tmp_
     main([str(tmp_path)])
     err = capsys.readouterr().err
     assert f"warning: {tmp_path / '1'}: left out of the table, not finite" in err and f"{tmp_path / '2'}: unreadable status.json" in err
+
+
+def _uncertain_job(root, n, overrides, abs_rel, ause, rng):
+    """A job with per-image AbsRel and AUSE (AbsRel) columns for one source per discretization."""
+    src = "post" if "discretization=continuous" in overrides else "entropy"
+    metrics = {**M, "abs_rel": abs_rel, f"ause_abs_rel/{src}": ause, f"aurg_abs_rel/{src}": 0.01}
+    _job(root, n, overrides, metrics)
+    if src == "entropy":  # the discrete head is scored on post too
+        d = json.loads((root / str(n) / "metrics.json").read_text())
+        d["metrics"].update({"test/ause_abs_rel/post": ause + 0.02, "test/aurg_abs_rel/post": 0.0})
+        (root / str(n) / "metrics.json").write_text(json.dumps(d))
+    lines = ["index,abs_rel,sq_rel,rmse,rmse_log,a1,a2,a3,ause_abs_rel/post" + (",ause_abs_rel/entropy" if src == "entropy" else "")]
+    for i in range(20):
+        noise = rng.normal(0, 0.002)
+        row = [i, abs_rel + noise, 1, 1, 1, 1, 1, 1, ause + (0.02 if src == "entropy" else 0) + noise]
+        lines.append(",".join(str(v) for v in row + ([ause + noise] if src == "entropy" else [])))
+    (root / str(n) / "per_image.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_uncertainty_columns_with_seed_statistics_and_a_paired_interval(tmp_path):
+    import numpy as np
+
+    from depthbins.report import render_any
+
+    rng = np.random.default_rng(0)
+    n = 0
+    for seed in range(3):
+        _uncertain_job(tmp_path, n, ["discretization=continuous", f"seed={seed}"], 0.15, 0.06, rng)
+        _uncertain_job(tmp_path, n + 1, ["discretization=addv", f"seed={seed}"], 0.14, 0.03 + 0.001 * seed, rng)
+        n += 2
+    md = render_any(collect(tmp_path), "markdown", baseline="discretization=continuous")
+    section = md.split("Uncertainty (sparsification")[1]
+    lines = {tuple(c.strip() for c in line.split("|")[1:3]): line for line in section.splitlines() if line.startswith("| discretization")}
+    assert set(lines) == {("discretization=continuous", "post"), ("discretization=addv", "entropy"), ("discretization=addv", "post")}
+    assert "0.0310 ± 0.0010" in lines[("discretization=addv", "entropy")] and "baseline" in lines[("discretization=continuous", "post")]
+    assert lines[("discretization=addv", "entropy")].rstrip().endswith("| – |")  # the baseline has no entropy to pair with
+    post = lines[("discretization=addv", "post")]
+    cell = post.split("|")[-2].strip()
+    assert cell.startswith("-0.00") and cell.endswith("✓")  # addv post − continuous post ≈ −0.009, its interval excludes 0
+    csv_text = render_any(collect(tmp_path), "csv", baseline="discretization=continuous")
+    assert "ause_abs_rel/entropy_mean" in csv_text.splitlines()[0]

@@ -45,6 +45,10 @@ guard: ${guard}
 # channels-last weights and activations: the same function, 10-20 % faster convolutions on this
 # project's CPU (bench/train_step.py) and the layout tensor cores want under mixed precision
 channels_last: true
+# the uncertainty sources the test at the end of training scores (AUSE/AURG): auto = the volume's
+# for a discrete head, none for the continuous one; all = every source the head has (post included,
+# a second forward pass); none; or names (src/depthbins/discretization/uncertainty.py)
+uncertainty: auto
 # the test at the end of training (supervision=s|ms: x5.4 without median scaling)
 eval_median_scaling: true
 eval_scale_factor: 1.0

@@ -60,3 +60,55 @@ def per_image_errors(module, cfg: dict) -> dict[str, np.ndarray]:
             ratios.append(out[1].item())
     rows = np.array(rows)
     return {**{k: rows[:, i] for i, k in enumerate(METRIC_NAMES)}, "ratio": np.array(ratios)}
+
+
+@torch.no_grad()
+def uncertainty_study(module, cfg: dict, sources, deciles: int = 10) -> dict:
+    """The test split scored as ``depthbins-eval`` scores it, for the uncertainty notebook:
+    ``{"metrics": AUSE/AURG, "curves": mean curves, "example": one image's RGB, GT-pixel AbsRel
+    and uncertainty maps, "calibration": {source: mean AbsRel per uncertainty decile}}``."""
+    import cv2
+
+    from depthbins.discretization.uncertainty import UncertaintyInputs, compute_sources, needs_flip
+    from depthbins.metrics.depth_errors import scaled_depths, valid_indices
+    from depthbins.metrics.sparsification import SparsificationMetric
+
+    sources = tuple(sources)
+    dm = _datamodule(cfg, "test")
+    metric = SparsificationMetric(sources)
+    pooled: dict[str, list[np.ndarray]] = {s: [] for s in sources}
+    errors: list[np.ndarray] = []
+    example = None
+    net, median_scaling, scale_factor = module.inference_net(), module.test_metric.median_scaling, module.test_metric.scale_factor
+    for item, gt in zip(dm.test_set, dm.gt_depths):
+        image = item["image"][None].float() / 255
+        out = net(image, scales=(0,))[0]
+        scaled, _ = module.depth_net.to_depth(out.disp)
+        flipped = module.depth_net.to_depth(module.predict_disp(image.flip(-1)))[0].flip(-1) if needs_flip(sources) else None
+        maps = compute_sources(sources, UncertaintyInputs(scaled, out.prob, out.bins, module.depth_net.to_depth, flipped))
+        gt = torch.from_numpy(np.asarray(gt, dtype=np.float32))
+        index = valid_indices(gt)
+        result = scaled_depths(scaled[0, 0], gt, median_scaling, scale_factor, index=index)
+        if result is None:
+            continue
+        g, p, _ = (t.numpy() for t in result)
+        full = {s: cv2.resize(maps[s][0, 0].numpy(), (gt.shape[1], gt.shape[0])) for s in sources}
+        u = {s: full[s].reshape(-1)[index.numpy()] for s in sources}
+        metric.update([g], [p], [u])
+        err = np.abs(g - p) / g
+        errors.append(err)
+        for s in sources:
+            pooled[s].append(u[s])
+        if example is None:
+            rows, cols = np.unravel_index(index.numpy(), gt.shape)
+            example = {"rgb": item["image"].permute(1, 2, 0).numpy(), "shape": tuple(gt.shape), "rows": rows, "cols": cols, "abs_rel": err,
+                       "maps": full}
+    err = np.concatenate(errors)
+    calibration = {}
+    for s in sources:
+        u = np.concatenate(pooled[s])
+        edges = np.quantile(u, np.linspace(0, 1, deciles + 1))
+        which = np.clip(np.searchsorted(edges, u, side="right") - 1, 0, deciles - 1)
+        calibration[s] = np.array([err[which == k].mean() if (which == k).any() else np.nan for k in range(deciles)])
+    return {"metrics": {k: float(v) for k, v in metric.compute().items()}, "curves": metric.curves(), "example": example, "calibration": calibration,
+            "images": int(metric.count)}

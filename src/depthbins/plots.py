@@ -93,17 +93,20 @@ def plot_disparity_histograms(h: DisparityHistograms, ax=None, title: str | None
     return fig if fig is not None else ax.figure
 
 
-def plot_sparsification(curves: dict[str, np.ndarray], sources, title: str | None = None):
+def plot_sparsification(curves: dict[str, np.ndarray], sources, title: str | None = None, axes=None):
     """The sparsification curves of :meth:`~depthbins.metrics.sparsification.SparsificationMetric.curves`:
     one panel per metric (AbsRel, RMSE, δ<1.25 outliers), each source solid, the oracle dashed and
-    the random ranking dotted; x is the share of the most uncertain pixels removed. Returns the figure."""
+    the random ranking dotted; x is the share of the most uncertain pixels removed. Draws on
+    ``axes`` (three) or a new figure; returns the figure."""
     import matplotlib.pyplot as plt
 
     from depthbins.metrics.sparsification import UNCERTAINTY_METRICS
 
     labels = {"abs_rel": "AbsRel", "rmse": "RMSE (m)", "a1": "1 − δ<1.25"}
     x = curves["x"]
-    fig, axes = plt.subplots(1, len(UNCERTAINTY_METRICS), figsize=(4 * len(UNCERTAINTY_METRICS), 3))
+    if axes is None:
+        fig, axes = plt.subplots(1, len(UNCERTAINTY_METRICS), figsize=(4 * len(UNCERTAINTY_METRICS), 3))
+    fig = axes[0].figure
     for k, (ax, m) in enumerate(zip(axes, UNCERTAINTY_METRICS)):
         for src in sources:
             ax.plot(x, curves[src][k], label=src)

@@ -275,7 +275,7 @@ def group_by_seed(jobs: list[Job]) -> list[Row]:
             groups[key] = Row(", ".join(f"{k}={rest[k]}" for k in keys if k in rest) or j.path.name, rest, [])
         groups[key].jobs.append(j)
     for row in groups.values():
-        for c in TABLE1:
+        for c in (*TABLE1, *uncertainty_columns(row.jobs)):
             values = [j.metrics[c] for j in row.jobs if c in j.metrics]
             if values:
                 row.mean[c] = float(np.mean(values))
@@ -283,14 +283,29 @@ def group_by_seed(jobs: list[Job]) -> list[Row]:
     return list(groups.values())
 
 
+def uncertainty_columns(jobs: list[Job]) -> list[str]:
+    """The ``ause_<metric>/<source>`` / ``aurg_…`` keys any of ``jobs`` recorded, in table order."""
+    from depthbins.app.results import uncertainty_keys
+
+    sources = sorted({k.split("/", 1)[1] for j in jobs for k in j.metrics if k.startswith(("ause_", "aurg_"))}, key=_source_order)
+    present = {k for j in jobs for k in j.metrics}
+    return [k for k in uncertainty_keys(sources) if k in present]
+
+
+def _source_order(name: str) -> tuple[int, str]:
+    from depthbins.discretization.uncertainty import SOURCES
+
+    names = list(SOURCES)
+    return (names.index(name) if name in names else len(names), name)
+
+
 def _per_image(job: Job, metric: str = "abs_rel") -> dict[int, float] | None:
+    """``{image index: value}`` of one column of the job's ``per_image.csv`` (an Eigen metric or
+    an uncertainty score such as ``ause_abs_rel/entropy``)."""
     from depthbins.app.results import read_per_image
 
-    rows = read_per_image(job.path)
-    if rows is None:
-        return None
-    k = METRIC_NAMES.index(metric)
-    return {i: v[k] for i, v in rows.items()}
+    values = read_per_image(job.path, column=metric)
+    return None if values is None else {i: v for i, v in values.items() if math.isfinite(v)}
 
 
 def paired_difference(row: Row, base: Row, metric: str = "abs_rel", n_boot: int = 4000, seed: int = 0) -> Comparison | None:
@@ -403,15 +418,54 @@ def render_seeds(jobs: list[Job], fmt: str = "markdown", columns: tuple[str, ...
             out.write(f"% not in the table: {j.path.name}: {j.status}\n")
     elif fmt == "csv":
         writer = csv.writer(out)
+        ucols = uncertainty_columns(jobs)
         writer.writerow(["label", "seeds"] + [f"{c}_{s}" for c in TABLE1 for s in ("mean", "std")]
-                        + ["d_abs_rel", "d_abs_rel_lo", "d_abs_rel_hi", "significant", "baseline"])
+                        + ["d_abs_rel", "d_abs_rel_lo", "d_abs_rel_hi", "significant", "baseline"] + [f"{c}_{s}" for c in ucols for s in ("mean", "std")])
         for r in rows:
             v = r.versus
             stats = [f"{x:.6f}" if x == x else "" for c in TABLE1 for x in (r.mean.get(c, float("nan")), r.std.get(c, float("nan")))]
             diff = [f"{v.mean:.6f}", f"{v.lo:.6f}", f"{v.hi:.6f}", int(v.significant)] if v else ["", "", "", ""]
-            writer.writerow([r.label, r.n, *stats, *diff, int(r.is_baseline)])
+            ustats = [f"{x:.6f}" if x == x else "" for c in ucols for x in (r.mean.get(c, float("nan")), r.std.get(c, float("nan")))]
+            writer.writerow([r.label, r.n, *stats, *diff, int(r.is_baseline), *ustats])
     else:
         raise ValueError(f"format must be markdown, latex or csv, got {fmt!r}")
+    return out.getvalue()
+
+
+def render_uncertainty(jobs: list[Job], fmt: str = "markdown", baseline: str | None = None) -> str:
+    """The uncertainty table: one line per row and source, AUSE/AURG (mean ± std over seeds) for
+    AbsRel, RMSE and δ<1.25, and with ``baseline`` the paired bootstrap interval of the per-image
+    AUSE (AbsRel) difference to the baseline row's same source. Empty when no job scored one."""
+    from depthbins.metrics.sparsification import UNCERTAINTY_METRICS
+
+    columns = uncertainty_columns(jobs)
+    if not columns or fmt != "markdown":
+        return ""
+    rows = seed_rows(jobs, None)
+    base = next((r for r in rows if baseline and _matches(r, baseline)), None)
+    sources = list(dict.fromkeys(c.split("/", 1)[1] for c in columns))
+    labels = {"abs_rel": "AbsRel", "rmse": "RMSE", "a1": "1−δ<1.25"}
+    head = ["run", "source", "seeds"] + [f"{k} {labels[m]}" for m in UNCERTAINTY_METRICS for k in ("AUSE", "AURG")]
+    if base is not None:
+        head.append(f"Δ AUSE AbsRel vs {base.label} (95 % CI)")
+    out = io.StringIO()
+    out.write("\nUncertainty (sparsification, Poggi et al. 2020: AUSE lower is better, AURG higher):\n\n")
+    out.write("| " + " | ".join(head) + " |\n|---|---|---:|" + "---:|" * (len(head) - 3) + "\n")
+    for r in rows:
+        for src in sources:
+            keys = [f"{k}_{m}/{src}" for m in UNCERTAINTY_METRICS for k in ("ause", "aurg")]
+            if not any(k in r.mean for k in keys):
+                continue
+            n = sum(1 for j in r.jobs if keys[0] in j.metrics)
+            cells = [r.label, src, str(n)] + [("–" if k not in r.mean else f"{r.mean[k]:.4f} ± {r.std[k]:.4f}" if n > 1 else f"{r.mean[k]:.4f}")
+                                              for k in keys]
+            if base is not None:
+                if r is base:
+                    cells.append("baseline")
+                else:
+                    v = paired_difference(r, base, f"ause_abs_rel/{src}")
+                    cells.append("–" if v is None else f"{v.mean:+.4f} [{v.lo:+.4f}, {v.hi:+.4f}]" + (" ✓" if v.significant else ""))
+            out.write("| " + " | ".join(cells) + " |\n")
     return out.getvalue()
 
 
@@ -421,7 +475,8 @@ def needs_seed_table(jobs: list[Job], baseline: str | None) -> bool:
 
 def render_any(jobs: list[Job], fmt: str = "markdown", baseline: str | None = None) -> str:
     """The multi-seed table when jobs repeat over seeds (or a baseline is asked for), else the plain one."""
-    return render_seeds(jobs, fmt, baseline=baseline) if needs_seed_table(jobs, baseline) else render(jobs, fmt)
+    table = render_seeds(jobs, fmt, baseline=baseline) if needs_seed_table(jobs, baseline) else render(jobs, fmt)
+    return table + render_uncertainty(jobs, fmt, baseline)
 
 
 def write_report(sweep_dir, out_dir: str | Path | None = None, baseline: str | None = None) -> dict[str, Path]:

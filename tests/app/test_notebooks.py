@@ -29,7 +29,7 @@ def artifacts(kitti_tree, tmp_path_factory):
 
 
 def test_there_are_three_notebooks():
-    assert [p.stem for p in NOTEBOOKS] == ["bins", "qualitative", "results"]
+    assert [p.stem for p in NOTEBOOKS] == ["bins", "qualitative", "results", "uncertainty"]
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
@@ -50,6 +50,11 @@ def test_notebook_runs(path, artifacts, monkeypatch):
         text = "".join(o.get("text", "") for o in outputs)
         shares = [float(v) for v in text.split("inside the axis: [")[1].split("]")[0].split(",")]
         assert shares and all(s > 0.9 for s in shares)
+    if path.stem == "uncertainty":  # the table and a decile curve per source, the volume's and post
+        text = "".join(o.get("text", "") for o in outputs)
+        assert "AUSE AbsRel" in text and "entropy |" in text and "post |" in text
+        deciles = text.split("mean AbsRel per decile: ")[1]
+        assert "'entropy': [" in deciles and "'post': [" in deciles
     if path.stem == "results":
         text = "".join(str(o.get("data", {}).get("text/markdown", "")) + o.get("text", "") for o in outputs)
         assert "discretization=ud" in text and "failed" in text and "mean AbsRel" in text

@@ -114,11 +114,14 @@ VOLUME_SOURCES = tuple(name for name, s in SOURCES.items() if s.needs_volume)
 
 
 def resolve_sources(requested, discrete: bool, head: str = "this head") -> tuple[str, ...]:
-    """The source names of an ``uncertainty=`` value: ``auto`` (default), ``none``, a name, a
-    comma-separated string or a list. Raises ``ValueError`` naming an unknown source, or a volume
-    source asked of a head without a volume (with the sources it has)."""
+    """The source names of an ``uncertainty=`` value: ``auto`` (default), ``all`` (every source the
+    head has, ``post`` included), ``none``, a name, a comma-separated string or a list. Raises
+    ``ValueError`` naming an unknown source, or a volume source asked of a head without a volume
+    (with the sources it has)."""
     if requested is None or requested == "auto":
         return VOLUME_SOURCES if discrete else ()
+    if requested == "all":
+        return tuple(n for n, s in SOURCES.items() if discrete or not s.needs_volume)
     if isinstance(requested, str):
         requested = [] if requested in ("none", "") else [r.strip() for r in requested.split(",") if r.strip()]
     names = tuple(dict.fromkeys(str(r) for r in requested))  # order kept, duplicates dropped

@@ -1,0 +1,106 @@
+"""Benchmark: what scoring the uncertainty costs an Eigen evaluation of 697 frames at 416x128.
+
+The target (issue 19): with the volume's sources (entropy, std, depth_std) the evaluation takes at
+most 1.3x the time without uncertainty. Each round runs every configuration once, in a rotated
+order (the machine's load drifts); the figure per configuration is the median over rounds of its
+time divided by its baseline's in the same round, with a bootstrap 95 % interval, and "not resolved"
+where the interval straddles the target. What each configuration times is what ``test_step`` does:
+the inference copy's forward (scale 0), the sources, the per-image protocol against 375x1242 sparse
+maps (the depth errors and the sparsification of every source). ``post`` (the continuous head's
+source) needs a second forward pass and is reported against its own baseline, not the target.
+
+Random weights and inputs (the time does not depend on the values). Prints figures.
+Usage: python bench/uncertainty_eval.py [--frames 697] [--rounds 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+TARGET = 1.3
+
+
+def load_average() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def main() -> None:
+    from depthbins.discretization import AdaptiveBinsHead, ContinuousHead
+    from depthbins.discretization.uncertainty import VOLUME_SOURCES, UncertaintyInputs, compute_sources, needs_flip
+    from depthbins.metrics import EigenDepthMetric
+    from depthbins.networks import DepthNet
+    from depthbins.networks.inference import inference_copy
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=697)
+    ap.add_argument("--batch", type=int, default=12)
+    ap.add_argument("--rounds", type=int, default=3)
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    gts = []
+    for _ in range(4):  # a few distinct sparse maps, cycled
+        gt = rng.uniform(1, 80, (375, 1242)).astype(np.float32)
+        gt[rng.random(gt.shape) < 0.95] = 0  # Velodyne-like sparsity
+        gts.append(torch.from_numpy(gt))
+    nets = {"ADDV-32": inference_copy(DepthNet(AdaptiveBinsHead, pretrained=False).eval()),
+            "continuous": inference_copy(DepthNet(ContinuousHead, pretrained=False).eval())}
+    configs = {  # name: (net, sources, baseline name)
+        "ADDV-32, no uncertainty": ("ADDV-32", (), None),
+        "ADDV-32, " + "+".join(VOLUME_SOURCES): ("ADDV-32", VOLUME_SOURCES, "ADDV-32, no uncertainty"),
+        "continuous, no uncertainty": ("continuous", (), None),
+        "continuous, post": ("continuous", ("post",), "continuous, no uncertainty"),
+    }
+
+    def run(name: str) -> float:
+        net_name, sources, _ = configs[name]
+        net = nets[net_name]
+        metric = EigenDepthMetric(uncertainty_sources=sources)
+        torch.manual_seed(0)
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            for start in range(0, args.frames, args.batch):
+                n = min(args.batch, args.frames - start)
+                x = torch.rand(n, 3, 128, 416)
+                out = net(x, scales=(0,))[0]
+                scaled, _ = net.to_depth(out.disp)
+                flipped = net.to_depth(net(x.flip(-1), scales=(0,))[0].disp)[0].flip(-1) if needs_flip(sources) else None
+                maps = compute_sources(sources, UncertaintyInputs(scaled, out.prob, out.bins, net.to_depth, flipped)) if sources else None
+                metric.update(scaled, [gts[(start + i) % len(gts)] for i in range(n)], list(range(start, start + n)), maps)
+            metric.compute()
+        return time.perf_counter() - t0
+
+    print(f"Uncertainty in the Eigen evaluation: {args.frames} frames at 416x128, B={args.batch}, {args.rounds} rounds, "
+          f"torch threads {torch.get_num_threads()}; load before: {load_average()}")
+    names = list(configs)
+    times: dict[str, list[float]] = {n: [] for n in names}
+    for r in range(args.rounds):
+        order = names[r % len(names):] + names[: r % len(names)]
+        for name in order:
+            times[name].append(run(name))
+        print(f"  round {r + 1}: " + ", ".join(f"{n} {times[n][-1]:.1f} s" for n in names), flush=True)
+    print(f"load after: {load_average()}")
+    boot = np.random.default_rng(1)
+    for name, (_, sources, base) in configs.items():
+        if base is None:
+            print(f"  {name:<40} median {np.median(times[name]):6.1f} s")
+            continue
+        ratios = np.array(times[name]) / np.array(times[base])
+        reps = np.median(boot.choice(ratios, (4000, len(ratios))), axis=1)
+        lo, hi = np.percentile(reps, [2.5, 97.5])
+        verdict = ""
+        if "post" not in sources:
+            verdict = f"  target <= {TARGET}x: " + ("met" if hi <= TARGET else "missed" if lo > TARGET else "not resolved")
+        print(f"  {name:<40} median {np.median(times[name]):6.1f} s  = {np.median(ratios):.3f}x its baseline [{lo:.3f}, {hi:.3f}]{verdict}")
+
+
+if __name__ == "__main__":
+    main()
