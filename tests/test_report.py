@@ -195,7 +195,8 @@ def test_uncertainty_columns_with_seed_statistics_and_a_paired_interval(tmp_path
     lines = {tuple(c.strip() for c in line.split("|")[1:3]): line for line in section.splitlines() if line.startswith("| discretization")}
     assert set(lines) == {("discretization=continuous", "post"), ("discretization=addv", "entropy"), ("discretization=addv", "post")}
     assert "0.0310 ± 0.0010" in lines[("discretization=addv", "entropy")] and "baseline" in lines[("discretization=continuous", "post")]
-    assert lines[("discretization=addv", "entropy")].rstrip().endswith("| – |")  # the baseline has no entropy to pair with
+    entropy = lines[("discretization=addv", "entropy")].split("|")[-2].strip()  # the baseline has no entropy: against its post
+    assert entropy.startswith("-0.0") and entropy.endswith("✓ (vs post)")  # 0.03 vs 0.06
     post = lines[("discretization=addv", "post")]
     cell = post.split("|")[-2].strip()
     assert cell.startswith("-0.00") and cell.endswith("✓")  # addv post − continuous post ≈ −0.009, its interval excludes 0

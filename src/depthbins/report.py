@@ -308,17 +308,19 @@ def _per_image(job: Job, metric: str = "abs_rel") -> dict[int, float] | None:
     return None if values is None else {i: v for i, v in values.items() if math.isfinite(v)}
 
 
-def paired_difference(row: Row, base: Row, metric: str = "abs_rel", n_boot: int = 4000, seed: int = 0) -> Comparison | None:
+def paired_difference(row: Row, base: Row, metric: str = "abs_rel", n_boot: int = 4000, seed: int = 0, base_metric: str | None = None) -> Comparison | None:
     """Mean per-image difference ``row − base`` over the seeds both ran and the images both saw,
     with a two-way bootstrap 95 % interval (seeds and images resampled with replacement, each
-    replicate the mean of the resampled seed × image grid). ``None`` without per-image results."""
+    replicate the mean of the resampled seed × image grid). ``base_metric``: the baseline's column
+    when it differs (a discrete head's ``ause_abs_rel/entropy`` against the continuous head's
+    ``ause_abs_rel/post``). ``None`` without per-image results."""
     import numpy as np
 
     by_seed = lambda r: {j.overrides.get(SEED_KEY, "?"): j for j in r.jobs}  # noqa: E731
     mine, theirs = by_seed(row), by_seed(base)
     pairs = []
     for s in sorted(set(mine) & set(theirs)):
-        a, b = _per_image(mine[s], metric), _per_image(theirs[s], metric)
+        a, b = _per_image(mine[s], metric), _per_image(theirs[s], base_metric or metric)
         if a and b:
             pairs.append((a, b))
     if not pairs:
@@ -435,7 +437,9 @@ def render_seeds(jobs: list[Job], fmt: str = "markdown", columns: tuple[str, ...
 def render_uncertainty(jobs: list[Job], fmt: str = "markdown", baseline: str | None = None) -> str:
     """The uncertainty table: one line per row and source, AUSE/AURG (mean ± std over seeds) for
     AbsRel, RMSE and δ<1.25, and with ``baseline`` the paired bootstrap interval of the per-image
-    AUSE (AbsRel) difference to the baseline row's same source. Empty when no job scored one."""
+    AUSE (AbsRel) difference to the baseline row's same source — or, where the baseline has no such
+    source (a volume source against the continuous head), to its ``post``, the source every head
+    has (marked "vs post"). Empty when no job scored one."""
     from depthbins.metrics.sparsification import UNCERTAINTY_METRICS
 
     columns = uncertainty_columns(jobs)
@@ -463,8 +467,11 @@ def render_uncertainty(jobs: list[Job], fmt: str = "markdown", baseline: str | N
                 if r is base:
                     cells.append("baseline")
                 else:
-                    v = paired_difference(r, base, f"ause_abs_rel/{src}")
-                    cells.append("–" if v is None else f"{v.mean:+.4f} [{v.lo:+.4f}, {v.hi:+.4f}]" + (" ✓" if v.significant else ""))
+                    own = f"ause_abs_rel/{src}" in base.mean
+                    against = f"ause_abs_rel/{src}" if own else "ause_abs_rel/post"
+                    v = paired_difference(r, base, f"ause_abs_rel/{src}", base_metric=against) if own or against in base.mean else None
+                    cells.append("–" if v is None else f"{v.mean:+.4f} [{v.lo:+.4f}, {v.hi:+.4f}]" + (" ✓" if v.significant else "")
+                                 + ("" if own else " (vs post)"))
             out.write("| " + " | ".join(cells) + " |\n")
     return out.getvalue()
 
