@@ -30,7 +30,8 @@ def test_mini_tables_sweeps_rows_over_seeds_and_writes_the_report(kitti_tree, tm
     assert "mini_tables.py --rows mini_t1_monodepth2,mini_t1_addv32 --seeds 0,1 --parallel 2" in text
     assert "--baseline experiment=mini_t1_monodepth2" in text
     # one line per row, two seeds each, the baseline marked and the other row compared with it
-    lines = [line for line in text.splitlines() if line.startswith("| experiment=")]
+    depth_table = text.split("Uncertainty (sparsification")[0]  # the uncertainty table below has a line per row and source
+    lines = [line for line in depth_table.splitlines() if line.startswith("| experiment=")]
     assert len(lines) == 2, text
     assert all("±" in line for line in lines)
     rows = list(csv.DictReader((sweep / "report.csv").open()))
