@@ -103,6 +103,10 @@ def test_a_diverging_run_stops_with_a_clear_error_and_no_bad_checkpoint(lr, erro
     out = train(*data_args(kitti_tree), "debug=fast", "test=false", "trainer.max_steps=6", f"model.optimizer.lr={lr}", f"hydra.run.dir={run_dir}",
                 "callbacks.last_checkpoint.every_n_train_steps=1")
     assert out.returncode == 1, (out.returncode, out.stderr[-3000:])  # an error, not a segfault (-11), not "completed"
+    if error.startswith("ConfigError"):  # refused before the run directory is written: the corrected command may use it
+        assert "model.optimizer.lr=inf: the learning rate must be a finite positive number; nothing was written" in out.stderr
+        assert not (run_dir / "status.json").exists() and not (run_dir / ".hydra").exists()
+        return
     record = status(run_dir)
     assert record["status"] == "failed" and error in record["error"]
     assert "lower model.optimizer.lr" in record["error"] or "finite positive" in record["error"]

@@ -24,7 +24,7 @@ def test_check_data_ok_and_failing(kitti_copy):
     victim.write_bytes(b"garbage")
     bad = run("depthbins-check-data", "data=kitti", f"data.root={root}", f"data.split_dir={split_dir}")
     assert bad.returncode == 1
-    assert f"{victim}: truncated JPEG" in bad.stdout
+    assert f"{victim}: not a JPG image (it starts with b'garbage', not the format's signature)" in bad.stdout
     assert "problem(s)" in bad.stderr
 
 
