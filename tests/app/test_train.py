@@ -53,7 +53,8 @@ def test_a_second_process_is_refused_while_the_first_holds_the_directory(kitti_t
     from tests.app.helpers import BIN, env
 
     run_dir = tmp_path / "run"
-    args = [*data_args(kitti_tree), "debug=fast", "test=false", "trainer.max_steps=400", "data.limit_train=4", f"hydra.run.dir={run_dir}"]
+    args = [*data_args(kitti_tree), "debug=fast", "test=false", "trainer.max_steps=400", "trainer.max_epochs=400", "data.limit_train=4",
+            f"hydra.run.dir={run_dir}"]  # debug=fast stops after 1 epoch (2 steps): long enough to still run when signalled
     first = subprocess.Popen([str(BIN / "depthbins-train"), *args, "seed=1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env())
     try:
         deadline = time.time() + 120
