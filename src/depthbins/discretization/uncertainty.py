@@ -20,15 +20,15 @@ the discrete heads only; ``post`` needs a second forward pass on the mirrored im
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
 
 
-def entropy(prob: Tensor, eps: float = 1e-12) -> Tensor:
-    """``(B, N, H, W)`` → ``(B, 1, H, W)``: ``−Σₙ Pₙ log Pₙ`` (nats)."""
-    return -(prob * torch.log(prob.clamp_min(eps))).sum(1, keepdim=True)
+def entropy(prob: Tensor) -> Tensor:
+    """``(B, N, H, W)`` → ``(B, 1, H, W)``: ``−Σₙ Pₙ log Pₙ`` (nats; ``0 log 0 = 0``)."""
+    return torch.special.entr(prob).sum(1, keepdim=True)
 
 
 def _per_image_bins(bins: Tensor, batch: int) -> Tensor:
@@ -37,11 +37,39 @@ def _per_image_bins(bins: Tensor, batch: int) -> Tensor:
     return bins[:, :, None, None]
 
 
+def volume_moments(prob: Tensor, values: Tensor) -> Tensor:
+    """The standard deviations of ``K`` per-bin quantities under ``P``, in one read of the volume.
+
+    Args:
+        prob: ``(B, N, H, W)`` probability volume.
+        values: ``(B, K, N)`` one row per quantity (the bins, their depths…).
+
+    Returns:
+        ``(B, K, H, W)``: ``sqrt(Σₙ Pₙ (vₙ − v̄)²)`` with ``v̄ = Σₙ Pₙ vₙ``, in ``prob``'s dtype.
+
+    Both moments of all ``K`` rows come from one matrix product per image, ``(2K, N) @ (N, HW)``,
+    in float64 (``E[v²] − E[v]²`` would cancel in float32 for a sharp distribution), with each row
+    centred on its bins' mean first; equal to the two-pass form to float32 round-off. One image at a
+    time keeps its float64 copy of the volume in cache.
+    """
+    if prob.dim() != 4 or values.dim() != 3 or values.shape[0] != prob.shape[0] or values.shape[2] != prob.shape[1]:
+        raise ValueError(f"volume_moments takes prob (B, N, H, W) and values (B, K, N), got {tuple(prob.shape)} and {tuple(values.shape)}")
+    B, N, H, W = prob.shape
+    v = values.double()
+    v = v - v.mean(2, keepdim=True)
+    rows = torch.cat([v, v * v], 1)  # (B, 2K, N)
+    K = values.shape[1]
+    out = prob.new_empty(B, K, H, W)
+    for i in range(B):
+        m = rows[i] @ prob[i].reshape(N, H * W).double()  # (2K, HW)
+        var = m[K:] - m[:K] ** 2
+        out[i] = var.clamp_min_(0).sqrt_().view(K, H, W)
+    return out
+
+
 def bin_std(prob: Tensor, bins: Tensor) -> Tensor:
     """``(B, N, H, W)``, bins ``(B, N)`` or ``(N,)`` → ``(B, 1, H, W)``: ``sqrt(Σₙ Pₙ (bₙ − d)²)``, d the soft-argmax."""
-    b = _per_image_bins(bins, prob.shape[0]).to(prob.dtype)
-    mean = (prob * b).sum(1, keepdim=True)
-    return ((prob * (b - mean) ** 2).sum(1, keepdim=True)).clamp_min(0).sqrt()
+    return volume_moments(prob, _per_image_bins(bins, prob.shape[0])[:, None, :, 0, 0])
 
 
 @dataclass
@@ -62,6 +90,17 @@ class UncertaintyInputs:
     bins: Tensor | None = None
     to_depth: Callable[[Tensor], tuple[Tensor, Tensor]] | None = None
     scaled_flipped: Tensor | None = None
+    _stds: Tensor | None = field(default=None, init=False, repr=False)
+
+    def volume_stds(self) -> Tensor:
+        """``(B, K, H, W)``: the bins' standard deviation in normalised disparity, and (with
+        ``to_depth``) in metres, computed together once for ``std`` and ``depth_std``
+        (:func:`volume_moments`)."""
+        if self._stds is None:
+            bins = _per_image_bins(self.bins, self.prob.shape[0])[:, :, 0, 0].to(self.prob.dtype)  # (B, N)
+            rows = [bins] if self.to_depth is None else [bins, self.to_depth(bins)[1]]
+            self._stds = volume_moments(self.prob, torch.stack(rows, 1))
+        return self._stds
 
 
 @dataclass(frozen=True)
@@ -94,14 +133,14 @@ def _entropy(x: UncertaintyInputs) -> Tensor:
 
 @uncertainty_source("std", needs_volume=True, unit="normalised disparity")
 def _std(x: UncertaintyInputs) -> Tensor:
-    return bin_std(x.prob, x.bins)
+    return x.volume_stds()[:, :1]
 
 
 @uncertainty_source("depth_std", needs_volume=True, unit="m")
 def _depth_std(x: UncertaintyInputs) -> Tensor:
-    _, depth = x.to_depth(_per_image_bins(x.bins, x.prob.shape[0]).to(x.prob.dtype))  # (B, N, 1, 1) metres
-    mean = (x.prob * depth).sum(1, keepdim=True)
-    return (x.prob * (depth - mean) ** 2).sum(1, keepdim=True).clamp_min(0).sqrt()
+    if x.to_depth is None:
+        raise ValueError("depth_std needs the run's depth conversion (UncertaintyInputs.to_depth)")
+    return x.volume_stds()[:, 1:]
 
 
 @uncertainty_source("post", needs_flip=True, unit="scaled disparity")

@@ -17,7 +17,9 @@ Eigen-masked valid pixels after the same scaling as the depth metrics:
 
 Each curve is computed from one sort of the pixels: the kept set of step ``q`` is a suffix of the
 sorted order (``x ≥ t`` ⇔ index ≥ ``searchsorted(sorted x, t, "left")``), so every step's metric is
-a suffix sum — the same sets as Poggi's boolean masks, in O(n log n) instead of O(50 n).
+a suffix sum — the same sets as Poggi's boolean masks, in O(n log n) instead of O(50 n); the
+thresholds are NumPy's percentiles read off the sorted values (:func:`percentile_of_sorted`), and
+one sort per source serves the three metrics.
 
 :class:`SparsificationMetric` accumulates the per-image AUSE/AURG and curves of several uncertainty
 sources as sums with a count (torchmetrics states reduced with ``sum``), so DDP evaluation gives the
@@ -47,37 +49,60 @@ def pixel_errors(gt: np.ndarray, pred: np.ndarray) -> dict[str, np.ndarray]:
     return {"abs_rel": np.abs(gt - pred) / gt, "rmse": (gt - pred) ** 2, "a1": np.maximum(gt / pred, pred / gt)}
 
 
-def _suffix_means(values_sorted: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """Mean of ``values_sorted[s:]`` for every ``s`` in ``starts`` (sums from the end: no cancellation)."""
-    suffix = np.cumsum(values_sorted[::-1])[::-1]
-    counts = values_sorted.size - starts
-    return suffix[starts] / counts
+def percentile_of_sorted(x_sorted: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``np.percentile(x, q)`` (the default ``linear`` method) from ``x`` already sorted, bit for bit:
+    NumPy's virtual index ``(n − 1)·q/100``, its neighbours and its ``_lerp`` (which computes from
+    the upper neighbour where the weight is ≥ 0.5), without the partition. ``x`` without NaN."""
+    n = x_sorted.size
+    virtual = (n - 1) * np.true_divide(q, 100)
+    lower = np.floor(virtual)
+    gamma = virtual - lower
+    lower = lower.astype(np.intp)
+    upper = np.minimum(lower + 1, n - 1)
+    lower[virtual >= n - 1] = n - 1
+    a, b = x_sorted[lower], x_sorted[upper]
+    diff = b - a
+    return np.where(gamma >= 0.5, b - diff * (1 - gamma), a + diff * gamma)
 
 
 def _cuts(ranking: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(order, starts)``: pixels sorted by ``−ranking`` and where each step's kept suffix starts."""
+    """``(order, starts)``: pixels sorted by ``−ranking`` and where each step's kept suffix starts.
+
+    The order among equal values does not matter (a step keeps every pixel ``≥`` its threshold, a
+    suffix of any sorted order), so NumPy's fastest sort serves."""
     x = -np.asarray(ranking, np.float64)
-    order = np.argsort(x, kind="stable")
-    return order, np.searchsorted(x[order], np.percentile(x, _QUANTS), side="left")
+    order = np.argsort(x)
+    x_sorted = x[order]
+    cut = np.percentile(x, _QUANTS) if np.isnan(x_sorted[-1]) else percentile_of_sorted(x_sorted, _QUANTS)
+    return order, np.searchsorted(x_sorted, cut, side="left")
 
 
-def _curve(order: np.ndarray, starts: np.ndarray, errors: np.ndarray, metric: str) -> np.ndarray:
-    e = np.asarray(errors, np.float64)[order]
-    if metric == "abs_rel":
-        values = _suffix_means(e, starts)
-    elif metric == "rmse":
-        values = np.sqrt(_suffix_means(e, starts))
-    elif metric == "a1":
-        values = _suffix_means((e >= 1.25).astype(np.float64), starts)
-    else:
+def _curve_values(errors: np.ndarray, metric: str) -> np.ndarray:
+    """What a curve averages over the kept pixels: the error itself, or for ``a1`` the outlier indicator."""
+    if metric not in UNCERTAINTY_METRICS:
         raise ValueError(f"metric must be one of {UNCERTAINTY_METRICS}, got {metric!r}")
-    return np.append(values, 0.0)
+    e = np.asarray(errors, np.float64)
+    return (e >= 1.25).astype(np.float64) if metric == "a1" else e
+
+
+def _curves(order: np.ndarray, starts: np.ndarray, values: np.ndarray, metrics: Sequence[str]) -> np.ndarray:
+    """``(M, 51)``: each row's mean over every step's kept suffix of ``order`` (RMSE: its root), closed with 0.
+
+    The suffix sums come from the sums between consecutive starts (``np.add.reduceat``; an empty
+    segment, where ties make two starts equal, counts 0) accumulated from the end."""
+    seg = np.stack([np.add.reduceat(row[order], starts) for row in values])  # 1-D gathers: 5x faster than values[:, order]
+    seg[:, np.append(starts[1:] == starts[:-1], False)] = 0.0
+    means = np.cumsum(seg[:, ::-1], axis=1)[:, ::-1] / (values.shape[1] - starts)
+    for k, m in enumerate(metrics):
+        if m == "rmse":
+            means[k] = np.sqrt(means[k])
+    return np.concatenate([means, np.zeros((len(metrics), 1))], axis=1)
 
 
 def curve(ranking: np.ndarray, errors: np.ndarray, metric: str) -> np.ndarray:
     """The sparsification curve ``(51,)`` of ``metric`` when pixels are removed in decreasing order
     of ``ranking`` (an uncertainty: larger = removed first), closed with 0."""
-    return _curve(*_cuts(ranking), errors, metric)
+    return _curves(*_cuts(ranking), _curve_values(errors, metric)[None], (metric,))[0]
 
 
 def trapezoid(y: np.ndarray, x: np.ndarray = FRACTIONS) -> float:
@@ -90,11 +115,9 @@ def image_curves(gt: np.ndarray, pred: np.ndarray, uncertainties: Mapping[str, n
     random (M,))``, metrics in :data:`UNCERTAINTY_METRICS` order. One sort per source and one per
     metric's oracle."""
     errors = pixel_errors(gt, pred)
-    oracle = np.stack([curve(errors[m], errors[m], m) for m in UNCERTAINTY_METRICS])
-    curves = {}
-    for name, u in uncertainties.items():
-        cuts = _cuts(u)
-        curves[name] = np.stack([_curve(*cuts, errors[m], m) for m in UNCERTAINTY_METRICS])
+    values = np.stack([_curve_values(errors[m], m) for m in UNCERTAINTY_METRICS])
+    oracle = np.concatenate([_curves(*_cuts(errors[m]), values[k : k + 1], (m,)) for k, m in enumerate(UNCERTAINTY_METRICS)])
+    curves = {name: _curves(*_cuts(u), values, UNCERTAINTY_METRICS) for name, u in uncertainties.items()}
     return curves, oracle, oracle[:, 0].copy()  # step 0 keeps every pixel: the full image's value
 
 
