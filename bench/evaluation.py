@@ -62,7 +62,7 @@ def main() -> None:
                     t1 = time.perf_counter()
                     disp = forward_fn(x).float()
                     forward += time.perf_counter() - t1
-                    scaled, _ = disp_to_depth(disp)
+                    scaled, _ = disp_to_depth(disp, 0.1, 100.0)
                     metric.update(scaled, [gt] * n)
             total = time.perf_counter() - t0
             metric.compute()

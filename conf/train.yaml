@@ -23,7 +23,7 @@ seed: 0
 bins: 32
 temperature: 0.5
 # The network's depth range (metres): disparity 0 is max_depth, 1 is min_depth (Monodepth2's 0.1-100).
-# The depth net owns it (DepthNet.to_depth); the loss and the UD/SID bins read the same two keys.
+# The depth net owns it (DepthNet.depth_range) and hands it to the UD/SID bins and the objective.
 min_depth: 0.1
 max_depth: 100.0
 # Continue a run: resume=<its run directory>. Same directory, same checkpoints folder, same wandb

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import functools
+import math
+from functools import partial
 
 import pytest
 import torch
@@ -16,8 +18,10 @@ from depthbins.discretization import (
     soft_argmax,
     ud_bins,
 )
-from depthbins.geometry import depth_to_disp
-from depthbins.networks import DepthNet
+from depthbins.geometry import DepthRange, disp_to_depth
+from depthbins.losses import SelfSupervisedObjective
+from depthbins.model import DepthPoseModel
+from depthbins.networks import DepthNet, PoseNet
 
 DISCRETE = {"ud": UniformHead, "sid": SpacingIncreasingHead, "addv": AdaptiveBinsHead}
 
@@ -115,21 +119,23 @@ def test_soft_argmax_rejects_mismatch():
 
 
 def test_ud_and_sid_bins():
+    default = DepthRange(0.1, 100.0)
     ud = ud_bins(5)
     torch.testing.assert_close(ud, torch.tensor([0.0, 0.25, 0.5, 0.75, 1.0], dtype=torch.float64))
     torch.testing.assert_close(ud_bins(4, endpoints="upper"), torch.tensor([0.25, 0.5, 0.75, 1.0], dtype=torch.float64))
     torch.testing.assert_close(ud_bins(4, endpoints="center"), torch.tensor([0.125, 0.375, 0.625, 0.875], dtype=torch.float64))
-    # UD in depth space: equal steps in metres
-    ud_depth = ud_bins(4, space="depth", min_depth=1.0, max_depth=10.0)
-    depth = 1 / (0.01 + (10 - 0.01) * ud_depth)  # back through disp_to_depth's [0.1, 100] range
+    # UD in depth space: equal steps in metres over the network's range, each decoding to its metres
+    ud_depth = ud_bins(4, space="depth", depth_range=DepthRange(1.0, 10.0))
+    depth = 1 / (0.1 + (1.0 - 0.1) * ud_depth)  # back through disp_to_depth with the same 1-10 m range
     torch.testing.assert_close(depth, torch.tensor([10.0, 7.0, 4.0, 1.0], dtype=torch.float64))
-    sid = sid_bins(32)
+    with pytest.raises(ValueError, match="needs the network's depth_range"):
+        ud_bins(4, space="depth")
+    sid = sid_bins(32, default)
     assert sid[0] == 0.0 and sid[-1] == 1.0 and (sid[1:] > sid[:-1]).all()
     # log-uniform in depth: constant ratio between consecutive depths
     depth = 1 / (0.01 + 9.99 * sid)
     ratios = depth[1:] / depth[:-1]
     torch.testing.assert_close(ratios, ratios.mean().expand_as(ratios))
-    torch.testing.assert_close(sid_bins(8, min_depth=1, max_depth=80), depth_to_disp(80 * (1 / 80) ** (torch.arange(8, dtype=torch.float64) / 7)))
     with pytest.raises(ValueError, match="space"):
         ud_bins(4, space="log")
 
@@ -142,6 +148,51 @@ def test_invalid_bins_and_temperature_are_rejected(cls):
         cls(8, num_bins=8, temperature=0.0)
     with pytest.raises(ValueError, match=r"temperature"):
         cls(8, num_bins=8, temperature=1.5)
+
+
+def test_the_default_range_gives_the_bins_of_the_first_release_bit_for_bit():
+    """Before the range had one owner, SID/UD-in-depth converted with the fixed 0.1-100 m range:
+    at that range (the default) the bins are unchanged, to the bit."""
+    t = torch.arange(32, dtype=torch.float64) / 31
+    old_sid = (1 / (100.0 * torch.exp(t * math.log(0.1 / 100.0))) - 1 / 100.0) / (1 / 0.1 - 1 / 100.0)
+    old_sid[0], old_sid[-1] = 0.0, 1.0
+    assert torch.equal(sid_bins(32, DepthRange(0.1, 100.0)), old_sid)
+    old_ud = (1 / (100.0 + (0.1 - 100.0) * t) - 1 / 100.0) / (1 / 0.1 - 1 / 100.0)
+    assert torch.equal(ud_bins(32, space="depth", depth_range=DepthRange(0.1, 100.0)), old_ud)
+    net = DepthNet(partial(SpacingIncreasingHead, num_bins=32), pretrained=False)
+    assert torch.equal(net.decoder.head(0).bin_values, old_sid.float())
+
+
+@pytest.mark.parametrize("min_depth,max_depth", [(1.0, 80.0), (0.5, 50.0), (0.1, 100.0)])
+def test_a_sid_bin_decodes_to_the_metres_it_names_in_the_runs_range(min_depth, max_depth):
+    """DORN's SID depths d_n = max (min/max)^t_n, in the network's range: the network's own
+    conversion of bin n gives d_n (with min_depth=1 max_depth=80 the bin for 1 m decoded to about
+    9 m, and the one for 10 m to about 47 m, while the bins used the fixed 0.1-100 m range)."""
+    net = DepthNet(partial(SpacingIncreasingHead, num_bins=8), pretrained=False, min_depth=min_depth, max_depth=max_depth)
+    bins = net.decoder.head(0).bin_values.double()
+    _, decoded = disp_to_depth(bins, min_depth, max_depth)
+    named = max_depth * (min_depth / max_depth) ** (torch.arange(8, dtype=torch.float64) / 7)
+    torch.testing.assert_close(decoded, named, rtol=1e-6, atol=0)
+    ud = DepthNet(partial(UniformHead, num_bins=5, space="depth"), pretrained=False, min_depth=min_depth, max_depth=max_depth)
+    _, decoded = ud.to_depth(ud.decoder.head(0).bin_values.double())
+    torch.testing.assert_close(decoded, torch.linspace(max_depth, min_depth, 5, dtype=torch.float64), rtol=1e-6, atol=0)
+
+
+def test_disagreeing_copies_of_the_depth_range_are_refused():
+    with pytest.raises(ValueError, match=r"the SpacingIncreasingHead config has min_depth=0.1, but the depth network's range is 1.0–80.0 m"):
+        DepthNet(partial(SpacingIncreasingHead, num_bins=8, min_depth=0.1, max_depth=100.0), pretrained=False, min_depth=1.0, max_depth=80.0)
+    DepthNet(partial(SpacingIncreasingHead, num_bins=8, min_depth=1.0, max_depth=80.0), pretrained=False, min_depth=1.0, max_depth=80.0)  # an older config that agrees
+    with pytest.raises(ValueError, match="needs the network's depth range"):
+        SpacingIncreasingHead(8, num_bins=8)  # by hand, without a range: no silent 0.1-100 m
+    with pytest.raises(ValueError, match=r"the objective \(loss.min_depth / loss.max_depth\) has min_depth=0.1"):
+        DepthPoseModel(DepthNet(ContinuousHead, pretrained=False, min_depth=1.0, max_depth=80.0), PoseNet(pretrained=False),
+                       SelfSupervisedObjective(min_depth=0.1, max_depth=80.0))
+    model = DepthPoseModel(DepthNet(ContinuousHead, pretrained=False, min_depth=1.0, max_depth=80.0), PoseNet(pretrained=False), SelfSupervisedObjective())
+    assert model.objective.depth_range == model.depth_net.depth_range == DepthRange(1.0, 80.0)
+    with pytest.raises(RuntimeError, match="the objective has no depth range"):
+        SelfSupervisedObjective()._range()
+    with pytest.raises(ValueError, match="0 < min_depth < max_depth"):
+        DepthRange(10.0, 1.0)
 
 
 def test_fixed_bins_are_buffers_and_follow_dtype():

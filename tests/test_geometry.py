@@ -44,12 +44,12 @@ def test_intrinsics_rows_scale_with_integer_division():
 
 
 def test_disp_to_depth_endpoints_and_inverse():
-    scaled, depth = disp_to_depth(torch.tensor([0.0, 1.0]))
+    scaled, depth = disp_to_depth(torch.tensor([0.0, 1.0]), 0.1, 100.0)
     assert depth[0].item() == pytest.approx(100.0) and depth[1].item() == pytest.approx(0.1)
     assert scaled[0].item() == pytest.approx(0.01) and scaled[1].item() == pytest.approx(10.0)
     d = torch.rand(100, dtype=torch.float64)
-    _, depth = disp_to_depth(d)
-    torch.testing.assert_close(depth_to_disp(depth), d)
+    _, depth = disp_to_depth(d, 0.1, 100.0)
+    torch.testing.assert_close(depth_to_disp(depth, 0.1, 100.0), d)
     _, r_depth = ref.disp_to_depth(d, 0.1, 100.0)
     torch.testing.assert_close(depth, r_depth, rtol=0, atol=0)
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from depthbins.discretization import HeadOutput
-from depthbins.geometry import DEFAULT_NORMALISED_K, scale_intrinsics, transformation_from_parameters
+from depthbins.geometry import DEFAULT_DEPTH_RANGE, DEFAULT_NORMALISED_K, scale_intrinsics, transformation_from_parameters
 from depthbins.losses import (
     SSIM,
     SelfSupervisedObjective,
@@ -225,7 +225,7 @@ def test_objective_matches_monodepth2_compute_losses():
     colors, disps, Ks, inv_Ks, Ts = _scene()
     torch.manual_seed(123)
     r_total, r_scale, r_sel = ref.monodepth2_losses(disps, colors, {0: Ks[0]}, {0: inv_Ks[0]}, Ts, [0, -1, 1], H, W)
-    objective = SelfSupervisedObjective(uniformizing_weight=0.0, keep_maps=True)
+    objective = SelfSupervisedObjective(uniformizing_weight=0.0, keep_maps=True).bind_depth_range(DEFAULT_DEPTH_RANGE)
     torch.manual_seed(123)  # same noise draws: one randn per scale, in scale order
     out = objective(
         {s: HeadOutput(disp=d) for s, d in disps.items()},
@@ -252,7 +252,7 @@ def test_the_compiled_objective_matches_monodepth2_and_the_eager_gradients():
     for compiled in (False, True):
         leaves = {s: d.clone().requires_grad_() for s, d in disps.items()}
         torch.manual_seed(123)
-        out = SelfSupervisedObjective(uniformizing_weight=0.0, compile=compiled)(
+        out = SelfSupervisedObjective(uniformizing_weight=0.0, compile=compiled).bind_depth_range(DEFAULT_DEPTH_RANGE)(
             {s: HeadOutput(disp=d) for s, d in leaves.items()}, [colors[(0, s)] for s in range(4)],
             [torch.stack([colors[(-1, 0)], colors[(1, 0)]], 1)], torch.stack([Ts[-1], Ts[1]], 1), Ks)
         torch.testing.assert_close(out.loss, r_total, atol=1e-6, rtol=1e-5)
@@ -296,9 +296,9 @@ def test_objective_uniformizing_term_and_gradients():
         return res
 
     args = ([colors[(0, s)] for s in range(4)], [torch.stack([colors[(-1, 0)], colors[(1, 0)]], 1)], torch.stack([Ts[-1], Ts[1]], 1), Ks)
-    with_u = SelfSupervisedObjective(uniformizing_weight=1.0)(outputs(), *args, monitors=True)
+    with_u = SelfSupervisedObjective(uniformizing_weight=1.0).bind_depth_range(DEFAULT_DEPTH_RANGE)(outputs(), *args, monitors=True)
     torch.manual_seed(0)
-    without = SelfSupervisedObjective(uniformizing_weight=0.0)(outputs(), *args)
+    without = SelfSupervisedObjective(uniformizing_weight=0.0).bind_depth_range(DEFAULT_DEPTH_RANGE)(outputs(), *args)
     for s in range(4):
         assert with_u.terms[f"uniformizing/{s}"] > 0
         assert f"uniformizing_argmax/{s}" in with_u.terms
@@ -338,7 +338,7 @@ def test_stereo_objective_matches_monodepth2_compute_losses(frames, side, flip):
     Ts["s"] = stereo_T
     torch.manual_seed(7)
     r_total, r_scale, r_sel = ref.monodepth2_losses(disps, colors, {0: Ks[0]}, {0: inv_Ks[0]}, Ts, list(frames), H, W)
-    objective = SelfSupervisedObjective(uniformizing_weight=0.0, keep_maps=True)
+    objective = SelfSupervisedObjective(uniformizing_weight=0.0, keep_maps=True).bind_depth_range(DEFAULT_DEPTH_RANGE)
     torch.manual_seed(7)
     sources = list(frames[1:])
     out = objective(

@@ -12,7 +12,7 @@ from depthbins.geometry.disparity import disp_to_depth
 
 
 def _inputs(prob, bins):
-    scaled = disp_to_depth((prob * bins[:, :, None, None]).sum(1, keepdim=True))[0]
+    scaled = disp_to_depth((prob * bins[:, :, None, None]).sum(1, keepdim=True), 0.1, 100.0)[0]
     return UncertaintyInputs(scaled, prob, bins, lambda d: disp_to_depth(d, 0.1, 100.0), scaled.flip(-1).flip(-1))
 
 

@@ -13,6 +13,7 @@ from depthbins.discretization import AdaptiveBinsHead, SpacingIncreasingHead, Un
 from depthbins.discretization import volume as volume_module
 from depthbins.discretization.base import soft_argmax
 from depthbins.discretization.volume import volume_head
+from depthbins.geometry import DEFAULT_DEPTH_RANGE
 from depthbins.losses.uniformizing import bin_occupancy, uniformizing_loss
 
 
@@ -87,7 +88,7 @@ def test_uniformizing_loss_through_the_volume(norm, variant):
     torch.testing.assert_close(volume.prob(), prob.detach())
 
 
-@pytest.mark.parametrize("make", [functools.partial(UniformHead, num_bins=8, temperature=0.5), functools.partial(SpacingIncreasingHead, num_bins=8),
+@pytest.mark.parametrize("make", [functools.partial(UniformHead, num_bins=8, temperature=0.5), functools.partial(SpacingIncreasingHead, num_bins=8, depth_range=DEFAULT_DEPTH_RANGE),
                                   functools.partial(AdaptiveBinsHead, num_bins=8, temperature=0.5)], ids=["ud", "sid", "addv"])
 def test_heads_train_through_the_fused_volume_and_evaluate_without(make):
     torch.manual_seed(0)

@@ -1,4 +1,5 @@
-# UD: fixed bins uniform in normalised disparity (space=depth: uniform in metres, DORN's UD).
+# UD: fixed bins uniform in normalised disparity (space=depth: uniform in metres over the
+# network's range, DORN's UD; DepthNet hands the range to the head).
 _target_: depthbins.discretization.UniformHead
 _partial_: true
 num_bins: ${bins}
@@ -6,5 +7,3 @@ temperature: ${temperature}
 space: disparity
 endpoints: inclusive      # linspace(0, 1, N); upper = n/N (ADDV with equal widths); center
 logits_init: default   # zero: an exactly uniform start (docs/uniformizing.md)
-min_depth: ${min_depth}
-max_depth: ${max_depth}

@@ -13,8 +13,6 @@ avg_reprojection: false
 v1_multiscale: false         # true: losses at each decoder scale (set data.source_scales=[0,1,2,3])
 identity_noise: 1.0e-5
 align_corners: false         # Monodepth2 on current torch; true = consistent grid_sample convention
-min_depth: ${min_depth}
-max_depth: ${max_depth}
 keep_maps: false
 # the photometric error (SSIM + L1) through torch.compile: same values to float32 round-off, a faster
 # step once compiled (tens of seconds at the first step on a CPU; eager with a warning if compiling

@@ -54,6 +54,7 @@ class DepthPoseModel(nn.Module):
         self.depth_net = depth_net
         self.pose_net = pose_net
         self.objective = objective
+        objective.bind_depth_range(depth_net.depth_range)  # one range, the network's; a disagreeing copy is refused
         self.source_offsets = offsets[1:]
         if not self.source_offsets:  # stereo-only: no pose to predict (DDP must not wait for its gradients)
             self.pose_net.requires_grad_(False)

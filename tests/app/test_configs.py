@@ -11,6 +11,7 @@ from omegaconf import OmegaConf
 
 from depthbins.cli._hydra import CONFIG_DIR
 from depthbins.config import ConfigError, validate
+from depthbins.geometry import DepthRange
 
 EXPERIMENTS = sorted(p.stem for p in (CONFIG_DIR / "experiment").glob("t*.yaml"))
 
@@ -81,8 +82,10 @@ def test_experiment_values_match_the_paper(experiment, strategy, bins, tau, alph
 def test_bins_and_temperature_are_plain_sweepable_values():
     cfg = _compose("discretization=sid", "bins=64", "temperature=1.0")
     assert isinstance(cfg.bins, int) and cfg.discretization.num_bins == 64 and cfg.discretization.temperature == 1.0
-    head = hydra.utils.instantiate(cfg.discretization)(16)
+    head = hydra.utils.instantiate(cfg.discretization)(16, depth_range=DepthRange(cfg.min_depth, cfg.max_depth))  # as DepthNet builds it
     assert head.num_bins == 64
+    with pytest.raises(ValueError, match="needs the network's depth range"):
+        hydra.utils.instantiate(cfg.discretization)(16)
 
 
 def test_defaults_are_the_offline_main_job():

@@ -16,6 +16,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from depthbins.discretization.volume import Volume, volume_head
+from depthbins.geometry.disparity import DepthRange
 from depthbins.layers import Conv3x3
 from depthbins.precision import float32_region
 
@@ -163,8 +164,13 @@ class VolumeHead(DiscretizationHead):
         super().__init__()
         _check_bins_and_temperature(num_bins, temperature)
         self.num_bins = int(num_bins)
-        self.temperature = float(temperature)
         self.prob = ProbabilityEstimator(in_channels, num_bins, temperature, logits_init)
+
+    @property
+    def temperature(self) -> float:
+        """τ, stored once, in the probability estimator (1.0 in an inference copy, which folds τ into
+        the convolution's weights)."""
+        return self.prob.temperature
 
     def bins_for(self, features: Tensor) -> Tensor:  # pragma: no cover - interface
         """``(B, N)`` representative values (normalised disparity) for these features."""
@@ -185,8 +191,16 @@ class FixedBinsHead(VolumeHead):
     :meth:`make_bins`; they are a buffer ``(N,)`` (saved with the model, moved with it between
     devices) returned expanded to ``(B, N)``."""
 
-    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 1.0, logits_init: str = "default"):
+    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 1.0, logits_init: str = "default",
+                 depth_range: DepthRange | None = None, min_depth: float | None = None, max_depth: float | None = None, range_required: bool = True):
         super().__init__(in_channels, num_bins, temperature, logits_init)
+        if depth_range is None and range_required:
+            raise ValueError(f"{type(self).__name__} places its bins in metres and needs the network's depth range: build it through "
+                             "DepthNet (which passes its own) or pass depth_range=DepthRange(min_depth, max_depth)")
+        if depth_range is not None:
+            depth_range = depth_range if isinstance(depth_range, DepthRange) else DepthRange(*depth_range)
+            depth_range.check_agrees(min_depth, max_depth, f"the {type(self).__name__} config")
+        self.depth_range = depth_range
         self.register_buffer("bin_values", self.make_bins().to(torch.float32), persistent=True)
 
     def make_bins(self) -> Tensor:  # pragma: no cover - interface

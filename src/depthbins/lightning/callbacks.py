@@ -95,7 +95,7 @@ class DepthVisualizer(L.Callback):
             fig, ax = plt.subplots(figsize=(5, 3))
             n = np.arange(1, N + 1)
             ax.plot(n, ud_bins(N).numpy(), color="green", label="UD")
-            ax.plot(n, sid_bins(N).numpy(), color="red", label="SID")
+            ax.plot(n, sid_bins(N, pl_module.depth_net.depth_range).numpy(), color="red", label="SID")
             for i in range(len(disp)):
                 ax.plot(n, head.bins[i].cpu().numpy(), label=f"model, frame {i}")
             ax.set_xlabel("bin n")

@@ -27,7 +27,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from depthbins.discretization.base import HeadOutput
-from depthbins.geometry.disparity import NET_MAX_DEPTH, NET_MIN_DEPTH, disp_to_depth
+from depthbins.geometry.disparity import DepthRange
 from depthbins.geometry.view_synthesis import pixel_rays, synthesize_checked
 from depthbins.losses.photometric import IDENTITY_NOISE, min_reprojection, photometric_error
 from depthbins.losses.ssim import TargetStatistics, target_statistics
@@ -65,7 +65,9 @@ class SelfSupervisedObjective(nn.Module):
         v1_multiscale: compute each scale's losses at that scale's resolution (Monodepth2 option).
         identity_noise: tie-breaking noise σ.
         align_corners: ``grid_sample`` convention (see :mod:`depthbins.geometry.view_synthesis`).
-        min_depth, max_depth: the range of :func:`disp_to_depth`.
+        min_depth, max_depth: only to read older configs: the range is the depth network's, which
+            :class:`~depthbins.model.DepthPoseModel` hands over (:meth:`bind_depth_range`); given,
+            they must equal it.
         keep_maps: return warped images and masks in ``maps`` (for logging).
         compile: run the photometric error (SSIM + L1, the bulk of the loss's arithmetic) and the
             sampling grid through ``torch.compile`` (:mod:`depthbins.compiling`): the same
@@ -88,8 +90,8 @@ class SelfSupervisedObjective(nn.Module):
         v1_multiscale: bool = False,
         identity_noise: float = IDENTITY_NOISE,
         align_corners: bool = False,
-        min_depth: float = NET_MIN_DEPTH,
-        max_depth: float = NET_MAX_DEPTH,
+        min_depth: float | None = None,
+        max_depth: float | None = None,
         keep_maps: bool = False,
         compile: bool = False,
     ):
@@ -117,10 +119,23 @@ class SelfSupervisedObjective(nn.Module):
         self.v1_multiscale = v1_multiscale
         self.identity_noise = identity_noise
         self.align_corners = align_corners
-        self.min_depth = min_depth
-        self.max_depth = max_depth
+        self._stated_range = (min_depth, max_depth)
+        self.depth_range: DepthRange | None = None
         self.keep_maps = keep_maps
         self.compile = bool(compile)
+
+    def bind_depth_range(self, depth_range: DepthRange) -> SelfSupervisedObjective:
+        """Take the depth network's range (the objective converts disparity to depth with it);
+        ``ValueError`` when the objective was configured with another one. Returns the objective."""
+        depth_range.check_agrees(*self._stated_range, "the objective (loss.min_depth / loss.max_depth)")
+        self.depth_range = depth_range
+        return self
+
+    def _range(self) -> DepthRange:
+        if self.depth_range is None:
+            raise RuntimeError("the objective has no depth range: build it into a DepthPoseModel (which hands it the depth network's) "
+                               "or call bind_depth_range(DepthRange(min_depth, max_depth))")
+        return self.depth_range
 
     @float32_region
     def forward(
@@ -163,7 +178,7 @@ class SelfSupervisedObjective(nn.Module):
             disp = out.disp
             if disp.shape[-2:] != (H, W):
                 disp = F.interpolate(disp, [H, W], mode="bilinear", align_corners=False)
-            _, depth = disp_to_depth(disp, self.min_depth, self.max_depth)
+            _, depth = self._range().to_depth(disp)
             if src_scale not in rays_cache:
                 rays_cache[src_scale] = pixel_rays(K[src_scale], H, W)
                 stats_cache[src_scale] = target_statistics(tgt) if self.ssim_weight else None

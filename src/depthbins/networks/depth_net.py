@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 
 import torch
@@ -10,7 +11,7 @@ from torch import Tensor
 
 from depthbins.discretization.base import DiscretizationHead, HeadOutput
 
-from depthbins.geometry.disparity import NET_MAX_DEPTH, NET_MIN_DEPTH, disp_to_depth
+from depthbins.geometry.disparity import NET_MAX_DEPTH, NET_MIN_DEPTH, DepthRange
 from depthbins.geometry.pose import transformation_from_parameters
 from depthbins.precision import float32_region
 from depthbins.networks.depth_decoder import DepthDecoder
@@ -18,28 +19,47 @@ from depthbins.networks.pose_decoder import PoseDecoder
 from depthbins.networks.resnet_encoder import ResnetEncoder
 
 
+def with_depth_range(head: Callable[..., DiscretizationHead], depth_range: DepthRange) -> Callable[[int], DiscretizationHead]:
+    """The head factory with the network's range bound, for the heads that place bins in metres
+    (those whose class sets ``needs_depth_range``: UD, SID); other factories are returned as they are."""
+    target = head
+    while isinstance(target, functools.partial):
+        target = target.func
+    if not getattr(target, "needs_depth_range", False):
+        return head
+    return functools.partial(head, depth_range=depth_range)
+
+
 class DepthNet(nn.Module):
     """ResNet encoder + depth decoder with a discretisation head.
 
     ``forward(image (B, 3, H, W) in [0, 1])`` → ``{scale: HeadOutput}``. ``encoder`` / ``decoder``
     load Monodepth2's ``encoder.pth`` / ``depth.pth`` respectively. The network owns its depth range
-    (``min_depth``, ``max_depth``: 0.1–100 m by default, Monodepth2's): :meth:`to_depth`.
+    (``min_depth``, ``max_depth``: 0.1–100 m by default, Monodepth2's) as :attr:`depth_range`: it
+    converts with it (:meth:`to_depth`), hands it to the heads that place bins in metres (UD in
+    depth, SID) and :class:`~depthbins.model.DepthPoseModel` hands it to the objective.
     """
 
     def __init__(self, head: Callable[[int], DiscretizationHead], num_layers: int = 18, pretrained: bool = True, scales: Sequence[int] = (0, 1, 2, 3), weights_path: str | None = None,
                  min_depth: float = NET_MIN_DEPTH, max_depth: float = NET_MAX_DEPTH):
         super().__init__()
-        if not 0 < min_depth < max_depth:
-            raise ValueError(f"the depth range must satisfy 0 < min_depth < max_depth, got {min_depth}, {max_depth}")
+        self.depth_range = DepthRange(min_depth, max_depth)  # validates; the run's one copy
         self.encoder = ResnetEncoder(num_layers, pretrained, 1, weights_path)
-        self.decoder = DepthDecoder(self.encoder.num_ch_enc, head, scales)
-        self.min_depth, self.max_depth = float(min_depth), float(max_depth)
+        self.decoder = DepthDecoder(self.encoder.num_ch_enc, with_depth_range(head, self.depth_range), scales)
+
+    @property
+    def min_depth(self) -> float:
+        return self.depth_range.min_depth
+
+    @property
+    def max_depth(self) -> float:
+        return self.depth_range.max_depth
 
     def to_depth(self, disp: Tensor) -> tuple[Tensor, Tensor]:
         """Normalised disparity → ``(scaled disparity, depth)`` in this network's range — the one
         place evaluation, prediction and the plots convert (``disp_to_depth`` with ``min_depth`` /
         ``max_depth``, the config keys of the same names)."""
-        return disp_to_depth(disp, self.min_depth, self.max_depth)
+        return self.depth_range.to_depth(disp)
 
     @property
     def scales(self) -> tuple[int, ...]:
