@@ -54,3 +54,31 @@ def test_a_new_source_is_one_function():
         assert compute_sources(("ones_for_test",), UncertaintyInputs(torch.zeros(1, 1, 2, 2)))["ones_for_test"].sum() == 4
     finally:
         SOURCES.pop("ones_for_test")
+
+
+@pytest.mark.parametrize("sharpness, layout", [(1.0, "nchw"), (30.0, "nchw"), (300.0, "channels_last")])
+def test_the_fused_moments_equal_the_two_pass_form_in_float64(sharpness, layout):
+    """std and depth_std come from one matrix product per image (E[v²] − E[v]² in float64, rows
+    centred, the volume normalised): equal to the direct two-pass form computed in float64, also for
+    distributions sharp enough that float32 moments would cancel, and for the inference copy's
+    channels-last volume."""
+    g = torch.Generator().manual_seed(int(sharpness))
+    B, N, H, W = 2, 16, 5, 7
+    logits = torch.randn(B, H, W, N, generator=g) * sharpness
+    prob = torch.softmax(logits, -1).permute(0, 3, 1, 2)
+    if layout == "nchw":
+        prob = prob.contiguous()
+    bins = torch.sort(torch.rand(B, N, generator=g), 1)[0]
+    u = compute_sources(("std", "depth_std"), _inputs(prob, bins))
+    p64, b64 = prob.double(), bins.double()[:, :, None, None]
+    p64 = p64 / p64.sum(1, keepdim=True)  # a float32 softmax sums to 1 to round-off only
+    for name, values in (("std", b64), ("depth_std", disp_to_depth(b64, 0.1, 100.0)[1])):
+        mean = (p64 * values).sum(1, keepdim=True)
+        direct = (p64 * (values - mean) ** 2).sum(1, keepdim=True).sqrt()
+        torch.testing.assert_close(u[name].double(), direct, rtol=2e-6, atol=1e-7)
+
+
+def test_entropy_counts_zero_probabilities_as_zero():
+    prob = torch.tensor([0.5, 0.5, 0.0, 0.0]).view(1, 4, 1, 1)
+    u = compute_sources(("entropy",), _inputs(prob, torch.linspace(0, 1, 4)[None]))
+    assert u["entropy"].item() == pytest.approx(math.log(2), abs=1e-7)

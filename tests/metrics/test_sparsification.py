@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from depthbins.metrics.sparsification import UNCERTAINTY_METRICS, SparsificationMetric, image_sparsification
+from depthbins.metrics.sparsification import _QUANTS, UNCERTAINTY_METRICS, SparsificationMetric, image_sparsification, percentile_of_sorted
 
 
 def restated(gt, pred, unc):
@@ -50,6 +50,20 @@ def test_equal_to_the_restated_protocol(seed, n, ties):
     ours = image_sparsification(gt, pred, unc)
     for m, (ause, aurg) in restated(gt, pred, unc).items():
         assert ours[m]["ause"] == pytest.approx(ause, abs=1e-6) and ours[m]["aurg"] == pytest.approx(aurg, abs=1e-6), m
+
+
+@pytest.mark.parametrize("kind", ["normal", "ties", "adjacent floats", "float32 values", "one value"])
+def test_the_thresholds_are_numpys_percentiles_bit_for_bit(kind):
+    """The cuts read NumPy's linear percentile off the sorted values; bit-equal to np.percentile
+    (a threshold one ulp off would move a pixel across a step) for every size from 1 to 600."""
+    rng = np.random.default_rng(7)
+    for n in range(1, 601):
+        x = {"normal": lambda: rng.standard_normal(n),
+             "ties": lambda: rng.integers(0, 4, n).astype(np.float64),
+             "adjacent floats": lambda: 1.0 + np.finfo(np.float64).eps * rng.integers(0, 3, n),
+             "float32 values": lambda: rng.random(n).astype(np.float32).astype(np.float64) * 1e-3,
+             "one value": lambda: np.full(n, 0.3)}[kind]()
+        assert np.array_equal(percentile_of_sorted(np.sort(x), _QUANTS), np.percentile(x, _QUANTS)), n
 
 
 def test_known_answers():

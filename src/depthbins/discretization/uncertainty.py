@@ -45,24 +45,27 @@ def volume_moments(prob: Tensor, values: Tensor) -> Tensor:
         values: ``(B, K, N)`` one row per quantity (the bins, their depths…).
 
     Returns:
-        ``(B, K, H, W)``: ``sqrt(Σₙ Pₙ (vₙ − v̄)²)`` with ``v̄ = Σₙ Pₙ vₙ``, in ``prob``'s dtype.
+        ``(B, K, H, W)``: ``sqrt(Σₙ pₙ (vₙ − v̄)²)`` with ``v̄ = Σₙ pₙ vₙ``, in ``prob``'s dtype, where
+        ``pₙ = Pₙ / Σₘ Pₘ`` (a float32 softmax sums to 1 only to round-off, and for a sharp
+        distribution that round-off would otherwise be most of its variance).
 
-    Both moments of all ``K`` rows come from one matrix product per image, ``(2K, N) @ (N, HW)``,
-    in float64 (``E[v²] − E[v]²`` would cancel in float32 for a sharp distribution), with each row
-    centred on its bins' mean first; equal to the two-pass form to float32 round-off. One image at a
-    time keeps its float64 copy of the volume in cache.
+    The zeroth, first and second moments of all ``K`` rows come from one matrix product per image,
+    ``(1 + 2K, N) @ (N, HW)``, in float64 (``E[v²] − E[v]²`` would cancel in float32 for a sharp
+    distribution), each row centred on its bins' mean first; equal to the two-pass form in float64.
+    One image at a time keeps its float64 copy of the volume in cache.
     """
     if prob.dim() != 4 or values.dim() != 3 or values.shape[0] != prob.shape[0] or values.shape[2] != prob.shape[1]:
         raise ValueError(f"volume_moments takes prob (B, N, H, W) and values (B, K, N), got {tuple(prob.shape)} and {tuple(values.shape)}")
     B, N, H, W = prob.shape
+    K = values.shape[1]
     v = values.double()
     v = v - v.mean(2, keepdim=True)
-    rows = torch.cat([v, v * v], 1)  # (B, 2K, N)
-    K = values.shape[1]
+    rows = torch.cat([torch.ones_like(v[:, :1]), v, v * v], 1)  # (B, 1 + 2K, N)
     out = prob.new_empty(B, K, H, W)
     for i in range(B):
-        m = rows[i] @ prob[i].reshape(N, H * W).double()  # (2K, HW)
-        var = m[K:] - m[:K] ** 2
+        m = rows[i] @ prob[i].reshape(N, H * W).double()  # (1 + 2K, HW)
+        mean = m[1 : 1 + K] / m[:1]
+        var = m[1 + K :] / m[:1] - mean * mean
         out[i] = var.clamp_min_(0).sqrt_().view(K, H, W)
     return out
 
