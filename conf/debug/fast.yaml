@@ -12,7 +12,3 @@ data:
 callbacks:
   visualize:
     every_n_steps: 0
-# the smoke trainer's budget again: an experiment file (the main job's 3 epochs) would override it
-trainer:
-  max_epochs: 1
-  max_steps: 2

@@ -17,8 +17,6 @@ model:
     pretrained: false
   optimizer:
     lr: 1.0e-4
-trainer:
-  max_epochs: 3
-  max_steps: -1
+epochs: 3                    # read by the trainer groups (trainer/default.yaml): trainer=smoke still means 2 steps
 loss:
   uniformizing_norm: squared

@@ -11,9 +11,7 @@ data:
 model:
   depth_net:
     pretrained: true
-trainer:
-  max_epochs: 20
-  max_steps: -1
+epochs: 20                   # read by the trainer groups (trainer/default.yaml): trainer=smoke still means 2 steps
 loss:
   uniformizing_norm: abs     # the literal reading of ||.|| on a scalar (see losses/uniformizing.py)
   compile: true              # the photometric error and sampling grid through torch.compile (same numbers, faster step)

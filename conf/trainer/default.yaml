@@ -2,7 +2,7 @@ _target_: lightning.pytorch.Trainer
 default_root_dir: ${paths.output_dir}
 accelerator: auto
 devices: 1
-max_epochs: 20
+max_epochs: ${oc.select:epochs,20}   # an experiment sets `epochs`; a trainer group that names its own (smoke) wins
 max_steps: -1
 precision: 32
 log_every_n_steps: 50

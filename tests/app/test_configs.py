@@ -167,3 +167,16 @@ def test_configured_adam_is_fused_and_updates_like_the_default_one(tmp_path):
         torch.testing.assert_close(p.detach(), q.detach(), rtol=1e-6, atol=1e-7)
     moved = max(float((p.detach() - torch.randn(p.shape, generator=torch.Generator().manual_seed(i))).abs().max()) for i, p in enumerate(params))
     assert moved > 1e-4  # the steps did move the parameters (5 steps of lr 1e-4)
+
+
+@pytest.mark.parametrize("overrides, epochs, steps", [
+    ((), 3, -1),                                                   # the main job: 3 epochs
+    (("trainer=smoke",), 1, 2),                                    # a named trainer group is not undone by the default experiment
+    (("experiment=mini_t1_addv32", "trainer=smoke"), 1, 2),
+    (("experiment=mini_t1_addv32", "trainer=ddp"), 3, -1),         # another trainer keeps the row's budget
+    (("experiment=t1_addv32",), 20, -1),
+    (("trainer=smoke", "trainer.max_epochs=5"), 5, 2),             # a key still wins over its group
+])
+def test_a_trainer_group_named_on_the_command_line_keeps_its_budget(overrides, epochs, steps):
+    cfg = _compose(*overrides)
+    assert (cfg.trainer.max_epochs, cfg.trainer.max_steps) == (epochs, steps)
