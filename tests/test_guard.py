@@ -147,6 +147,7 @@ def test_the_health_guard_stops_a_stalled_run_with_its_reason(kitti_tree, tmp_pa
     assert out.returncode == 1, (out.returncode, out.stderr[-3000:])
     record = status(run_dir)
     assert record["status"] == "failed" and "HealthError: step 2: " in record["error"] and "the volume is still uniform" in record["error"], record
+    assert "depthbins-train: HealthError: step 2: " in out.stderr and "Traceback" not in out.stderr  # the reason, not Hydra's traceback
     assert "uniform" in [f["kind"] for f in record["health"]]
     assert record["global_step"] < 8
 

@@ -145,7 +145,9 @@ def test_the_command_line_paths_refuse_payloads(kitti_tree, tmp_path, marker):
     from tests.app.helpers import BIN, data_args, env
 
     evil = _evil_checkpoint(tmp_path / "evil.ckpt", marker)
-    run = lambda *a: subprocess.run([str(BIN / a[0]), *a[1:]], capture_output=True, text=True, env=env(), timeout=300)  # noqa: E731
+    from tests.app import warm
+
+    run = lambda *a: warm.run([str(BIN / a[0]), *a[1:]], env=env(), timeout=300)  # noqa: E731
     out = run("depthbins-eval", f"ckpt_path={evil}")
     assert out.returncode != 0 and "refused to load" in out.stderr
     out = run("depthbins-train", *data_args(kitti_tree), "debug=fast", f"ckpt_path={evil}", f"hydra.run.dir={tmp_path / 'run'}")

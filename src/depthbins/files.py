@@ -23,7 +23,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from depthbins.data.errors import DataError
+from depthbins.errors import DataError
 
 
 class UnsafeFileError(DataError):

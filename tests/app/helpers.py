@@ -21,8 +21,10 @@ def data_args(kitti_tree) -> list[str]:
 
 
 def train(*overrides: str, timeout: int = 600, multirun: bool = False) -> subprocess.CompletedProcess:
+    from tests.app import warm
+
     cmd = [str(BIN / "depthbins-train")] + (["-m"] if multirun else []) + list(overrides)
-    return subprocess.run(cmd, capture_output=True, text=True, env=env(), timeout=timeout)
+    return warm.run(cmd, env=env(), timeout=timeout)
 
 
 def status(run_dir: Path) -> dict:

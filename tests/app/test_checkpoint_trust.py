@@ -5,13 +5,13 @@ from elsewhere (the notebooks' loader is in ``tests/test_safe_config.py``)."""
 from __future__ import annotations
 
 import shutil
-import subprocess
 
 import numpy as np
 import pytest
 import torch
 import yaml
 
+from tests.app import warm
 from tests.app.helpers import BIN, data_args, env, train
 from tests.test_safe_config import gadget
 
@@ -45,7 +45,7 @@ def evil_ckpt(trained, tmp_path, marker):
 
 
 def _run(cmd, *args):
-    return subprocess.run([str(BIN / cmd), *args], capture_output=True, text=True, env=env(), timeout=300)
+    return warm.run([str(BIN / cmd), *args], env=env(), timeout=300)
 
 
 @pytest.mark.parametrize("cmd", ["depthbins-eval", "depthbins-predict", "depthbins-eval-pose"])

@@ -4,12 +4,12 @@ depthbins-eval-pose on a trained checkpoint."""
 from __future__ import annotations
 
 import json
-import subprocess
 
 import numpy as np
 import pytest
 import torch
 
+from tests.app import warm
 from tests.app.helpers import BIN, env, train
 
 ODOM = dict(drives=1, frames=8, image_scale=0.2, ext="png", workers=1, val_fraction=0.2)
@@ -71,13 +71,13 @@ def test_eval_pose_scores_a_trained_checkpoint(odom_tree, tmp_path):
     out = train("data=kitti_odom", f"data.root={root}", f"data.split_dir={split_dir}", "debug=fast", "test=false", f"hydra.run.dir={run_dir}")
     assert out.returncode == 0, out.stderr[-3000:]
     ckpt = run_dir / "checkpoints" / "last.ckpt"
-    res = subprocess.run([str(BIN / "depthbins-eval-pose"), f"ckpt_path={ckpt}", f"data.root={root}", f"data.split_dir={split_dir}", "sequence=9", "num_workers=0"],
-                         capture_output=True, text=True, env=env(), timeout=600)
+    res = warm.run([str(BIN / "depthbins-eval-pose"), f"ckpt_path={ckpt}", f"data.root={root}", f"data.split_dir={split_dir}", "sequence=9", "num_workers=0"],
+                   env=env(), timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "Trajectory error:" in res.stdout
     metrics = json.loads((run_dir / "checkpoints" / "last.pose_09" / "metrics.json").read_text())["metrics"]
     assert np.isfinite(metrics["pose/ate_mean"]) and metrics["pose/snippets"] == 7
     assert np.load(run_dir / "checkpoints" / "last.pose_09" / "poses.npy").shape == (7, 4, 4)
-    bad = subprocess.run([str(BIN / "depthbins-eval-pose"), f"ckpt_path={ckpt}", f"data.root={root}", f"data.split_dir={split_dir}", "sequence=10"],
-                         capture_output=True, text=True, env=env(), timeout=600)
+    bad = warm.run([str(BIN / "depthbins-eval-pose"), f"ckpt_path={ckpt}", f"data.root={root}", f"data.split_dir={split_dir}", "sequence=10"],
+                   env=env(), timeout=600)
     assert bad.returncode == 1 and "test_files_10.txt: split file is missing" in bad.stderr

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
 
 import cv2
 import numpy as np
 import pytest
 import torch
 
+from tests.app import warm
 from tests.app.helpers import BIN, data_args, env, train
 
 pytestmark = pytest.mark.slow
@@ -25,7 +25,7 @@ def tiny_ckpt(kitti_tree, tmp_path_factory):
 
 
 def _run(cmd, *args):
-    return subprocess.run([str(BIN / cmd), *args], capture_output=True, text=True, env=env(), timeout=300)
+    return warm.run([str(BIN / cmd), *args], env=env(), timeout=300)
 
 
 def test_eval_prints_table_and_writes_next_to_checkpoint(tiny_ckpt):

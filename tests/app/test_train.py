@@ -7,6 +7,7 @@ import json
 import pytest
 import torch
 
+from tests.app import warm
 from tests.app.helpers import data_args, status, train
 
 pytestmark = pytest.mark.slow
@@ -46,7 +47,6 @@ def test_a_second_run_never_overwrites_a_run_directory(kitti_tree, tmp_path):
 def test_a_second_process_is_refused_while_the_first_holds_the_directory(kitti_tree, tmp_path):
     import json
     import signal
-    import subprocess
     import time
 
     from depthbins.app.rundir import LOCK_FILE
@@ -55,7 +55,7 @@ def test_a_second_process_is_refused_while_the_first_holds_the_directory(kitti_t
     run_dir = tmp_path / "run"
     args = [*data_args(kitti_tree), "debug=fast", "test=false", "trainer.max_steps=400", "trainer.max_epochs=400", "data.limit_train=4",
             f"hydra.run.dir={run_dir}"]  # debug=fast stops after 1 epoch (2 steps): long enough to still run when signalled
-    first = subprocess.Popen([str(BIN / "depthbins-train"), *args, "seed=1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env())
+    first = warm.popen([str(BIN / "depthbins-train"), *args, "seed=1"], env=env())
     try:
         deadline = time.time() + 120
         while time.time() < deadline and not (run_dir / "status.json").is_file():
@@ -80,16 +80,17 @@ def test_wandb_offline_writes_a_run_and_keeps_its_id(kitti_tree, tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     run_id = (run_dir / "wandb_run_id.txt").read_text().strip()
     assert list((run_dir / "wandb").glob(f"offline-run-*-{run_id}"))
+    assert "Images sizes do not match" not in out.stderr + out.stdout  # frames and figures go to panels of their own
+    panels = {p.parent.name for p in (run_dir / "wandb").glob(f"offline-run-*-{run_id}/files/media/images/*/*.png")}
+    assert {"disparity", "histogram"} <= panels, panels  # media/images/<panel>/…png: disparity/0, histogram/disparity
 
 
 def test_simultaneous_launches_get_their_own_default_directories(kitti_tree, tmp_path):
-    import subprocess
-
     from tests.app.helpers import BIN, env
 
     logs = tmp_path / "logs"
     cmd = [str(BIN / "depthbins-train"), *data_args(kitti_tree), "debug=fast", "test=false", f"paths.log_dir={logs}"]
-    procs = [subprocess.Popen([*cmd, f"seed={seed}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env()) for seed in (1, 2)]
+    procs = [warm.popen([*cmd, f"seed={seed}"], env=env()) for seed in (1, 2)]
     for p in procs:
         _, err = p.communicate(timeout=600)
         assert p.returncode == 0, err[-2000:]
@@ -110,14 +111,12 @@ def yaml_seed(run_dir):
 
 
 def test_wandb_online_without_a_network_falls_back_to_offline(kitti_tree, tmp_path):
-    import subprocess
-
     from tests.app.helpers import BIN, env
 
     run_dir = tmp_path / "run"
     unreachable = dict(env(), WANDB_MODE="online", WANDB_BASE_URL="http://127.0.0.1:9", WANDB_API_KEY="0" * 40)
-    out = subprocess.run([str(BIN / "depthbins-train"), *data_args(kitti_tree), "debug=fast", "test=false", "logger=wandb",
-                          "logger.wandb.mode=online", f"hydra.run.dir={run_dir}"], capture_output=True, text=True, env=unreachable, timeout=600)
+    out = warm.run([str(BIN / "depthbins-train"), *data_args(kitti_tree), "debug=fast", "test=false", "logger=wandb",
+                    "logger.wandb.mode=online", f"hydra.run.dir={run_dir}"], env=unreachable, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "127.0.0.1:9 is unreachable" in out.stdout + out.stderr and "logging offline instead" in out.stdout + out.stderr
     assert list((run_dir / "wandb").glob("offline-run-*"))

@@ -12,7 +12,9 @@ BIN = Path(sys.executable).parent
 
 def run(cmd, *overrides, cwd=None):
     env = dict(os.environ, HYDRA_FULL_ERROR="1")
-    return subprocess.run([str(BIN / cmd), *overrides], capture_output=True, text=True, env=env, cwd=cwd, timeout=300)
+    from tests.app import warm
+
+    return warm.run([str(BIN / cmd), *overrides], env=env, cwd=cwd, timeout=300)
 
 
 def test_check_data_ok_and_failing(kitti_copy):

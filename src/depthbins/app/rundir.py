@@ -50,8 +50,17 @@ LOCK_ENV = "DEPTHBINS_RUN_LOCK"
 _TOKEN = secrets.token_hex(2)
 
 
+def _redraw_token() -> None:
+    global _TOKEN
+    _TOKEN = secrets.token_hex(2)
+
+
+os.register_at_fork(after_in_child=_redraw_token)  # a forked launcher's jobs are launches of their own
+
+
 def run_token() -> str:
-    """Four hex digits, the same for the whole process (so every reference to the run directory agrees)."""
+    """Four hex digits, the same for the whole process (so every reference to the run directory
+    agrees), drawn again in a forked child."""
     return _TOKEN
 
 

@@ -30,8 +30,10 @@ from depthbins.app.results import (METRICS_FILE, Status, format_table, format_un
 from depthbins.app.resume import ApplyResumeOverrides, find_resume_checkpoint, resume_config, resume_record
 from depthbins.app.rundir import RunLocked, inherited_lock, lock_job_dir
 from depthbins.config import ConfigError, validate
+from depthbins.errors import DataError
 from depthbins.files import load_torch_file
 from depthbins.lightning import preemption
+from depthbins.lightning.health import HealthError
 from depthbins.lightning.checkpointing import AtomicCheckpointIO, remove_stale_temporaries
 from depthbins.metrics.depth_errors import METRIC_NAMES
 from depthbins.safe_config import checked
@@ -174,6 +176,11 @@ def task_wrapper(status: Status | None):
 
 
 # ---------------------------------------------------------------------------- the job
+#: Failures whose message says everything (a bad config value or data file, a health stop): a
+#: single run ends with that message and exit status 1, without a traceback.
+USER_ERRORS: tuple[type[BaseException], ...] = (ConfigError, DataError, HealthError)
+
+
 def train(cfg: DictConfig) -> float | None:
     """Fit (and test) one configuration; returns ``cfg.optimized_metric`` for sweepers."""
     from hydra.core.hydra_config import HydraConfig
@@ -192,6 +199,12 @@ def train(cfg: DictConfig) -> float | None:
             raise ConfigError(str(err)) from None
     try:
         return _train(cfg, run_dir, list(hc.overrides.task), child, flag)
+    except USER_ERRORS as err:
+        if hc.mode != RunMode.RUN:
+            raise  # a sweep's launcher records the failed job
+        # a single run ends with the message, not with Hydra's traceback of a known failure
+        print(f"depthbins-train: {type(err).__name__}: {err}", file=sys.stderr)
+        raise SystemExit(1) from None
     finally:
         if job_lock is not None:
             job_lock.release()

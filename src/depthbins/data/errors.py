@@ -1,5 +1,6 @@
-"""One exception type for bad input data; its message always names the file (and line or key)."""
+"""The data layer's name for :class:`depthbins.errors.DataError` (defined on the bottom floor, beside
+the file helpers that raise it)."""
 
+from depthbins.errors import DataError
 
-class DataError(RuntimeError):
-    """A data file is missing, unreadable or inconsistent. The message names the file."""
+__all__ = ["DataError"]

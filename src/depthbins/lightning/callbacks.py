@@ -22,7 +22,11 @@ def log_images(trainer: L.Trainer, images: dict[str, np.ndarray], step: int) -> 
     sent = False
     for logger in trainer.loggers:
         if isinstance(logger, WandbLogger):
-            logger.log_image(key="images", images=list(images.values()), caption=list(images), step=step)
+            import wandb
+
+            # one panel per picture: frames and figures differ in size, which one list of images
+            # cannot hold (wandb warned "Images sizes do not match" at every call)
+            logger.log_metrics({key: wandb.Image(img, caption=key) for key, img in images.items()}, step=step)
             sent = True
         elif isinstance(logger, TensorBoardLogger):
             for key, img in images.items():
