@@ -11,9 +11,12 @@ Two Monodepth2 yardsticks:
   straightforward Monodepth2 losses (per-frame back-projection, per-scale identity loss, five-pool
   SSIM), for machines without a checkout. The table says how far it is from the real one.
 
-Each configuration runs in its own process (its peak RSS is its own), ``--rounds`` times in a
-rotating order, and the table shows medians over the rounds: this VM's speed drifts by ±10–40 %
-over minutes, so only figures from one run compare. depthbins rows run as ``depthbins-train``
+Each configuration runs in its own process (its peak RSS is its own), once per round in a rotated
+order, ``--rounds`` (default 5) rounds: this VM's speed drifts by ±10–40 % over minutes, so a ratio
+is taken *within* a round (a row over its yardstick of the same round) and reported as the median
+over rounds with a bootstrap 95 % interval (``bench/timing.py``); a target is met only when the whole
+interval is under it, and "not resolved" when the interval straddles it. The load average is printed
+before and after. depthbins rows run as ``depthbins-train``
 runs them (allocator tuned, :mod:`depthbins.app.perf`; channels-last networks, ``model.channels_last``);
 and with the job's fused Adam (``model.optimizer.fused``); ``*-untuned``, ``*+nchw`` and
 ``*-unfused`` rows show what each of the three buys; ``*+compile`` rows run the photometric error
@@ -31,7 +34,7 @@ BatchNorms and activations that the paper's networks cost whatever the loss code
 the real Monodepth2 step is the lowest ratio any loss implementation can reach on this machine.
 Prints figures; asserts nothing.
 
-    python bench/train_step.py [--batch 8] [--rounds 3] [--steps 4] [--configs ...]
+    python bench/train_step.py [--batch 8] [--rounds 5] [--steps 4] [--configs ...]
     MONODEPTH2_DIR=/tmp/monodepth2 python bench/train_step.py
 """
 
@@ -51,10 +54,18 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from timing import load_average, ratio_interval, rotated, verdict  # noqa: E402  (bench/, beside this file)
 H, W = 128, 416
 MD2_BENCH = Path(os.environ.get("MONODEPTH2_BENCH", ROOT.parent / "shared" / "monodepth2-bench" / "bench_monodepth2.py"))
-DEFAULT_CONFIGS = ["md2-real", "md2-style", "nets-only", "continuous", "addv-32", "addv-128", "continuous+nchw", "addv-128+nchw", "continuous-untuned",
-                   "continuous-unfused", "continuous+compile", "addv-32+compile", "addv-128+compile", "addv-128-cached+compile"]
+#: The rows the targets are about (issue 23), run by ``make bench``; ``--configs`` adds the others
+#: (md2-style, nets-only, continuous+nchw, addv-128+nchw, continuous-untuned, continuous-unfused,
+#: addv-128-cached+compile).
+DEFAULT_CONFIGS = ["md2-real", "continuous", "addv-32", "addv-128", "continuous+compile", "addv-32+compile", "addv-128+compile"]
+#: (row, yardstick, target ratio): the step-time targets, judged per round.
+TARGETS = [("addv-32", "continuous", 1.10), ("addv-128", "continuous", 1.25), ("addv-32+compile", "continuous+compile", 1.10),
+           ("addv-128+compile", "continuous+compile", 1.25), ("continuous+compile", "md2-real", 0.60)]
+RSS_TARGET = ("addv-128", "continuous", 1.05)
 
 
 def _rss_mib() -> float:
@@ -151,7 +162,7 @@ def run_real_monodepth2(batch: int, steps: int) -> dict | None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=4)
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--batch", type=int, nargs="+", default=[8])
     ap.add_argument("--configs", nargs="+", default=DEFAULT_CONFIGS)
     ap.add_argument("--one", nargs=3, metavar=("CONFIG", "BATCH", "CL"), help=argparse.SUPPRESS)
@@ -167,10 +178,11 @@ def main() -> None:
         print("(no real Monodepth2: set MONODEPTH2_DIR to a checkout, see ../shared/monodepth2-bench/README.md)")
         configs.remove("md2-real")
     results: dict[tuple[str, int], list[dict]] = {}
+    per_round: dict[tuple[str, int, int], dict] = {}
+    print(f"load average before: {load_average()}", flush=True)
     for batch in args.batch:
         for r in range(args.rounds):
-            order = configs[r % len(configs):] + configs[: r % len(configs)]
-            for config in order:
+            for config in rotated(configs, r):
                 if config == "md2-real":
                     res = run_real_monodepth2(batch, args.steps)
                 else:
@@ -181,6 +193,7 @@ def main() -> None:
                         print(out.stderr[-2000:], file=sys.stderr)
                 if res is not None:
                     results.setdefault((config, batch), []).append(res)
+                    per_round[config, batch, r] = res
                     print(f"  round {r + 1}  {config:<20} B={batch}  step {res['median_s']:.3f} s  peak RSS {res['peak_rss_mib']:.0f} MiB", flush=True)
     print(f"\nTraining step, {W}x{H}, frames 0/-1/+1, 4 scales, ResNet-18 from scratch, Adam; median over {args.rounds} rounds "
           f"(each the median of {args.steps} steps after 2 warm-up); load average now {os.getloadavg()[0]:.2f}")
@@ -196,6 +209,19 @@ def main() -> None:
         vs_cont = f"{rss[config, batch] / cont:.2f}x" if cont else "-"
         spread = f"{min(times):.2f}-{max(times):.2f}"
         print(f"{config:<20} {batch:>2} {med[config, batch]:>8.3f} {spread:>13} {vs_real:>7} {vs_style:>12} {rss[config, batch]:>9.0f} {vs_cont:>8}")
+    print(f"load average after: {load_average()}")
+    print("\nTargets (per-round ratios: median [bootstrap 95 % interval] over the rounds that ran both rows):")
+    for batch in args.batch:
+        for row, base, target, key in [(*t, "median_s") for t in TARGETS] + [(*RSS_TARGET, "peak_rss_mib")]:
+            ratios = [per_round[row, batch, r][key] / per_round[base, batch, r][key] for r in range(args.rounds)
+                      if (row, batch, r) in per_round and (base, batch, r) in per_round]
+            what = "peak RSS" if key == "peak_rss_mib" else "step"
+            if not ratios:
+                print(f"  {row} {what} / {base} (B={batch}): not measured")
+                continue
+            m, lo, hi = ratio_interval(ratios)
+            print(f"  {row:<18} {what:<8} / {base:<18} B={batch}: {m:.3f}x [{lo:.3f}, {hi:.3f}] over {len(ratios)} rounds; "
+                  f"target <= {target}x: {verdict(lo, hi, target)}")
 
 
 if __name__ == "__main__":

@@ -10,13 +10,12 @@ maps (the depth errors and the sparsification of every source). ``post`` (the co
 source) needs a second forward pass and is reported against its own baseline, not the target.
 
 Random weights and inputs (the time does not depend on the values). Prints figures.
-Usage: python bench/uncertainty_eval.py [--frames 697] [--rounds 3]
+Usage: python bench/uncertainty_eval.py [--frames 697] [--rounds 5]
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -26,11 +25,9 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
+from timing import load_average, ratio_interval, rotated, verdict  # noqa: E402  (bench/, beside this file)
+
 TARGET = 1.3
-
-
-def load_average() -> str:
-    return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
 def main() -> None:
@@ -43,7 +40,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=697)
     ap.add_argument("--batch", type=int, default=12)
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=5)
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     gts = []
@@ -83,23 +80,17 @@ def main() -> None:
     names = list(configs)
     times: dict[str, list[float]] = {n: [] for n in names}
     for r in range(args.rounds):
-        order = names[r % len(names):] + names[: r % len(names)]
-        for name in order:
+        for name in rotated(names, r):
             times[name].append(run(name))
         print(f"  round {r + 1}: " + ", ".join(f"{n} {times[n][-1]:.1f} s" for n in names), flush=True)
     print(f"load after: {load_average()}")
-    boot = np.random.default_rng(1)
     for name, (_, sources, base) in configs.items():
         if base is None:
             print(f"  {name:<40} median {np.median(times[name]):6.1f} s")
             continue
-        ratios = np.array(times[name]) / np.array(times[base])
-        reps = np.median(boot.choice(ratios, (4000, len(ratios))), axis=1)
-        lo, hi = np.percentile(reps, [2.5, 97.5])
-        verdict = ""
-        if "post" not in sources:
-            verdict = f"  target <= {TARGET}x: " + ("met" if hi <= TARGET else "missed" if lo > TARGET else "not resolved")
-        print(f"  {name:<40} median {np.median(times[name]):6.1f} s  = {np.median(ratios):.3f}x its baseline [{lo:.3f}, {hi:.3f}]{verdict}")
+        med, lo, hi = ratio_interval(np.array(times[name]) / np.array(times[base]))
+        target = "" if "post" in sources else f"  target <= {TARGET}x: {verdict(lo, hi, TARGET)}"
+        print(f"  {name:<40} median {np.median(times[name]):6.1f} s  = {med:.3f}x its baseline [{lo:.3f}, {hi:.3f}]{target}")
 
 
 if __name__ == "__main__":

@@ -35,3 +35,18 @@ def test_the_uncertainty_evaluation_benchmark_runs_and_prints_its_verdict():
                          capture_output=True, text=True, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "ADDV-32, entropy+std+depth_std" in out.stdout and "target <= 1.3x: " in out.stdout and "continuous, post" in out.stdout
+
+
+def test_the_benchmarks_ratio_statistics():
+    """bench/timing.py: per-round ratios → median and bootstrap interval; the verdict needs the whole
+    interval on one side of the target."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from timing import ratio_interval, rotated, verdict
+    finally:
+        sys.path.remove(str(ROOT / "bench"))
+    assert [rotated(["a", "b", "c"], r) for r in range(4)] == [["a", "b", "c"], ["b", "c", "a"], ["c", "a", "b"], ["a", "b", "c"]]
+    med, lo, hi = ratio_interval([1.0, 1.2, 1.1, 1.05, 1.3])
+    assert med == 1.1 and 1.0 <= lo <= med <= hi <= 1.3
+    assert ratio_interval([0.9] * 5) == (0.9, 0.9, 0.9)
+    assert (verdict(0.9, 1.05, 1.1), verdict(1.12, 1.3, 1.1), verdict(1.0, 1.2, 1.1)) == ("met", "missed", "not resolved")

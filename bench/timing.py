@@ -1,0 +1,36 @@
+"""What every benchmark here shares: figures that hold on a machine whose speed drifts.
+
+The configurations run interleaved (each once per round, the order rotated), a figure is the median
+over rounds of a *per-round ratio* (a row over its yardstick in the same round), and its 95 %
+interval is a bootstrap over the rounds; a target is "met" only when the whole interval is under it,
+"missed" when the whole interval is over it, and otherwise "not resolved".
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+
+def rotated(names: list, round_index: int) -> list:
+    """Round ``r``'s order: the list rotated by ``r`` (each configuration leads once in turn)."""
+    k = round_index % len(names) if names else 0
+    return names[k:] + names[:k]
+
+
+def ratio_interval(ratios, n_boot: int = 4000, seed: int = 1) -> tuple[float, float, float]:
+    """``(median, low, high)``: the median of the per-round ratios and its bootstrap 95 % interval."""
+    r = np.asarray(ratios, dtype=np.float64)
+    boot = np.median(np.random.default_rng(seed).choice(r, (n_boot, r.size)), axis=1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return float(np.median(r)), float(lo), float(hi)
+
+
+def verdict(low: float, high: float, target: float) -> str:
+    """``met`` (the interval is at or under ``target``), ``missed`` (wholly over) or ``not resolved``."""
+    return "met" if high <= target else "missed" if low > target else "not resolved"
+
+
+def load_average() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
