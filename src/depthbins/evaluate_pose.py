@@ -20,7 +20,7 @@ from omegaconf import DictConfig
 
 from depthbins.app.results import write_metrics
 from depthbins.config import ConfigError
-from depthbins.data.errors import DataError
+from depthbins.errors import DataError
 
 
 def evaluate_pose(cfg: DictConfig) -> dict[str, float]:

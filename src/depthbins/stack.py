@@ -20,7 +20,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from depthbins.config import ConfigError
-from depthbins.data.errors import DataError
+from depthbins.errors import DataError
 from depthbins.files import load_torch_file
 from depthbins.safe_config import checked
 

@@ -35,7 +35,7 @@ import lightning as L
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from depthbins.config import ConfigError
-from depthbins.data.errors import DataError
+from depthbins.errors import DataError
 from depthbins.files import load_torch_file
 
 log = logging.getLogger("depthbins")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import torch.nn as nn
 
-from depthbins.data.errors import DataError
+from depthbins.errors import DataError
 from depthbins.files import load_torch_file
 
 FILES = {"encoder.pth": ("depth_net", "encoder"), "depth.pth": ("depth_net", "decoder"), "pose_encoder.pth": ("pose_net", "encoder"), "pose.pth": ("pose_net", "decoder")}
