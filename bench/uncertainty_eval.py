@@ -10,7 +10,7 @@ maps (the depth errors and the sparsification of every source). ``post`` (the co
 source) needs a second forward pass and is reported against its own baseline, not the target.
 
 Random weights and inputs (the time does not depend on the values). Prints figures.
-Usage: python bench/uncertainty_eval.py [--frames 697] [--rounds 5]
+Usage: python bench/uncertainty_eval.py [--frames 697] [--rounds 5] [--heads ADDV-32,continuous]
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=697)
     ap.add_argument("--batch", type=int, default=12)
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--heads", default="ADDV-32,continuous", help="which heads' pairs to time (ADDV-32: the target; continuous: post)")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     gts = []
@@ -56,6 +57,8 @@ def main() -> None:
         "continuous, no uncertainty": ("continuous", (), None),
         "continuous, post": ("continuous", ("post",), "continuous, no uncertainty"),
     }
+    heads = {h.strip() for h in args.heads.split(",")}
+    configs = {name: c for name, c in configs.items() if c[0] in heads}
 
     def run(name: str) -> float:
         net_name, sources, _ = configs[name]

@@ -22,10 +22,11 @@ _KNOWN_TARGETS = {f"{cls.__module__}.{cls.__name__}" for cls in STRATEGIES.value
 }
 
 
-def frame_offsets_problem(offsets, stereo: bool = False) -> str | None:
+def frame_offsets_problem(offsets, stereo: bool = False, sources_needed: bool = True) -> str | None:
     """The one rule for ``data.frame_offsets`` (Monodepth2's ``frame_ids``): distinct integers, 0
-    (the target) first, and at least one source frame — unless stereo supplies it (``[0]`` with
-    ``data.stereo=true`` is stereo-only training). ``None`` when the offsets are fine."""
+    (the target) first, and — for training (``sources_needed``) — at least one source frame unless
+    stereo supplies it (``[0]`` with ``data.stereo=true`` is stereo-only training); a dataset that
+    only reads frames may be asked for ``[0]`` alone. ``None`` when the offsets are fine."""
     offsets = list(offsets)
     if not all(isinstance(f, int) and not isinstance(f, bool) for f in offsets):
         return "must be integers"
@@ -33,7 +34,7 @@ def frame_offsets_problem(offsets, stereo: bool = False) -> str | None:
         return "must start with 0 (the target frame), e.g. [0, -1, 1]"
     if len(set(offsets)) != len(offsets):
         return "must be distinct"
-    if len(offsets) < 2 and not stereo:
+    if sources_needed and len(offsets) < 2 and not stereo:
         return "needs at least one source frame besides 0 (or data.stereo=true for stereo-only training)"
     return None
 

@@ -15,6 +15,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from depthbins.config import frame_offsets_problem
 from depthbins.data.cache import PyramidCache, cached_pyramid
 from depthbins.data.errors import DataError
 from depthbins.data.kitti.calibration import image_size, load_calibration, normalised_intrinsics
@@ -86,8 +87,9 @@ class KittiRawDataset(Dataset):
     ):
         if intrinsics not in INTRINSICS:
             raise ValueError(f"data.intrinsics must be one of {INTRINSICS}, got {intrinsics!r}")
-        if list(frame_offsets)[:1] != [0]:
-            raise ValueError(f"data.frame_offsets must start with 0, got {list(frame_offsets)}")
+        problem = frame_offsets_problem(list(frame_offsets), stereo, sources_needed=False)  # the one rule (depthbins.config)
+        if problem:
+            raise ValueError(f"data.frame_offsets={list(frame_offsets)!r}: {problem}")
         self.root = Path(root)
         self.entries = list(entries)
         self.height, self.width = int(height), int(width)
