@@ -1,9 +1,10 @@
 """Benchmark: what scoring the uncertainty costs an Eigen evaluation of 697 frames at 416x128.
 
 The target (issue 19): with the volume's sources (entropy, std, depth_std) the evaluation takes at
-most 1.3x the time without uncertainty. Each round runs every configuration once, in a rotated
-order (the machine's load drifts); the figure per configuration is the median over rounds of its
-time divided by its baseline's in the same round, with a bootstrap 95 % interval, and "not resolved"
+most 1.3x the time without uncertainty. Each round walks the frames once and runs every configuration
+on each batch, in an order rotated per batch (the machine's load drifts over minutes: interleaving
+batch by batch puts the drift on all configurations alike); the figure per configuration is the
+median over rounds of its time divided by its baseline's in the same round, with a bootstrap 95 % interval, and "not resolved"
 where the interval straddles the target. What each configuration times is what ``test_step`` does:
 the inference copy's forward (scale 0), the sources, the per-image protocol against 375x1242 sparse
 maps (the depth errors and the sparsification of every source). ``post`` (the continuous head's
@@ -60,31 +61,39 @@ def main() -> None:
     heads = {h.strip() for h in args.heads.split(",")}
     configs = {name: c for name, c in configs.items() if c[0] in heads}
 
-    def run(name: str) -> float:
+    def one_batch(name: str, x: torch.Tensor, start: int, metric) -> float:
+        """``test_step``'s work for one batch under one configuration; returns its seconds."""
         net_name, sources, _ = configs[name]
         net = nets[net_name]
-        metric = EigenDepthMetric(uncertainty_sources=sources)
-        torch.manual_seed(0)
         t0 = time.perf_counter()
-        with torch.inference_mode():
-            for start in range(0, args.frames, args.batch):
-                n = min(args.batch, args.frames - start)
-                x = torch.rand(n, 3, 128, 416)
-                out = net(x, scales=(0,))[0]
-                scaled, _ = net.to_depth(out.disp)
-                flipped = net.to_depth(net(x.flip(-1), scales=(0,))[0].disp)[0].flip(-1) if needs_flip(sources) else None
-                maps = compute_sources(sources, UncertaintyInputs(scaled, out.prob, out.bins, net.to_depth, flipped)) if sources else None
-                metric.update(scaled, [gts[(start + i) % len(gts)] for i in range(n)], list(range(start, start + n)), maps)
-            metric.compute()
+        out = net(x, scales=(0,))[0]
+        scaled, _ = net.to_depth(out.disp)
+        flipped = net.to_depth(net(x.flip(-1), scales=(0,))[0].disp)[0].flip(-1) if needs_flip(sources) else None
+        maps = compute_sources(sources, UncertaintyInputs(scaled, out.prob, out.bins, net.to_depth, flipped)) if sources else None
+        metric.update(scaled, [gts[(start + i) % len(gts)] for i in range(len(x))], list(range(start, start + len(x))), maps)
         return time.perf_counter() - t0
 
     print(f"Uncertainty in the Eigen evaluation: {args.frames} frames at 416x128, B={args.batch}, {args.rounds} rounds, "
           f"torch threads {torch.get_num_threads()}; load before: {load_average()}")
+    print("  (each round walks the frames once and runs every configuration on each batch, the order rotated per batch:"
+          " the machine's drift over minutes falls on all of them alike)")
     names = list(configs)
     times: dict[str, list[float]] = {n: [] for n in names}
     for r in range(args.rounds):
-        for name in rotated(names, r):
-            times[name].append(run(name))
+        metrics = {n: EigenDepthMetric(uncertainty_sources=configs[n][1]) for n in names}
+        spent = dict.fromkeys(names, 0.0)
+        gen = torch.Generator().manual_seed(r)
+        with torch.inference_mode():
+            for k, start in enumerate(range(0, args.frames, args.batch)):
+                x = torch.rand(min(args.batch, args.frames - start), 3, 128, 416, generator=gen)
+                for name in rotated(names, k + r):
+                    spent[name] += one_batch(name, x, start, metrics[name])
+            for name in names:
+                t0 = time.perf_counter()
+                metrics[name].compute()
+                spent[name] += time.perf_counter() - t0
+        for name in names:
+            times[name].append(spent[name])
         print(f"  round {r + 1}: " + ", ".join(f"{n} {times[n][-1]:.1f} s" for n in names), flush=True)
     print(f"load after: {load_average()}")
     for name, (_, sources, base) in configs.items():
