@@ -59,19 +59,17 @@ class _Server:
 
 
 _server: _Server | None = None
-_server_env: dict | None = None
 _unavailable = False
 
 
 def _get_server(env: dict) -> _Server | None:
-    global _server, _server_env, _unavailable
+    global _server, _unavailable
     if _unavailable or os.environ.get("DEPTHBINS_TEST_COLD") == "1":
         return None
     if _server is not None and _server.proc.poll() is None:
         return _server
     try:
         _server = _Server(env)
-        _server_env = dict(env)
         atexit.register(_server.close)
     except Exception as err:  # fall back to plain subprocesses
         print(f"warm launcher unavailable ({err}); running plain subprocesses", file=sys.stderr)
