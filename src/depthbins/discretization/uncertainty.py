@@ -36,9 +36,8 @@ def entropy(prob: Tensor) -> Tensor:
 
 
 def _per_image_bins(bins: Tensor, batch: int) -> Tensor:
-    """``(B, N, 1, 1)`` from per-image ``(B, N)`` or shared ``(N,)`` bins."""
-    bins = bins if bins.dim() == 2 else bins[None].expand(batch, -1)
-    return bins[:, :, None, None]
+    """``(B, N)`` from per-image ``(B, N)`` or shared ``(N,)`` bins."""
+    return bins if bins.dim() == 2 else bins[None].expand(batch, -1)
 
 
 def volume_moments(prob: Tensor, values: Tensor) -> Tensor:
@@ -76,7 +75,7 @@ def volume_moments(prob: Tensor, values: Tensor) -> Tensor:
 
 def bin_std(prob: Tensor, bins: Tensor) -> Tensor:
     """``(B, N, H, W)``, bins ``(B, N)`` or ``(N,)`` → ``(B, 1, H, W)``: ``sqrt(Σₙ Pₙ (bₙ − d)²)``, d the soft-argmax."""
-    return volume_moments(prob, _per_image_bins(bins, prob.shape[0])[:, None, :, 0, 0])
+    return volume_moments(prob, _per_image_bins(bins, prob.shape[0])[:, None])
 
 
 @dataclass
@@ -104,7 +103,7 @@ class UncertaintyInputs:
         ``to_depth``) in metres, computed together once for ``std`` and ``depth_std``
         (:func:`volume_moments`)."""
         if self._stds is None:
-            bins = _per_image_bins(self.bins, self.prob.shape[0])[:, :, 0, 0].to(self.prob.dtype)  # (B, N)
+            bins = _per_image_bins(self.bins, self.prob.shape[0]).to(self.prob.dtype)
             rows = [bins] if self.to_depth is None else [bins, self.to_depth(bins)[1]]
             self._stds = volume_moments(self.prob, torch.stack(rows, 1))
         return self._stds

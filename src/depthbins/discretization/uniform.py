@@ -56,8 +56,6 @@ class UniformHead(FixedBinsHead):
         min_depth: float | None = None,
         max_depth: float | None = None,
     ):
-        if space not in ("disparity", "depth"):
-            raise ValueError(f"UD space must be 'disparity' or 'depth', got {space!r}")
         self._space, self._endpoints = space, endpoints
         super().__init__(in_channels, num_bins, temperature, logits_init, depth_range, min_depth, max_depth, range_required=space == "depth")
 
