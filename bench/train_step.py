@@ -21,9 +21,10 @@ runs them (allocator tuned, :mod:`depthbins.app.perf`; channels-last networks, `
 and with the job's fused Adam (``model.optimizer.fused``); ``*-untuned``, ``*+nchw`` and
 ``*-unfused`` rows show what each of the three buys; ``*+compile`` rows run the photometric error
 through ``torch.compile`` (``loss.compile=true``; compiled in the warm-up steps, not timed);
-``addv-*-cached`` rows keep every scale's probability volume from the head's forward until the
-uniformizing loss reads it (``discretization.volume.CACHE_BYTES`` unlimited) instead of recomputing
-the large ones — one convolution pass less, the volume held through the photometric loss. The
+``addv-*-cached`` rows keep every scale's probability volume from the head's forward until its
+backward (``discretization.volume.CACHE_BYTES`` unlimited) instead of recomputing the large ones
+(by default ADDV-128's scale 0) for the occupancy and the backward — two convolution passes less,
+the volume held on top of the step's peak. The
 ``vs cont.`` column divides a row's peak RSS by the continuous row's of the same kind (compiled or
 not).
 

@@ -203,15 +203,23 @@ def test_fixed_bins_are_buffers_and_follow_dtype():
     assert [n for n, _ in head.named_parameters()] == ["prob.logits.conv.weight", "prob.logits.conv.bias"]
 
 
-@pytest.mark.parametrize("size", [(5, 7), (16, 48)])
-def test_bins_generator_pooled_conv_equals_conv_then_pool(size):
+@pytest.mark.parametrize("channels_last", [False, True])
+@pytest.mark.parametrize("size", [(2, 2), (2, 3), (5, 7), (16, 48)])
+def test_bins_generator_pooled_conv_equals_conv_then_pool(size, channels_last):
+    """The window means (no padding, two matrix products) equal conv-then-pool on the
+    reflection-padded features, values and gradients, in either layout, down to 2×2 maps."""
     gen = AdaptiveBinsHead(6, num_bins=16).bins.double()
-    x = torch.randn(2, 6, *size, dtype=torch.float64, requires_grad=True)
+    x = torch.randn(2, 6, *size, dtype=torch.float64)
+    if channels_last:
+        x = x.contiguous(memory_format=torch.channels_last)
+    x.requires_grad_(True)
     fast, literal = gen.pooled_conv(x), gen.literal_pooled_conv(x)
     torch.testing.assert_close(fast, literal, atol=1e-12, rtol=1e-10)
-    g_fast = torch.autograd.grad(fast.sum(), x)[0]
-    g_lit = torch.autograd.grad(literal.sum(), x)[0]
+    g = torch.randn_like(fast)
+    g_fast = torch.autograd.grad(fast, x, g)[0]
+    g_lit = torch.autograd.grad(literal, x, g)[0]
     torch.testing.assert_close(g_fast, g_lit, atol=1e-12, rtol=1e-10)
+    assert g_fast.is_contiguous(memory_format=torch.channels_last if channels_last else torch.contiguous_format)
 
 
 def test_uncertainty_zero_for_one_hot_and_maximal_for_uniform():

@@ -144,19 +144,28 @@ def test_no_volume_is_stored_for_the_backward():
 
 
 @pytest.mark.parametrize("cache_bytes, kept", [(0, False), (2 * 64 * 16 * 24 * 4, True)])
-def test_only_a_small_volume_is_kept_for_the_occupancy(cache_bytes, kept, monkeypatch):
-    """Between the forward and the occupancy the head keeps its probabilities only up to
-    ``CACHE_BYTES``; a larger volume is recomputed — the same occupancy either way."""
+def test_only_a_small_volume_is_kept_until_its_backward(cache_bytes, kept, monkeypatch):
+    """The head keeps its probabilities from the forward through the occupancy to the backward only
+    up to ``CACHE_BYTES``; a larger volume is recomputed for each — the same occupancy and the same
+    gradients either way, and the backward drops what was kept."""
     monkeypatch.setattr(volume_module, "CACHE_BYTES", cache_bytes)
-    x, w, b, bins, weights, _ = _inputs(torch.float32, B=2, N=64, H=16, W=24, C=4)
-    disp, volume = volume_head(x.requires_grad_(True), w, b, bins)
+    x, w, b, bins, weights, gd = _inputs(torch.float32, B=2, N=64, H=16, W=24, C=4)
+    xg = x.clone().requires_grad_(True)
+    disp, volume = volume_head(xg, w, b, bins)
     assert (volume.cache is not None) == kept
     if kept:
         assert sum(t.numel() for t in volume.cache) == 2 * 64 * 16 * 24
     occ, _ = bin_occupancy(None, weights, "image", volume)
-    expected, _ = bin_occupancy(torch.softmax(F.conv2d(x.detach(), w, b), 1), weights, "image")
+    expected, _ = bin_occupancy(torch.softmax(F.conv2d(x, w, b), 1), weights, "image")
     torch.testing.assert_close(occ, expected)
-    assert volume.cache is None  # dropped once read
+    assert (volume.cache is not None) == kept  # still there for the backward
+    gocc = torch.randn_like(occ)
+    ((disp * gd).sum() + (occ * gocc).sum()).backward()
+    assert volume.cache is None  # dropped by the backward
+    xr = x.clone().requires_grad_(True)
+    plain_disp, plain_occ = _plain(xr, w, b, bins, weights)
+    ((plain_disp * gd).sum() + (plain_occ * gocc).sum()).backward()
+    torch.testing.assert_close(xg.grad, xr.grad, atol=2e-5, rtol=2e-5)
 
 
 def test_the_volume_is_freed_without_the_cyclic_collector_after_the_backward():

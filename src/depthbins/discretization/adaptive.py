@@ -28,6 +28,40 @@ from depthbins.layers import Conv3x3
 _ACTIVATIONS = {"none": nn.Identity, "elu": nn.ELU, "relu": nn.ReLU}
 
 
+def _reflect_window_weights(n: int, like: Tensor) -> Tensor:
+    """``(3, n)``: how often each of ``n`` rows (or columns) appears in the three windows of length
+    ``n`` of its reflection-padded (by 1) copy — window 0 sees row 1 twice and not row n − 1,
+    window 1 every row once, window 2 row n − 2 twice and not row 0."""
+    a = torch.ones(3, n, dtype=like.dtype, device=like.device)
+    a[0, n - 1] -= 1
+    a[0, 1] += 1
+    a[2, 0] -= 1
+    a[2, n - 2] += 1
+    return a
+
+
+def reflect_window_means(features: Tensor) -> Tensor:
+    """Means of the nine ``H × W`` windows of the reflection-padded (by 1) features: ``(B, C, 3, 3)``.
+
+    Entry ``(i, j)`` is the mean of ``pad(X)[..., i : i + H, j : j + W]`` — the input a 3×3
+    convolution's tap ``(i, j)`` sees. It is ``Aᵢᵀ X Bⱼ`` with the small reflection weights of
+    :func:`_reflect_window_weights`: two matrix products over the features as they are stored
+    (channels-last or not), and a backward of the same two products (no padded copy, no full-size
+    zero-filled gradient per window; 7× faster forward + backward at 416×128 than slicing the padded
+    tensor).
+    """
+    B, C, H, W = features.shape
+    rows, cols = _reflect_window_weights(H, features), _reflect_window_weights(W, features)
+    if features.is_contiguous(memory_format=torch.channels_last) and not features.is_contiguous():
+        v = features.permute(0, 2, 3, 1).reshape(B * H, W, C)  # the storage order, C innermost
+        per_row = torch.matmul(cols, v).reshape(B, H, 3 * C)  # (B, H, [j, c])
+        sums = torch.matmul(rows, per_row).reshape(B, 3, 3, C).permute(0, 3, 1, 2)
+    else:
+        per_row = torch.matmul(features.reshape(B * C, H, W), cols.t())  # (B·C, H, 3)
+        sums = torch.matmul(rows, per_row).reshape(B, C, 3, 3)
+    return sums / (H * W)
+
+
 class BinsGenerator(nn.Module):
     """Features ``(B, C, H, W)`` → adaptive bins ``(B, N)`` in ``(0, 1]`` (increasing, max = 1)."""
 
@@ -43,21 +77,14 @@ class BinsGenerator(nn.Module):
         """``GAP(conv3x3(pad(X)))`` ``(B, N, 1, 1)`` without the full-resolution convolution.
 
         A convolution is linear, so the spatial mean of its output equals the kernel applied to the
-        means of the nine ``H × W`` windows of the padded input that its taps see. Those window means
-        ``(B, C, 3, 3)`` cost two passes of sums, instead of an ``N``-channel convolution at full
-        resolution (15× faster forward + backward at 416×128, N = 128; the same value to 1e-7,
-        ``literal_pooled_conv`` is kept for the tests).
+        means of the nine ``H × W`` windows of the padded input that its taps see
+        (:func:`reflect_window_means`, two thin matrix products, without padding the features).
+        At 416×128, B = 8, N = 128 that is 15× faster forward + backward than the ``N``-channel
+        convolution at full resolution, the same value to 1e-7 (``literal_pooled_conv`` is kept for the tests).
         """
-        xp = self.conv.pad(features)
-        H, W = features.shape[-2:]
-        if xp.is_contiguous(memory_format=torch.channels_last) and not xp.is_contiguous():
-            v = xp.permute(0, 2, 3, 1)  # channels-last (the inference copy): sum with C innermost
-            cols = torch.stack([v[:, :, j : j + W].sum(2) for j in range(3)], -1)  # (B, H+2, C, 3)
-            window_means = torch.stack([cols[:, i : i + H].sum(1) for i in range(3)], -2) / (H * W)
-        else:
-            cols = torch.stack([xp[..., j : j + W].sum(-1) for j in range(3)], -1)  # (B, C, H+2, 3)
-            window_means = torch.stack([cols[..., i : i + H, :].sum(-2) for i in range(3)], -2) / (H * W)
-        return F.conv2d(window_means, self.conv.conv.weight, self.conv.conv.bias)
+        if not isinstance(self.conv.pad, torch.nn.ReflectionPad2d):  # pragma: no cover - the generator always reflects
+            raise TypeError("pooled_conv assumes the reflection padding of Conv3x3")
+        return F.conv2d(reflect_window_means(features), self.conv.conv.weight, self.conv.conv.bias)
 
     def literal_pooled_conv(self, features: Tensor) -> Tensor:
         """The paper's order, conv then global average pooling (reference for :meth:`pooled_conv`)."""

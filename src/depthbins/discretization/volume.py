@@ -11,21 +11,23 @@ Here no full volume ever exists in training. :func:`volume_head` takes the head'
 ``X`` and its (temperature-scaled) 3×3 logits convolution and, image by image (a few at a time for
 small maps, see :data:`CHUNK_BYTES`), computes the logits ``y``, ``P = softmax(y)`` and
 ``d = Σₙ bₙ Pₙ``. The occupancy ``Tₙ = Σₓ w(x) Pₙ(x)`` needs the auto-mask weights ``w``, known
-only after ``d`` was used for warping: the forward keeps its chunks of ``P`` until
-:meth:`Volume.weighted_sum` has read them, then they are dropped — or, for a volume larger than
-:data:`CACHE_BYTES`, keeps nothing and the occupancy recomputes ``P`` chunk by chunk. Nothing of
-the volume is saved for the backward. The backward recomputes ``P`` chunk by chunk and applies, per chunk,
+only after ``d`` was used for warping. A volume of at most :data:`CACHE_BYTES` keeps its chunks of
+``P`` from the forward until its backward has read them (it is computed once); a larger one keeps
+nothing: :meth:`Volume.weighted_sum` and the backward each recompute ``P`` chunk by chunk. The
+backward applies, per chunk,
 
     ∂L/∂yₙ = Pₙ · ( g_d (bₙ − d) + w (g_Tₙ − Σₘ Pₘ g_Tₘ) ),    ∂L/∂bₙ = Σₓ g_d Pₙ,
 
-then the convolution's own backward (input, weight, bias) on that chunk. The occupancy's backward
+then the convolution's own backward (input, weight, bias) on that chunk. The bracket is, per pixel
+and bin, ``a(x) + g_d(x) bₙ + w(x) g_Tₙ`` with ``a = −g_d d − w Σₘ Pₘ g_Tₘ``: a product of a
+``(pixels, 3)`` and a ``(3, N)`` matrix, one matrix product per image that writes it in the
+volume's layout (five broadcast passes over the chunk before). The occupancy's backward
 does not compute a gradient itself: it leaves ``(g_T, w)`` in the :class:`Volume`, and the main
 backward — which autograd runs after it, because it needs the gradient of the ``token`` output the
 occupancy consumed — folds them into the same pass.
 
-The price is one more forward pass of the logits convolution per step (two for a volume
-recomputed for the occupancy); the gain is the memory (no
-volume and no gradient of it at the backward's peak) and the page faults. Values and
+The price of a large volume is two more forward passes of the logits convolution per step; the gain
+is the memory (no such volume and no gradient of it at the backward's peak) and the page faults. Values and
 gradients equal the unfused operations to float32 round-off (``tests/test_volume.py``, float64
 ``gradcheck``). Channels-last features keep their layout throughout. Evaluation does not come here:
 without autograd the heads take the plain path, which also returns the whole ``prob``.
@@ -41,13 +43,15 @@ from torch import Tensor
 #: N = 64 fits, so chunks stay below glibc's mmap threshold and are reused rather than faulted in.
 CHUNK_BYTES = 16 * 2**20
 
-#: Largest volume (bytes, all images of one head call) whose forward chunks are kept for the
-#: occupancy; a larger one is recomputed chunk by chunk when the occupancy reads it.
-#: Keeping them saves one pass of the logits convolution per step; but a 128-bin volume at
-#: 416×128, B = 8 is 290 MB over the four scales, held through the photometric loss. Recomputing
-#: it lowered ADDV-128's peak RSS by 181 MiB at no measurable cost in step time
-#: (``bench/train_step.py``, rows ``addv-128+compile`` and ``addv-128-cached+compile``).
-CACHE_BYTES = 32 * 2**20
+#: Largest volume (bytes, all images of one head call) whose forward chunks are kept until its
+#: backward (read by the occupancy and the backward: the volume is computed once); a larger one is
+#: recomputed chunk by chunk for the occupancy and again in the backward. Keeping saves two passes
+#: of the logits convolution and the softmax per step, but what is kept sits on top of the step's
+#: peak (the start of the backward): at 416×128, B = 8 the scale-0 volume of ADDV-128 alone is
+#: 218 MB, +6 % of the continuous step's peak RSS. The default keeps every volume of ADDV-32 and
+#: scales 1–3 of ADDV-128 (72 MB either way), recomputes ADDV-128's scale 0
+#: (``bench/train_step.py``; its ``addv-*-cached`` rows keep everything).
+CACHE_BYTES = 64 * 2**20
 
 
 def is_channels_last(t: Tensor) -> bool:
@@ -100,7 +104,7 @@ class Volume:
         self.num_bins = num_bins
         self.shape = shape  # (B, N, H, W)
         self.token: Tensor | None = None
-        self.cache: list[Tensor] | None = None  # the forward's chunks of P, kept until the occupancy has read them
+        self.cache: list[Tensor | None] | None = None  # the forward's chunks of P, kept until the backward has read them
         self.pending: list[tuple[Tensor, Tensor]] = []  # (g_T (B, N), w (B, 1, H, W)) left by the occupancy's backward
 
     # -------------------------------------------------------------------- chunks
@@ -113,11 +117,20 @@ class Volume:
     def chunk_prob(self, sl: slice) -> Tensor:
         return softmax_bins(F.conv2d(self.x[sl], self.weight, self.bias))
 
-    def cached_probs(self):
-        """``(slice, P chunk)`` pairs: the forward's chunks once (then they are dropped), else recomputed."""
-        cache, self.cache = self.cache, None
+    def cached_probs(self, release: bool = False):
+        """``(slice, P chunk)`` pairs: the forward's kept chunks (each dropped once yielded with
+        ``release``, the backward's use), else recomputed."""
+        cache = self.cache
+        if release:
+            self.cache = None
         for i, sl in enumerate(self.chunks()):
-            yield sl, cache[i] if cache is not None else self.chunk_prob(sl)
+            if cache is None:
+                yield sl, self.chunk_prob(sl)
+                continue
+            prob = cache[i]
+            if release:
+                cache[i] = None
+            yield sl, prob
 
     # -------------------------------------------------------------------- readers
     def weighted_sum(self, weights: Tensor) -> Tensor:
@@ -131,7 +144,7 @@ class Volume:
     @torch.no_grad()
     def prob(self) -> Tensor:
         """The whole volume ``(B, N, H, W)`` (allocated here; for monitors and tests)."""
-        return torch.cat([self.chunk_prob(sl) for sl in self.chunks()])
+        return torch.cat([prob for _, prob in self.cached_probs()])
 
     @torch.no_grad()
     def argmax_totals(self, weights: Tensor) -> Tensor:
@@ -142,6 +155,39 @@ class Volume:
             idx = F.conv2d(self.x[sl], self.weight, self.bias).argmax(1).flatten(1)  # argmax(softmax) = argmax(logits)
             out.append(torch.zeros(idx.shape[0], N, dtype=weights.dtype, device=idx.device).scatter_add_(1, idx, weights[sl].flatten(1)))
         return torch.cat(out)
+
+
+def _bracket(prob: Tensor, bins: Tensor, disp: Tensor, g_disp: Tensor | None, pending: list[tuple[Tensor, Tensor]]) -> Tensor:
+    """``g_d (bₙ − d) + Σ w (g_Tₙ − Σₘ Pₘ g_Tₘ)`` ``(b, N, h, w)`` in ``prob``'s layout, as the
+    product of per-pixel columns ``[a, g_d, w…]`` and per-bin rows ``[1, b, g_T…]`` (module docstring)."""
+    nb, N, h, w = prob.shape
+    columns, rows = [], []
+    a = None
+    if g_disp is not None:
+        g = g_disp.reshape(nb, h * w)
+        a = -(g * disp.reshape(nb, h * w))
+        columns.append(g)
+        rows.append(bins)
+    for g_total, weights in pending:
+        wt = weights.reshape(nb, h * w)
+        seen = contract_bins(prob, g_total).reshape(nb, h * w).mul_(wt)
+        a = -seen if a is None else a.sub_(seen)
+        columns.append(wt)
+        rows.append(g_total)
+    if a is None:
+        return torch.zeros_like(prob)
+    u = torch.stack([a, *columns], 2)  # (b, hw, k)
+    v = torch.stack([torch.ones_like(rows[0]), *rows], 1)  # (b, k, N)
+    # one mm per image: a bmm with an inner dimension of 3 takes 5x as long as the same mm on CPU
+    cl = is_channels_last(prob)
+    out = torch.empty_like(prob)
+    matrix, _ = _matrix(out)  # (b, hw, N) channels-last, else (b, N, hw): views of out
+    for i in range(nb):
+        if cl:
+            torch.mm(u[i], v[i], out=matrix[i])
+        else:
+            torch.mm(v[i].t(), u[i].t(), out=matrix[i])
+    return out
 
 
 class _VolumeHead(torch.autograd.Function):
@@ -159,7 +205,7 @@ class _VolumeHead(torch.autograd.Function):
             prob = volume.chunk_prob(sl)
             disp[sl] = contract_bins(prob, bins[sl])
             if keep:
-                volume.cache.append(prob)  # for the occupancy, which comes before the backward
+                volume.cache.append(prob)  # for the occupancy and the backward
         token = x.new_zeros(())
         volume.token = token
         box.append(volume)
@@ -177,29 +223,18 @@ class _VolumeHead(torch.autograd.Function):
         # needs the token, has been computed by now; a repeated backward still finds the volume).
         volume.token = None
         pending, volume.pending = volume.pending, []
-        volume.cache = None
         need_x, need_w, need_b, need_bins = ctx.needs_input_grad[:4]
         g_x = torch.empty_like(x) if need_x else None
         g_w = torch.zeros_like(weight) if need_w else None
         g_b = torch.zeros_like(bias) if need_b else None
         g_bins = torch.zeros_like(bins) if need_bins else None
-        for sl in volume.chunks():
-            prob = volume.chunk_prob(sl)  # recomputed
+        for sl, prob in volume.cached_probs(release=True):  # kept since the forward, or recomputed
             if need_bins and g_disp is not None:
                 g_bins[sl] = contract_pixels(prob, g_disp[sl])
             if not (need_x or need_w or need_b):
                 continue
-            factor = torch.empty_like(prob)
-            if g_disp is not None:
-                torch.sub(bins[sl, :, None, None], disp[sl], out=factor)
-                factor.mul_(g_disp[sl])
-            else:
-                factor.zero_()
-            for g_total, weights in pending:
-                w = weights[sl]
-                factor.addcmul_(g_total[sl, :, None, None], w)
-                factor.sub_(contract_bins(prob, g_total[sl]).mul_(w))
-            g_logits = factor.mul_(prob)
+            g_logits = _bracket(prob, bins[sl], disp[sl], g_disp[sl] if g_disp is not None else None, [(g[sl], w[sl]) for g, w in pending])
+            g_logits.mul_(prob)
             del prob
             gi, gw, gb = torch.ops.aten.convolution_backward(
                 g_logits, x[sl], weight, [weight.shape[0]], [1, 1], [0, 0], [1, 1], False, [0, 0], 1, [need_x, need_w, need_b])
