@@ -36,10 +36,10 @@ train: install
 # mini-tables: every mini_* row of both tables (~18 rows x 3 seeds, several CPU hours).
 MINI_CORE := mini_t1_monodepth2,mini_t1_ud32,mini_t1_sid32,mini_t1_addv32
 mini-core: install
-	$(BIN)/python bench/mini_tables.py --rows $(MINI_CORE) --seeds 0,1,2 --parallel 2
+	$(BIN)/python -m studies.mini_tables --rows $(MINI_CORE) --seeds 0,1,2 --parallel 2
 
 mini-tables: install
-	$(BIN)/python bench/mini_tables.py --rows 'glob(mini_*)' --seeds 0,1,2 --parallel 2 --out docs/results_all.md
+	$(BIN)/python -m studies.mini_tables --rows 'glob(mini_*)' --seeds 0,1,2 --parallel 2 --out docs/results_all.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache

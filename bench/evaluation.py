@@ -13,22 +13,18 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def main() -> None:
-    from depthbins.discretization import AdaptiveBinsHead, ContinuousHead
     from depthbins.geometry import disp_to_depth
     from depthbins.metrics import EigenDepthMetric
-    from depthbins.networks import DepthNet
     from depthbins.networks.inference import inference_copy
+    from depthbins.stack import build_model
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=697)
@@ -39,8 +35,8 @@ def main() -> None:
     gt[rng.random(gt.shape) < 0.95] = 0  # Velodyne-like sparsity
     gt = torch.from_numpy(gt)
     print(f"Eigen evaluation, {args.frames} frames at 416x128, B={args.batch}, torch threads {torch.get_num_threads()}")
-    for name, head in (("continuous", ContinuousHead), ("ADDV-32", AdaptiveBinsHead)):
-        net = DepthNet(head, pretrained=False).eval()
+    for name, strategy in (("continuous", "continuous"), ("ADDV-32", "addv")):
+        net = build_model([f"discretization={strategy}", "bins=32"]).depth_net.eval()  # the job's net, from conf/
         fast = inference_copy(net)
         probe = torch.rand(2, 3, 128, 416)
         variants = {

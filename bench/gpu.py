@@ -1,7 +1,7 @@
 """Benchmark on a GPU: training-step time, samples/s and peak CUDA memory for the continuous head,
 ADDV-32 and ADDV-128 at 416x128, B=12, in float32 and bf16-mixed, NCHW and channels_last (and
 torch.compile of the encoders/decoder trunk with --compile), next to the Monodepth2-style step
-(depthbins' networks + the straightforward Monodepth2 losses of tests/reference) on the same card.
+(depthbins' networks + the straightforward Monodepth2 losses of bench/monodepth2_ref.py) on the same card.
 
 Under bf16-mixed the heads, the pose transforms and the objective run in float32
 (depthbins.precision); each row also gives the loss relative to the float32 row of its config, so a
@@ -16,15 +16,12 @@ Prints a table; --json writes the rows. Asserts nothing.
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import statistics
 import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 CONFIGS = ["md2-style", "continuous", "addv-32", "addv-128"]
 
@@ -32,14 +29,11 @@ CONFIGS = ["md2-style", "continuous", "addv-32", "addv-128"]
 def build(config: str, device, channels_last: bool, compile_trunk: bool):
     import torch
 
-    from depthbins.discretization import AdaptiveBinsHead, ContinuousHead
-    from depthbins.losses import SelfSupervisedObjective
-    from depthbins.model import DepthPoseModel
-    from depthbins.networks import DepthNet, PoseNet
+    from depthbins.stack import build_model
 
     torch.manual_seed(0)
-    head = ContinuousHead if config in ("continuous", "md2-style") else functools.partial(AdaptiveBinsHead, num_bins=int(config.split("-")[1]), temperature=0.5)
-    model = DepthPoseModel(DepthNet(head, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective(), channels_last=channels_last).to(device)
+    head = ["discretization=continuous"] if config in ("continuous", "md2-style") else ["discretization=addv", f"bins={config.split('-')[1]}"]
+    model = build_model([*head, f"model.channels_last={str(channels_last).lower()}"]).to(device)
     if compile_trunk:  # the heads and the objective hold custom autograd functions: compile the trunks
         model.depth_net.encoder.compile()
         model.pose_net.encoder.compile()
@@ -66,7 +60,7 @@ def run(config: str, precision: str, channels_last: bool, compile_trunk: bool, d
         opt.zero_grad(set_to_none=True)
         with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=amp):
             if config == "md2-style":
-                from tests.reference.monodepth2_ref import monodepth2_losses
+                from monodepth2_ref import monodepth2_losses  # bench/, beside this file
 
                 colors = {(0, s): target[s] for s in range(4)}
                 colors[(-1, 0)], colors[(1, 0)] = frames[:, 1], frames[:, 2]

@@ -20,7 +20,6 @@ of ``--steps`` timed calls after one warm-up. Prints figures (the speed issue's 
 from __future__ import annotations
 
 import argparse
-import functools
 import statistics
 import time
 
@@ -43,15 +42,11 @@ def _time(fn, steps: int) -> float:
 
 
 def build(name: str, batch: int):
-    from depthbins.discretization import AdaptiveBinsHead, ContinuousHead
+    from depthbins.stack import build_model
     from depthbins.geometry import DEFAULT_NORMALISED_K, scale_intrinsics
-    from depthbins.losses import SelfSupervisedObjective
-    from depthbins.model import DepthPoseModel
-    from depthbins.networks import DepthNet, PoseNet
 
     torch.manual_seed(0)
-    head = ContinuousHead if name == "continuous" else functools.partial(AdaptiveBinsHead, num_bins=int(name.split("-")[1]), temperature=0.5)
-    model = DepthPoseModel(DepthNet(head, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective(), channels_last=True)
+    model = build_model(["discretization=continuous"] if name == "continuous" else ["discretization=addv", f"bins={name.split('-')[1]}"])
     opt = torch.optim.Adam(model.parameters(), 1e-4, fused=True)
     Ks, _ = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
     K = [torch.from_numpy(k)[None].repeat(batch, 1, 1) for k in Ks]

@@ -7,7 +7,7 @@ Two Monodepth2 yardsticks:
   ``../shared/monodepth2-bench/bench_monodepth2.py`` from a checkout at ``$MONODEPTH2_DIR`` (see its
   README; ``fetch github:nianticlabs/monodepth2`` gives the mirror). Timed in every round, in the
   same run as depthbins;
-- **the restatement** (``md2-style``) — depthbins' networks with ``tests/reference/monodepth2_ref.py``'s
+- **the restatement** (``md2-style``) — depthbins' networks with ``bench/monodepth2_ref.py``'s
   straightforward Monodepth2 losses (per-frame back-projection, per-scale identity loss, five-pool
   SSIM), for machines without a checkout. The table says how far it is from the real one.
 
@@ -42,7 +42,6 @@ Prints figures; asserts nothing.
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import os
 import resource
@@ -54,7 +53,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from timing import load_average, ratio_interval, rotated, verdict  # noqa: E402  (bench/, beside this file)
 H, W = 128, 416
@@ -90,18 +88,13 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
         tune_allocator()
     import torch
 
-    from depthbins.discretization import AdaptiveBinsHead, ContinuousHead
+    from depthbins.stack import build_model
     from depthbins.geometry import DEFAULT_NORMALISED_K, scale_intrinsics
-    from depthbins.losses import SelfSupervisedObjective
-    from depthbins.model import DepthPoseModel
-    from depthbins.networks import DepthNet, PoseNet
 
     torch.manual_seed(0)
-    if config in ("continuous", "md2-style", "nets-only"):
-        head = ContinuousHead
-    else:
-        head = functools.partial(AdaptiveBinsHead, num_bins=int(config.split("-")[1]), temperature=0.5)
-    model = DepthPoseModel(DepthNet(head, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective(compile=compiled), channels_last=channels_last)
+    head = ["discretization=continuous"] if config in ("continuous", "md2-style", "nets-only") else ["discretization=addv", f"bins={config.split('-')[1]}"]
+    # the training job's model from conf/ (ADDV: τ 0.5, the config's defaults), as depthbins-train builds it
+    model = build_model([*head, f"loss.compile={str(compiled).lower()}", f"model.channels_last={str(channels_last).lower()}"])
     # the job's optimiser (conf/model/default.yaml: fused Adam); the restatement keeps Monodepth2's plain Adam
     opt = torch.optim.Adam(model.parameters(), 1e-4, fused=fused and config != "md2-style")
     Ks, inv_Ks = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
@@ -112,7 +105,7 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
     sources = [frames[:, 1:]]
 
     if config == "md2-style":
-        from tests.reference.monodepth2_ref import monodepth2_losses
+        from monodepth2_ref import monodepth2_losses  # bench/, beside this file
 
         colors = {(0, s): target[s] for s in range(4)}
         colors[(-1, 0)], colors[(1, 0)] = frames[:, 1], frames[:, 2]

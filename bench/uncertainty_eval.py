@@ -17,14 +17,11 @@ Usage: python bench/uncertainty_eval.py [--frames 697] [--rounds 5] [--heads ADD
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from timing import load_average, ratio_interval, rotated, verdict  # noqa: E402  (bench/, beside this file)
 
@@ -32,11 +29,10 @@ TARGET = 1.3
 
 
 def main() -> None:
-    from depthbins.discretization import AdaptiveBinsHead, ContinuousHead
     from depthbins.discretization.uncertainty import VOLUME_SOURCES, UncertaintyInputs, compute_sources, needs_flip
     from depthbins.metrics import EigenDepthMetric
-    from depthbins.networks import DepthNet
     from depthbins.networks.inference import inference_copy
+    from depthbins.stack import build_model
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=697)
@@ -50,8 +46,8 @@ def main() -> None:
         gt = rng.uniform(1, 80, (375, 1242)).astype(np.float32)
         gt[rng.random(gt.shape) < 0.95] = 0  # Velodyne-like sparsity
         gts.append(torch.from_numpy(gt))
-    nets = {"ADDV-32": inference_copy(DepthNet(AdaptiveBinsHead, pretrained=False).eval()),
-            "continuous": inference_copy(DepthNet(ContinuousHead, pretrained=False).eval())}
+    nets = {"ADDV-32": inference_copy(build_model(["discretization=addv", "bins=32"]).depth_net.eval()),  # the job's nets, from conf/
+            "continuous": inference_copy(build_model(["discretization=continuous"]).depth_net.eval())}
     configs = {  # name: (net, sources, baseline name)
         "ADDV-32, no uncertainty": ("ADDV-32", (), None),
         "ADDV-32, " + "+".join(VOLUME_SOURCES): ("ADDV-32", VOLUME_SOURCES, "ADDV-32, no uncertainty"),

@@ -16,8 +16,8 @@ LAYERS = [
     {"losses", "networks", "metrics", "data"},
     {"model", "plots"},
     {"lightning"},
-    {"stack", "export", "notebook_utils"},
-    {"app", "evaluate", "evaluate_pose", "predict", "report"},
+    {"stack", "notebook_utils"},
+    {"app"},
     {"cli"},
 ]
 LEVEL = {name: k for k, names in enumerate(LAYERS) for name in names}

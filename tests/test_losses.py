@@ -20,7 +20,7 @@ from depthbins.losses import (
     uniformizing_loss,
 )
 from depthbins.losses.uniformizing import mask_to_weights
-from tests.reference import monodepth2_ref as ref
+from bench import monodepth2_ref as ref
 
 H, W = 64, 192
 

@@ -138,7 +138,7 @@ def test_monodepth2_weight_files_load_and_mismatches_are_reported(tmp_path):
 @pytest.mark.parametrize("strategy", ["continuous", "addv"])
 def test_torchscript_export_equals_eager(strategy, tmp_path):
     from depthbins.discretization import AdaptiveBinsHead
-    from depthbins.export import ExportableDepthNet, export_torchscript
+    from depthbins.app.export import ExportableDepthNet, export_torchscript
 
     head = ContinuousHead if strategy == "continuous" else AdaptiveBinsHead
     net = DepthNet(head, pretrained=False).eval()

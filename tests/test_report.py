@@ -9,7 +9,7 @@ import torch
 import yaml
 
 from depthbins.cli.report import main
-from depthbins.report import collect, render
+from depthbins.app.report import collect, render
 
 
 def _job(root, n, overrides, metrics=None, status="completed", error=None):
@@ -115,7 +115,7 @@ def test_seeds_are_grouped_and_compared_paired_with_a_bootstrap_interval(tmp_pat
             _seed_job(tmp_path, n, [f"discretization={strategy}", f"seed={seed}"], values)
             n += 1
     jobs = collect(tmp_path)
-    from depthbins.report import render_seeds, seed_rows
+    from depthbins.app.report import render_seeds, seed_rows
 
     rows = {r.label: r for r in seed_rows(jobs, baseline="discretization=continuous")}
     assert set(rows) == {"discretization=continuous", "discretization=addv", "discretization=ud"}
@@ -141,7 +141,7 @@ def test_seeds_are_grouped_and_compared_paired_with_a_bootstrap_interval(tmp_pat
 
 
 def test_non_finite_metrics_and_an_unreadable_status_are_named_not_averaged(tmp_path, capsys):
-    from depthbins.report import render_seeds
+    from depthbins.app.report import render_seeds
 
     _job(tmp_path, 0, ["discretization=ud", "seed=0"], M)
     _job(tmp_path, 1, ["discretization=ud", "seed=1"], {**M, "abs_rel": float("nan"), "rmse": float("inf")})
@@ -182,7 +182,7 @@ def _uncertain_job(root, n, overrides, abs_rel, ause, rng):
 def test_uncertainty_columns_with_seed_statistics_and_a_paired_interval(tmp_path):
     import numpy as np
 
-    from depthbins.report import render_any
+    from depthbins.app.report import render_any
 
     rng = np.random.default_rng(0)
     n = 0

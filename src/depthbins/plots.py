@@ -100,9 +100,10 @@ def plot_sparsification(curves: dict[str, np.ndarray], sources, title: str | Non
     ``axes`` (three) or a new figure; returns the figure."""
     import matplotlib.pyplot as plt
 
+    from depthbins.metrics.depth_errors import SPARSIFICATION_LABELS
     from depthbins.metrics.sparsification import UNCERTAINTY_METRICS
 
-    labels = {"abs_rel": "AbsRel", "rmse": "RMSE (m)", "a1": "1 − δ<1.25"}
+    labels = {**SPARSIFICATION_LABELS, "rmse": SPARSIFICATION_LABELS["rmse"] + " (m)"}
     x = curves["x"]
     if axes is None:
         fig, axes = plt.subplots(1, len(UNCERTAINTY_METRICS), figsize=(4 * len(UNCERTAINTY_METRICS), 3))

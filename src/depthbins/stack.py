@@ -91,3 +91,25 @@ def eval_datamodule(cfg: DictConfig, data: DictConfig | dict | None = None, max_
     workers = min(int(data_cfg.get("num_workers", 0)), max_workers)
     data_cfg = OmegaConf.merge(data_cfg, {"num_workers": workers, "persistent_workers": False, "synth": None})
     return hydra.utils.instantiate(data_cfg)
+
+
+def compose_config(overrides=(), config_name: str = "train") -> DictConfig:
+    """The config ``depthbins-train`` composes from ``conf/`` with these command-line overrides
+    (``["discretization=addv", "bins=128", "loss.compile=true"]``), through Hydra's compose API —
+    for benchmarks and studies, which set their models up as the jobs do rather than by hand."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from depthbins.safe_config import find_config_dir
+
+    if GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(find_config_dir()), version_base=None):
+        return compose(config_name=config_name, overrides=list(overrides))
+
+
+def build_model(overrides=()):
+    """The :class:`~depthbins.model.DepthPoseModel` (depth net, pose net, objective) of the
+    training job's config with ``overrides`` (see :func:`compose_config`)."""
+    cfg = compose_config(overrides)
+    return hydra.utils.instantiate(cfg.model).model

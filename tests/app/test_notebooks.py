@@ -52,7 +52,7 @@ def test_notebook_runs(path, artifacts, monkeypatch):
         assert shares and all(s > 0.9 for s in shares)
     if path.stem == "uncertainty":  # the table and a decile curve per source, the volume's and post
         text = "".join(o.get("text", "") for o in outputs)
-        assert "AUSE AbsRel" in text and "entropy |" in text and "post |" in text
+        assert "AUSE Abs Rel" in text and "entropy |" in text and "post |" in text
         deciles = text.split("mean AbsRel per decile: ")[1]
         assert "'entropy': [" in deciles and "'post': [" in deciles
     if path.stem == "results":

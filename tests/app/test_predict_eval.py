@@ -31,7 +31,7 @@ def _run(cmd, *args):
 def test_eval_prints_table_and_writes_next_to_checkpoint(tiny_ckpt):
     out = _run("depthbins-eval", f"ckpt_path={tiny_ckpt}")
     assert out.returncode == 0, out.stderr[-2000:]
-    assert re.search(r"AbsRel \| +SqRel \| +RMSE \| +RMSElog \| +d<1.25", out.stdout)
+    assert re.search(r"Abs Rel \| +Sq Rel \| +RMSE \| +RMSE log \| +δ<1.25", out.stdout)
     first = tiny_ckpt.parent / "last.eval" / "metrics.json"
     metrics = json.loads(first.read_text())["metrics"]
     assert 0 < metrics["test/abs_rel"] < 10 and metrics["test/count"] > 0
@@ -158,7 +158,7 @@ def test_eval_scores_the_volumes_uncertainty_without_being_asked_and_saves_predi
 
     out = _run("depthbins-eval", f"ckpt_path={tiny_ckpt}", "save_predictions=true", "uncertainty=[entropy,depth_std,post]")
     assert out.returncode == 0, out.stderr[-2000:]
-    assert "Uncertainty (entropy, depth_std, post):" in out.stdout and re.search(r"source \| AUSE AbsRel \| AURG AbsRel", out.stdout)
+    assert "Uncertainty (entropy, depth_std, post):" in out.stdout and re.search(r"source \| AUSE Abs Rel \| AURG Abs Rel", out.stdout)
     folder = sorted(tiny_ckpt.parent.glob("last.eval*"), key=lambda p: p.stat().st_mtime)[-1]
     metrics = json.loads((folder / "metrics.json").read_text())["metrics"]
     assert {f"test/{k}_{m}/{s}" for k in ("ause", "aurg") for m in ("abs_rel", "rmse", "a1") for s in ("entropy", "depth_std", "post")} <= metrics.keys()

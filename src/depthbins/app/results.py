@@ -6,7 +6,7 @@ the disk fills up or the job is killed mid-write.
 
 ``status.json`` records ``status`` (``running`` → ``completed`` | ``failed`` | ``interrupted``), the
 error, the process (``pid``, ``host``) and a ``heartbeat`` time refreshed every
-:data:`HEARTBEAT_SECONDS` while the job lives, so that :mod:`depthbins.report` can tell a job that is
+:data:`HEARTBEAT_SECONDS` while the job lives, so that :mod:`depthbins.app.report` can tell a job that is
 still running from one that was killed (SIGKILL leaves ``running`` behind).
 """
 
@@ -22,15 +22,12 @@ import time
 from pathlib import Path
 
 from depthbins.files import atomic_write_text
-from depthbins.metrics.depth_errors import METRIC_NAMES
+from depthbins.metrics.depth_errors import METRIC_LABELS, METRIC_NAMES, SPARSIFICATION_LABELS
 
 STATUS_FILE = "status.json"
 METRICS_FILE = "metrics.json"
 METRICS_CSV = "metrics.csv"
 HEARTBEAT_SECONDS = 30.0
-
-#: The table's column headers, in the paper's order.
-METRIC_HEADERS = {"abs_rel": "AbsRel", "sq_rel": "SqRel", "rmse": "RMSE", "rmse_log": "RMSElog", "a1": "d<1.25", "a2": "d<1.25^2", "a3": "d<1.25^3"}
 
 
 class Status:
@@ -84,6 +81,22 @@ class Status:
             self._thread.join(timeout=5)
 
 
+def output_dir(ckpt: Path, kind: str) -> Path:
+    """Where a job writes what it made of a checkpoint (``kind``: ``eval``, ``pose_09``, …):
+    ``<checkpoint folder>/<checkpoint stem>.<kind>/``, or, when that folder already holds results
+    (``metrics.json``), a new ``<stem>.<kind>_<YYYYmmdd_HHMMSS>[_<n>]`` beside it — an earlier
+    result is never overwritten. The folder is created."""
+    ckpt = Path(ckpt)
+    out = ckpt.parent / f"{ckpt.stem}.{kind}"
+    if (out / METRICS_FILE).exists():
+        stamped = ckpt.parent / f"{ckpt.stem}.{kind}_{time.strftime('%Y%m%d_%H%M%S')}"
+        out, n = stamped, 1
+        while out.exists():
+            out, n = stamped.with_name(f"{stamped.name}_{n}"), n + 1
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
 def read_json(path: Path) -> tuple[dict | None, str | None]:
     """``(data, None)`` or ``(None, why it cannot be read)`` — never raises."""
     try:
@@ -129,7 +142,7 @@ def uncertainty_keys(sources) -> list[str]:
 def write_per_image(run_dir: Path, per_image, uncertainty=None, sources=()) -> Path | None:
     """``per_image.csv``: one row per test image (its index in ``test_files.txt`` and the seven
     errors, then each uncertainty source's AUSE/AURG), for paired comparisons between runs
-    (:mod:`depthbins.report`). ``uncertainty``: the module's ``test_uncertainty``."""
+    (:mod:`depthbins.app.report`). ``uncertainty``: the module's ``test_uncertainty``."""
     if per_image is None:
         return None
     index, errors = per_image
@@ -173,8 +186,7 @@ def format_uncertainty_table(metrics: dict[str, float], sources, prefix: str = "
     δ<1.25 (as the outlier share), one row per source."""
     from depthbins.metrics.sparsification import UNCERTAINTY_METRICS
 
-    labels = {"abs_rel": "AbsRel", "rmse": "RMSE", "a1": "1-d<1.25"}
-    heads = ["source"] + [f"{kind} {labels[m]}" for m in UNCERTAINTY_METRICS for kind in ("AUSE", "AURG")]
+    heads = ["source"] + [f"{kind} {SPARSIFICATION_LABELS[m]}" for m in UNCERTAINTY_METRICS for kind in ("AUSE", "AURG")]
     rows = [[src] + [f"{metrics.get(f'{prefix}{kind}_{m}/{src}', float('nan')):.4f}" for m in UNCERTAINTY_METRICS for kind in ("ause", "aurg")]
             for src in sources]
     widths = [max(len(r[i]) for r in [heads, *rows]) for i in range(len(heads))]
@@ -185,7 +197,7 @@ def format_uncertainty_table(metrics: dict[str, float], sources, prefix: str = "
 def format_table(metrics: dict[str, float], prefix: str = "test/") -> str:
     """The seven Eigen metrics as a two-line table, with the median ratio, the constant-depth
     baseline and the image count under it."""
-    heads = [METRIC_HEADERS[n] for n in METRIC_NAMES]
+    heads = [METRIC_LABELS[n] for n in METRIC_NAMES]
     row = [f"{metrics.get(prefix + n, float('nan')):.3f}" for n in METRIC_NAMES]
     widths = [max(len(h), len(r)) for h, r in zip(heads, row)]
     lines = [" | ".join(h.rjust(w) for h, w in zip(heads, widths)), " | ".join(r.rjust(w) for r, w in zip(row, widths))]

@@ -15,7 +15,7 @@ from depthbins.cli._hydra import hydra_app
 
 @hydra_app("eval")
 def main(cfg: DictConfig) -> None:
-    from depthbins.evaluate import evaluate_checkpoint
+    from depthbins.app.evaluate import evaluate_checkpoint
 
     evaluate_checkpoint(cfg)
 

@@ -18,7 +18,7 @@ from depthbins.cli._hydra import hydra_app
 def main(cfg: DictConfig) -> None:
     from depthbins.config import ConfigError
     from depthbins.data.errors import DataError
-    from depthbins.evaluate_pose import evaluate_pose
+    from depthbins.app.evaluate_pose import evaluate_pose
 
     try:
         evaluate_pose(cfg)

@@ -18,7 +18,7 @@ from depthbins.cli._hydra import hydra_app
 @hydra_app("predict")
 def main(cfg: DictConfig) -> None:
     from depthbins.config import ConfigError
-    from depthbins.predict import check_writable, frames, predict_frame, write_outputs
+    from depthbins.app.predict import check_writable, frames, predict_frame, write_outputs
     from depthbins.stack import load_module, resolve_device
 
     try:

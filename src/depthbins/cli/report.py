@@ -16,7 +16,7 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> None:
-    from depthbins.report import collect_many, render_any, write_report
+    from depthbins.app.report import collect_many, render_any, write_report
 
     ap = argparse.ArgumentParser(prog="depthbins-report", description=__doc__.split("\n")[0])
     ap.add_argument("sweep_dir", nargs="+", help="one sweep directory, or several whose jobs form one table")

@@ -16,6 +16,12 @@ import torch
 from torch import Tensor
 
 METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+#: How every table names them (the terminal, Markdown and CSV headers), and in LaTeX.
+METRIC_LABELS = {"abs_rel": "Abs Rel", "sq_rel": "Sq Rel", "rmse": "RMSE", "rmse_log": "RMSE log", "a1": "δ<1.25", "a2": "δ<1.25²", "a3": "δ<1.25³"}
+METRIC_LATEX = {"abs_rel": "Abs Rel", "sq_rel": "Sq Rel", "rmse": "RMSE", "rmse_log": "RMSE log", "a1": r"$\delta<1.25$", "a2": r"$\delta<1.25^2$",
+                "a3": r"$\delta<1.25^3$"}
+#: The same for a sparsification score of a metric (δ<1.25 is ranked as its outlier share).
+SPARSIFICATION_LABELS = {"abs_rel": METRIC_LABELS["abs_rel"], "rmse": METRIC_LABELS["rmse"], "a1": "1−" + METRIC_LABELS["a1"]}
 #: The evaluation's cap on depths (metres), Monodepth2's evaluate_depth.py; not the network's range.
 EVAL_MIN_DEPTH, EVAL_MAX_DEPTH = 1e-3, 80.0
 GARG_CROP = (0.40810811, 0.99189189, 0.03594771, 0.96405229)

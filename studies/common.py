@@ -5,10 +5,34 @@ that their one-line results compare."""
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+#: The shared Monodepth2 bench (``../shared/monodepth2-bench``), whose ``md2_compat`` loads a
+#: Monodepth2 checkout (``$MONODEPTH2_DIR``) on current torch.
+MD2_BENCH = Path(os.environ.get("MONODEPTH2_BENCH", ROOT.parent / "shared" / "monodepth2-bench" / "bench_monodepth2.py"))
+
+
+def monodepth2_compat():
+    """The shared bench's ``md2_compat`` module (the one place a study extends ``sys.path``: the
+    bench lives outside this repository)."""
+    import importlib
+
+    if str(MD2_BENCH.parent) not in sys.path:
+        sys.path.insert(0, str(MD2_BENCH.parent))
+    return importlib.import_module("md2_compat")
+
+
+def load_monodepth2():
+    """Monodepth2's modules from ``$MONODEPTH2_DIR`` (the shared bench's ``md2_compat.load()``), its
+    deprecation warnings on current torch silenced."""
+    import warnings
+
+    warnings.simplefilter("ignore")
+    return monodepth2_compat().load()
 
 
 def add_run_args(ap: argparse.ArgumentParser, steps: int) -> argparse.ArgumentParser:

@@ -10,7 +10,6 @@ The ground truth is ``<root>/poses/<nn>.txt``.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -18,7 +17,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from depthbins.app.results import write_metrics
+from depthbins.app.results import output_dir, write_metrics
 from depthbins.config import ConfigError
 from depthbins.errors import DataError
 
@@ -64,10 +63,7 @@ def evaluate_pose(cfg: DictConfig) -> dict[str, float]:
     print(f"\n{cfg.ckpt_path} on odometry sequence {sequence:02d} ({len(pred)} pairs, {seconds:.1f} s):\n"
           f"   Trajectory error: {result['pose/ate_mean']:0.3f}, std: {result['pose/ate_std']:0.3f}  (5-frame snippets, Monodepth2's ATE)")
     ckpt = Path(cfg.ckpt_path)
-    out = ckpt.parent / f"{ckpt.stem}.pose_{sequence:02d}"
-    if (out / "metrics.json").exists():
-        out = ckpt.parent / f"{ckpt.stem}.pose_{sequence:02d}_{time.strftime('%Y%m%d_%H%M%S')}"
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(ckpt, f"pose_{sequence:02d}")
     write_metrics(out, result, {"ckpt_path": str(ckpt), "sequence": sequence, "split_file": str(split_file), "seconds": seconds})
     np.save(out / "poses.npy", pred.astype(np.float32))
     print(f"wrote {out / 'metrics.json'}, metrics.csv and poses.npy")

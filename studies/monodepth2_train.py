@@ -8,16 +8,16 @@ root's ``splits/train_files.txt`` (its augmentation, its LANCZOS pyramid) and ru
 ``run_epoch`` (``process_batch`` → ``zero_grad`` → ``backward`` → ``step``, the StepLR step per
 epoch) for ``--steps`` steps. Then Monodepth2's networks predict the test split's disparities and
 depthbins' Eigen metric (equal to Monodepth2's ``evaluate_depth.py`` to 1e-6, median scaling)
-scores them on the same images and with the same printout as ``bench/uniformizing_study.py``, so a
+scores them on the same images and with the same printout as ``studies/uniformizing_study.py``, so a
 depthbins run and this one compare line by line.
 
-    MONODEPTH2_DIR=/tmp/monodepth2 python bench/monodepth2_train.py --data-root /tmp/synth_b --size 96x320 \
-        --steps 500 --out docs/data/uniformizing/b96_monodepth2_lr1e-4_500.json
+    MONODEPTH2_DIR=/tmp/monodepth2 python -m studies.monodepth2_train --data-root /tmp/synth_b --size 96x320 \
+        --steps 500 --out studies/records/uniformizing/b96_monodepth2_lr1e-4_500.json
 
 ``--loop depthbins`` keeps Monodepth2's data (its ``KITTIRAWDataset``: its resampling, flips,
 colour jitter and shuffle) but trains depthbins' networks and objective (``DepthPoseModel``, the
 same Adam) on its batches — half of a bisection between the two loops (the other half is
-``bench/uniformizing_study.py``, depthbins' data and model). With ``--init monodepth2`` it starts
+``studies/uniformizing_study.py``, depthbins' data and model). With ``--init monodepth2`` it starts
 from Monodepth2's Trainer's initial weights and goes on from the same random state, so it sees
 the batches and noise Monodepth2's run of the same ``--seed`` sees.
 
@@ -35,20 +35,13 @@ import argparse
 import contextlib
 import io
 import json
-import os
 import random
-import sys
 import tempfile
 import time
-import warnings
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "src"))
-sys.path.insert(0, str(ROOT / "bench"))
-from study_common import add_run_args, image_ext, score_test  # noqa: E402
+from studies.common import add_run_args, image_ext, load_monodepth2, monodepth2_compat, score_test  # noqa: E402
 MD2_PART = {"encoder.pth": "encoder", "depth.pth": "depth", "pose_encoder.pth": "pose_encoder", "pose.pth": "pose"}  # weight file -> Trainer.models key
-MD2_BENCH = Path(os.environ.get("MONODEPTH2_BENCH", ROOT.parent / "shared" / "monodepth2-bench" / "bench_monodepth2.py"))
 
 
 def build_trainer(md2, root: Path, H: int, W: int, batch: int, lr: float, ext: str, supervision: str, log_dir: str):
@@ -106,16 +99,13 @@ def main() -> None:
                     help="--loop monodepth2: its networks channels-last (the same maths, other round-off: the same run perturbed at float32 precision)")
     args = ap.parse_args()
 
-    warnings.simplefilter("ignore")
-    sys.path.insert(0, str(MD2_BENCH.parent))
-    import md2_compat
+    md2 = load_monodepth2()
     import numpy as np
     import torch
 
     from depthbins.data.datamodule import KittiDataModule
     from depthbins.metrics.health import disparity_health
 
-    md2 = md2_compat.load()
     torch.set_num_threads(args.threads)
     random.seed(args.seed)
     np.random.seed(args.seed)
@@ -131,14 +121,11 @@ def main() -> None:
     if args.loop == "depthbins":
         if args.supervision != "m":
             raise SystemExit("--loop depthbins: monocular (M) only")
-        from depthbins.discretization import ContinuousHead
-        from depthbins.losses import SelfSupervisedObjective
-        from depthbins.model import DepthPoseModel
-        from depthbins.networks import DepthNet, PoseNet
+        from depthbins.stack import build_model
 
         states = torch.get_rng_state(), np.random.get_state(), random.getstate()
         torch.manual_seed(args.seed)
-        db_model = DepthPoseModel(DepthNet(ContinuousHead, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective(), channels_last=True)
+        db_model = build_model(["discretization=continuous", "model.channels_last=true"])
         if args.init == "monodepth2":  # Monodepth2's initial weights, then the random state Monodepth2's own run goes on from
             load_trainer_weights(trainer, db_model)
             torch.set_rng_state(states[0])
@@ -193,7 +180,8 @@ def main() -> None:
                         opt.min_depth, opt.max_depth, median_scaling=not stereo, scale_factor=5.4 if stereo else 1.0)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        meta = {"monodepth2_commit": (Path(md2_compat.md2_dir()) / "MD2_COMMIT").read_text().strip() if (Path(md2_compat.md2_dir()) / "MD2_COMMIT").is_file() else None}
+        md2_dir = Path(monodepth2_compat().md2_dir())
+        meta = {"monodepth2_commit": (md2_dir / "MD2_COMMIT").read_text().strip() if (md2_dir / "MD2_COMMIT").is_file() else None}
         Path(args.out).write_text(json.dumps({"args": vars(args), **meta, "records": records, "test": result, "seconds": time.time() - t0}, indent=1))
 
 

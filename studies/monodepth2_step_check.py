@@ -10,22 +10,18 @@ parameters have drifted from Monodepth2's (relative norm of the difference over 
 Round-off alone drifts them apart slowly and smoothly; a real difference in the step shows as a
 loss gap that opens within a few steps.
 
-    MONODEPTH2_DIR=/tmp/monodepth2 python bench/monodepth2_step_check.py --data-root /tmp/synth_b [--channels-last]
+    MONODEPTH2_DIR=/tmp/monodepth2 python -m studies.monodepth2_step_check --data-root /tmp/synth_b [--channels-last]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
-import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "src"))
-sys.path.insert(0, str(ROOT / "bench"))
-from monodepth2_train import MD2_BENCH, MD2_PART, build_trainer, depthbins_batch, load_trainer_weights, train_dataset  # noqa: E402
-from study_common import image_ext  # noqa: E402
+from studies.monodepth2_train import MD2_PART, build_trainer, depthbins_batch, load_trainer_weights, train_dataset  # noqa: E402
+from studies.common import image_ext, load_monodepth2  # noqa: E402
 
 
 def main() -> None:
@@ -41,18 +37,12 @@ def main() -> None:
                     help="--steps: run Monodepth2 against a channels-last copy of itself instead of depthbins (how fast round-off alone drifts)")
     args = ap.parse_args()
 
-    warnings.simplefilter("ignore")
-    sys.path.insert(0, str(MD2_BENCH.parent))
-    import md2_compat
+    md2 = load_monodepth2()
     import torch
 
-    from depthbins.discretization import ContinuousHead
-    from depthbins.losses import SelfSupervisedObjective
-    from depthbins.model import DepthPoseModel
-    from depthbins.networks import DepthNet, PoseNet
+    from depthbins.stack import build_model
     from depthbins.networks.monodepth2_weights import FILES
 
-    md2 = md2_compat.load()
     torch.manual_seed(0)
     root, (H, W) = Path(args.data_root), (int(v) for v in args.size.split("x"))
     ext = image_ext(root, args.img_ext)
@@ -60,7 +50,7 @@ def main() -> None:
         opt, trainer = build_trainer(md2, root, H, W, args.batch, args.lr, ext, "m", tmp)
         batches = iter(torch.utils.data.DataLoader(train_dataset(md2, root, opt, ext), args.batch, shuffle=True, drop_last=True))
         inputs = next(batches)
-    model = DepthPoseModel(DepthNet(ContinuousHead, pretrained=False), PoseNet(pretrained=False), SelfSupervisedObjective(), channels_last=args.channels_last)
+    model = build_model(["discretization=continuous", f"model.channels_last={str(args.channels_last).lower()}"])
     load_trainer_weights(trainer, model)
     trainer.set_train()
     model.train()

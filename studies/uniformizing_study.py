@@ -10,22 +10,17 @@ the document). It is a plain loop over depthbins' own parts (the DataModule, Dep
 objective, Adam, the batched colour jitter), not the Lightning job, so that the gradients of the two
 parts can be taken separately on the same step.
 
-    python bench/uniformizing_study.py --norm abs --steps 300 --out docs/data/abs.json
+    python -m studies.uniformizing_study --norm abs --steps 300 --out studies/records/uniformizing/abs.json
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
 import json
-import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "src"))
-sys.path.insert(0, str(ROOT / "bench"))
-from study_common import add_run_args, image_ext, score_test  # noqa: E402
+from studies.common import add_run_args, image_ext, score_test  # noqa: E402
 
 
 def main() -> None:
@@ -47,12 +42,9 @@ def main() -> None:
     from depthbins.app.perf import tune_allocator
     from depthbins.data.augment import FrameColorJitter
     from depthbins.data.datamodule import KittiDataModule
-    from depthbins.discretization import AdaptiveBinsHead, ContinuousHead, SpacingIncreasingHead, UniformHead
+    from depthbins.stack import build_model
     from depthbins.lightning.module import DepthModule
-    from depthbins.losses import SelfSupervisedObjective
     from depthbins.metrics.health import head_health
-    from depthbins.model import DepthPoseModel
-    from depthbins.networks import DepthNet, PoseNet
 
     tune_allocator()
     torch.set_num_threads(args.threads)
@@ -63,14 +55,12 @@ def main() -> None:
     dm = KittiDataModule(str(root), str(root / "splits"), H, W, batch_size=args.batch, num_workers=0, resampler=args.resampler, seed=args.seed, val_depth_gt=False, img_ext=ext)
     dm.setup("fit")
     dm.setup("test")
-    if args.strategy == "continuous":
-        head = ContinuousHead
-    else:
-        cls = {"addv": AdaptiveBinsHead, "ud": UniformHead, "sid": SpacingIncreasingHead}[args.strategy]
-        head = functools.partial(cls, num_bins=args.bins, temperature=args.tau, logits_init=args.logits_init)
-    objective = SelfSupervisedObjective(uniformizing_weight=args.alpha3, uniformizing_norm=args.norm, uniformizing_delta=args.delta,
-                                        uniformizing_warmup_steps=args.alpha3_warmup)
-    model = DepthPoseModel(DepthNet(head, pretrained=False), PoseNet(pretrained=False), objective, channels_last=True)
+    # the model the training job builds from conf/ with these overrides (depthbins.stack.build_model)
+    overrides = [f"discretization={args.strategy}", f"loss.uniformizing_weight={args.alpha3}", f"loss.uniformizing_norm={args.norm}",
+                 f"loss.uniformizing_warmup_steps={args.alpha3_warmup}", f"loss.uniformizing_delta={'null' if args.delta is None else args.delta}"]
+    if args.strategy != "continuous":
+        overrides += [f"bins={args.bins}", f"temperature={args.tau}", f"discretization.logits_init={args.logits_init}"]
+    model = build_model(overrides)
     opt = torch.optim.Adam(model.parameters(), args.lr)
     jitter = FrameColorJitter()
     head0 = model.depth_net.decoder.head(0)

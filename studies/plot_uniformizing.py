@@ -1,6 +1,6 @@
-"""The curves of ``docs/uniformizing.md`` from ``bench/uniformizing_study.py`` outputs.
+"""The curves of ``docs/uniformizing.md`` from ``studies/uniformizing_study.py`` outputs.
 
-    python bench/plot_uniformizing.py docs/data/uniformizing/*.json --out docs/img/uniformizing.png
+    python -m studies.plot_uniformizing studies/records/uniformizing/*.json --out docs/img/uniformizing.png
 
 Panels over training steps (for continuous-head runs: the pinned share, the spread and the
 photometric gradient instead), one line per run (named by the file): the disparity spread within
@@ -13,11 +13,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "src"))
 
 
 def main() -> None:

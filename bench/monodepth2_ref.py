@@ -1,4 +1,6 @@
-"""An independent restatement of Monodepth2's published definitions, used only as a test oracle.
+"""An independent restatement of Monodepth2's published definitions: the tests' oracle (``tests/``
+import it as ``bench.monodepth2_ref``) and the ``md2-style`` yardstick of ``bench/train_step.py``
+and ``bench/gpu.py`` on machines without a Monodepth2 checkout.
 
 Written in the straightforward form of Monodepth2's ``layers.py`` / ``trainer.py`` (separate pools,
 4×4 matrix products, per-frame back-projection, per-scale identity losses) so the optimised code in

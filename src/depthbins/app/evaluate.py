@@ -9,7 +9,7 @@ import lightning as L
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from depthbins.app.results import format_table, format_uncertainty_table, write_metrics, write_per_image, write_predictions, write_sparsification_plot
+from depthbins.app.results import format_table, output_dir, format_uncertainty_table, write_metrics, write_per_image, write_predictions, write_sparsification_plot
 from depthbins.stack import eval_datamodule, load_module
 
 __all__ = ["evaluate_checkpoint", "load_module"]
@@ -39,10 +39,7 @@ def evaluate_checkpoint(cfg: DictConfig) -> dict[str, float]:
     print(f"\n{cfg.ckpt_path} on {data_cfg.split_dir} ({seconds:.1f} s):\n" + format_table(metrics)
           + (f"\n\nUncertainty ({', '.join(sources)}):\n" + format_uncertainty_table(metrics, sources) if sources else ""))
     ckpt = Path(cfg.ckpt_path)
-    out = ckpt.parent / f"{ckpt.stem}.eval"
-    if (out / "metrics.json").exists():
-        out = ckpt.parent / f"{ckpt.stem}.eval_{time.strftime('%Y%m%d_%H%M%S')}"
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(ckpt, "eval")
     extra = {"ckpt_path": str(ckpt), "split_dir": str(data_cfg.split_dir), "seconds": seconds, "uncertainty": list(sources),
              "post_process": bool(cfg.post_process)}
     write_metrics(out, metrics, extra)

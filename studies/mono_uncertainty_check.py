@@ -9,7 +9,7 @@ means over images with what ``metrics.json`` recorded. Their script reads its pr
 PNGs; here the float arrays are used, so that the comparison tests the protocol, not the rounding.
 
 Usage:
-    python bench/mono_uncertainty_check.py --eval-dir <ckpt>.eval --split-dir <split> [--mono-uncertainty DIR] [--no-median-scaling]
+    python -m studies.mono_uncertainty_check --eval-dir <ckpt>.eval --split-dir <split> [--mono-uncertainty DIR] [--no-median-scaling]
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 
 def their_functions(repo: Path) -> dict:

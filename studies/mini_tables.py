@@ -1,7 +1,7 @@
 """The CPU-scale reproduction of Tables 1 and 2: sweep ``experiment/mini_*`` rows over seeds, report.
 
-    python bench/mini_tables.py --rows mini_t1_monodepth2,mini_t1_ud32,mini_t1_sid32,mini_t1_addv32 --seeds 0,1,2 --parallel 2
-    python bench/mini_tables.py --rows 'glob(mini_*)' --seeds 0,1,2          # every row of both tables
+    python -m studies.mini_tables --rows mini_t1_monodepth2,mini_t1_ud32,mini_t1_sid32,mini_t1_addv32 --seeds 0,1,2 --parallel 2
+    python -m studies.mini_tables --rows 'glob(mini_*)' --seeds 0,1,2          # every row of both tables
 
 Runs ``depthbins-train -m`` sweeps (the real entry point, CSV logger, wandb off) - with
 ``--parallel P``, P sweeps side by side, each with one CPU thread and every P-th row (on a 2-core
@@ -81,7 +81,7 @@ def main() -> None:
     if out.returncode != 0:
         sys.exit(f"mini_tables: depthbins-report exited {out.returncode}")
     if args.out:
-        command = "python bench/mini_tables.py " + shlex.join(["--rows", args.rows, "--seeds", args.seeds, *(["--parallel", str(parts)] if parts > 1 else []), *args.overrides])
+        command = "python -m studies.mini_tables " + shlex.join(["--rows", args.rows, "--seeds", args.seeds, *(["--parallel", str(parts)] if parts > 1 else []), *args.overrides])
         text = (
             "# Mini reproduction of Tables 1 and 2 (generated)\n\n"
             f"Written by `{command}` on {time.strftime('%Y-%m-%d')}: "

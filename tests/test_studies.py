@@ -1,0 +1,51 @@
+"""The studies (``studies/``) run from their documented commands: the uniformizing study trains two
+steps and its plot draws the record; the ones that need a checkout from outside (Monodepth2,
+mono-uncertainty) parse their options here and run where the checkout is."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _study(*args: str, timeout: int = 600) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline"}
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, cwd=ROOT, env=env, timeout=timeout)
+
+
+def test_the_uniformizing_study_trains_and_its_plot_draws_the_record(kitti_tree, tmp_path):
+    root, _ = kitti_tree
+    record = tmp_path / "abs.json"
+    out = _study("studies.uniformizing_study", "--data-root", str(root), "--strategy", "addv", "--bins", "8", "--steps", "2", "--every", "1",
+                 "--test-images", "2", "--batch", "2", "--out", str(record))
+    assert out.returncode == 0, out.stderr[-3000:]
+    data = json.loads(record.read_text())
+    assert data and isinstance(data, dict)
+    png = tmp_path / "curves.png"
+    out = _study("studies.plot_uniformizing", str(record), "--out", str(png))
+    assert out.returncode == 0, out.stderr[-3000:]
+    image = cv2.imread(str(png))
+    assert image is not None and image.shape[0] > 100 and image.std() > 0
+
+
+@pytest.mark.parametrize("study", ["monodepth2_train", "monodepth2_step_check", "mono_uncertainty_check", "mini_tables"])
+def test_every_study_module_starts_from_its_documented_command(study):
+    out = _study(f"studies.{study}", "--help", timeout=120)
+    assert out.returncode == 0 and "usage:" in out.stdout, out.stderr[-2000:]
+
+
+@pytest.mark.skipif(not os.environ.get("MONODEPTH2_DIR"), reason="needs a Monodepth2 checkout ($MONODEPTH2_DIR)")
+def test_the_monodepth2_study_trains_with_the_real_trainer(kitti_tree, tmp_path):
+    root, _ = kitti_tree
+    out = _study("studies.monodepth2_train", "--data-root", str(root), "--steps", "2", "--every", "1", "--test-images", "2", "--batch", "2",
+                 "--out", str(tmp_path / "md2.json"))
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert json.loads((tmp_path / "md2.json").read_text())
