@@ -45,7 +45,12 @@ def test_eval_prints_table_and_writes_next_to_checkpoint(tiny_ckpt):
     assert plain.keys() == metrics.keys()
     for key, value in metrics.items():
         # an uncertainty's ranking of near-equal pixels moves with the inference copy's 1e-6 round-off
-        tolerance = dict(abs=1e-4) if key.startswith(("test/ause", "test/aurg")) else dict(rel=1e-5, abs=1e-7)
+        # (a tie moved across one of the curve's 50 steps shifts an RMSE-based AUSE/AURG, in metres, by
+        # ~4e-4 on this tiny split; the AbsRel and δ ones are unitless and ~10x smaller)
+        if key.startswith(("test/ause", "test/aurg")):
+            tolerance = dict(abs=1e-3 if "_rmse/" in key else 1e-4)
+        else:
+            tolerance = dict(rel=1e-5, abs=1e-7)
         assert plain[key] == pytest.approx(value, **tolerance), key
     import time
 
@@ -113,7 +118,7 @@ def test_predict_goes_through_a_folder_with_bad_files_and_keeps_outputs_apart(ti
 
 
 def test_failed_image_writes_are_errors(tmp_path, monkeypatch):
-    from depthbins import predict
+    from depthbins.app import predict
     from depthbins.files import WriteError
 
     result = {"disp": np.ones((4, 6), np.float32), "depth": np.ones((4, 6), np.float32)}
