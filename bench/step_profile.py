@@ -41,12 +41,15 @@ def _time(fn, steps: int) -> float:
     return statistics.median(times)
 
 
-def build(name: str, batch: int):
-    from depthbins.stack import build_model
+def build(name: str, batch: int, compiled: bool = False):
+    """``(model, fused Adam, K, frames, target)`` for ``continuous`` / ``addv-<N>``: the job's model
+    from conf/ (``loss.compile`` as given), random frames at 416x128."""
     from depthbins.geometry import DEFAULT_NORMALISED_K, scale_intrinsics
+    from depthbins.stack import build_model
 
     torch.manual_seed(0)
-    model = build_model(["discretization=continuous"] if name == "continuous" else ["discretization=addv", f"bins={name.split('-')[1]}"])
+    head = ["discretization=continuous"] if name == "continuous" else ["discretization=addv", f"bins={name.split('-')[1]}"]
+    model = build_model([*head, f"loss.compile={str(compiled).lower()}"])
     opt = torch.optim.Adam(model.parameters(), 1e-4, fused=True)
     Ks, _ = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
     K = [torch.from_numpy(k)[None].repeat(batch, 1, 1) for k in Ks]
