@@ -30,10 +30,10 @@ def build(config: str, device, channels_last: bool, compile_trunk: bool):
     import torch
 
     from depthbins.stack import build_model
+    from timing import head_overrides  # bench/, beside this file
 
     torch.manual_seed(0)
-    head = ["discretization=continuous"] if config in ("continuous", "md2-style") else ["discretization=addv", f"bins={config.split('-')[1]}"]
-    model = build_model([*head, f"model.channels_last={str(channels_last).lower()}"]).to(device)
+    model = build_model([*head_overrides(config), f"model.channels_last={str(channels_last).lower()}"]).to(device)
     if compile_trunk:  # the heads and the objective hold custom autograd functions: compile the trunks
         model.depth_net.encoder.compile()
         model.pose_net.encoder.compile()

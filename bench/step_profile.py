@@ -25,7 +25,7 @@ import time
 
 import torch
 
-from timing import load_average, rotated
+from timing import head_overrides, load_average, rotated
 
 H, W = 128, 416
 CHANNELS = {0: 16, 1: 32, 2: 64, 3: 128}  # the decoder's channels at each head's scale
@@ -48,8 +48,7 @@ def build(name: str, batch: int, compiled: bool = False):
     from depthbins.stack import build_model
 
     torch.manual_seed(0)
-    head = ["discretization=continuous"] if name == "continuous" else ["discretization=addv", f"bins={name.split('-')[1]}"]
-    model = build_model([*head, f"loss.compile={str(compiled).lower()}"])
+    model = build_model([*head_overrides(name), f"loss.compile={str(compiled).lower()}"])
     opt = torch.optim.Adam(model.parameters(), 1e-4, fused=True)
     Ks, _ = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
     K = [torch.from_numpy(k)[None].repeat(batch, 1, 1) for k in Ks]

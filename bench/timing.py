@@ -32,5 +32,13 @@ def verdict(low: float, high: float, target: float) -> str:
     return "met" if high <= target else "missed" if low > target else "not resolved"
 
 
+def head_overrides(row: str) -> list[str]:
+    """The config overrides of a benchmark row's head: ``addv-<N>…`` is ADDV with N bins (the config's
+    τ), every other row (``continuous``, ``md2-style``, ``nets-only``) the continuous head."""
+    if row.startswith("addv-"):
+        return ["discretization=addv", f"bins={row.split('-')[1]}"]
+    return ["discretization=continuous"]
+
+
 def load_average() -> str:
     return " ".join(f"{v:.2f}" for v in os.getloadavg())

@@ -54,7 +54,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from timing import load_average, ratio_interval, rotated, verdict  # noqa: E402  (bench/, beside this file)
+from timing import head_overrides, load_average, ratio_interval, rotated, verdict  # noqa: E402  (bench/, beside this file)
 H, W = 128, 416
 MD2_BENCH = Path(os.environ.get("MONODEPTH2_BENCH", ROOT.parent / "shared" / "monodepth2-bench" / "bench_monodepth2.py"))
 #: The rows the targets are about (issue 23), run by ``make bench``; ``--configs`` adds the others
@@ -92,9 +92,8 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
     from depthbins.geometry import DEFAULT_NORMALISED_K, scale_intrinsics
 
     torch.manual_seed(0)
-    head = ["discretization=continuous"] if config in ("continuous", "md2-style", "nets-only") else ["discretization=addv", f"bins={config.split('-')[1]}"]
     # the training job's model from conf/ (ADDV: τ 0.5, the config's defaults), as depthbins-train builds it
-    model = build_model([*head, f"loss.compile={str(compiled).lower()}", f"model.channels_last={str(channels_last).lower()}"])
+    model = build_model([*head_overrides(config), f"loss.compile={str(compiled).lower()}", f"model.channels_last={str(channels_last).lower()}"])
     # the job's optimiser (conf/model/default.yaml: fused Adam); the restatement keeps Monodepth2's plain Adam
     opt = torch.optim.Adam(model.parameters(), 1e-4, fused=fused and config != "md2-style")
     Ks, inv_Ks = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)

@@ -20,7 +20,7 @@ backward applies, per chunk,
 
 then the convolution's own backward (input, weight, bias) on that chunk. The bracket is, per pixel
 and bin, ``a(x) + g_d(x) bₙ + w(x) g_Tₙ`` with ``a = −g_d d − w Σₘ Pₘ g_Tₘ``: a product of a
-``(pixels, 3)`` and a ``(3, N)`` matrix, one matrix product per image that writes it in the
+``(pixels, 3)`` and a ``(3, N)`` matrix (one more column and row per uniformizing term read), one matrix product per image that writes it in the
 volume's layout (five broadcast passes over the chunk before). The occupancy's backward
 does not compute a gradient itself: it leaves ``(g_T, w)`` in the :class:`Volume`, and the main
 backward — which autograd runs after it, because it needs the gradient of the ``token`` output the
