@@ -12,6 +12,7 @@ force: false            # export-gt / synth: allow replacing existing files
 workers: 8              # check-data: decoding threads
 decode: true            # check-data: decode every image (false = existence and sizes only)
 variant: monodepth2     # export-gt: Monodepth2's duplicate handling, or `corrected`
+format: depthbins       # export-gt: depthbins' pickle-free layout, or monodepth2 (the object array its evaluate_depth.py reads)
 test_drives: []         # make-split: drive names held out as the test list
 val_fraction: 0.1
 test_stride: 5

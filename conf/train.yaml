@@ -53,3 +53,4 @@ health:
   uniform_max_prob: 1.5
   max_top_bin_share: 0.9
   max_const_ratio: 0.9     # at validations with depth GT: AbsRel above 0.9x the constant-depth predictor's = not learning
+  max_const_photometric_ratio: 1.0   # without depth GT (data=folder): val/photometric above the constant-depth predictor's = not learning

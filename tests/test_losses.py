@@ -362,3 +362,24 @@ def test_stereo_transform_is_monodepth2s():
         expected = np.eye(4, dtype=np.float32)
         expected[0, 3] = tx
         np.testing.assert_array_equal(T, expected)
+
+
+def test_the_constant_depth_photometric_is_the_objective_on_each_images_median_depth():
+    """val/const_photometric (data without depth ground truth): L_p at scale 0 with every pixel at the
+    per-image median of the prediction's depth and the same poses."""
+    colors, disps, Ks, _, Ts = _scene()
+    target = [colors[(0, s)] for s in range(4)]
+    sources = [torch.stack([colors[(-1, 0)], colors[(1, 0)]], 1)]
+    T = torch.stack([Ts[-1], Ts[1]], 1)
+    objective = SelfSupervisedObjective(uniformizing_weight=0.0).bind_depth_range(DEFAULT_DEPTH_RANGE)
+    torch.manual_seed(5)
+    got = objective.constant_depth_photometric(disps[1], target, sources, T, Ks)  # a decoder-scale disparity is upsampled first
+    _, depth = DEFAULT_DEPTH_RANGE.to_depth(torch.nn.functional.interpolate(disps[1], [H, W], mode="bilinear", align_corners=False))
+    median = depth.flatten(1).median(1).values
+    constant = DEFAULT_DEPTH_RANGE.to_disp(median.view(-1, 1, 1, 1).expand(-1, 1, H, W))
+    torch.manual_seed(5)
+    want = objective({0: HeadOutput(disp=constant)}, target, sources, T, Ks).terms["photometric/0"]
+    torch.testing.assert_close(got, want, atol=1e-5, rtol=1e-4)
+    torch.manual_seed(5)
+    varied = objective({0: HeadOutput(disp=disps[0])}, target, sources, T, Ks).terms["photometric/0"]
+    assert not torch.isclose(got, varied, atol=1e-4)  # it is not the prediction's own loss

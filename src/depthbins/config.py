@@ -64,8 +64,11 @@ def validate(cfg: DictConfig) -> None:
     if problem:
         raise ConfigError(f"data.frame_offsets={offsets!r}: {problem}")
     if not data.get("synth"):
+        optional = ("split_dir",) if str(data.get("_target_", "")).endswith("FolderDataModule") else ()  # data=folder splits by sequence
         for key in ("root", "split_dir"):
             value = OmegaConf.select(data, key)
+            if value is None and key in optional:
+                continue
             if value is None or not Path(str(value)).exists():
                 raise ConfigError(f"data.{key}={value!r} does not exist")
     layers = OmegaConf.select(cfg, "model.depth_net.num_layers")

@@ -196,3 +196,15 @@ def test_a_validation_finding_stops_the_run_and_keeps_the_training_findings_apar
     off = HealthMonitor(on_failure="off")
     _validate(off, 999, 1.0)
     assert off.findings == []
+
+
+def test_without_depth_ground_truth_not_learning_is_judged_by_the_photometric_loss_of_a_constant_depth():
+    monitor = HealthMonitor(max_const_photometric_ratio=1.0)
+    learning = {"val/photometric": 0.047, "val/const_photometric": 0.059}
+    assert monitor.diagnose_validation(learning, step=300) == []
+    (found,) = monitor.diagnose_validation({"val/photometric": 0.0864, "val/const_photometric": 0.0863}, step=300)
+    assert found["kind"] == "not_learning" and found["value"] == pytest.approx(0.0864 / 0.0863)
+    assert "photometric loss 0.0864 is 1.001x the constant-depth predictor's 0.0863" in found["message"]
+    # with depth ground truth the Eigen metrics decide, whatever the photometric numbers say
+    with_gt = {"val/abs_rel": 0.2, "val/const_abs_rel": 0.5, "val/photometric": 0.09, "val/const_photometric": 0.05}
+    assert monitor.diagnose_validation(with_gt, step=300) == []

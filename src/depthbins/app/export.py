@@ -1,11 +1,23 @@
-"""Exporting the depth network with its discretisation head (TorchScript).
+"""Exporting the depth network with its discretisation head: TorchScript or ONNX (``depthbins-export``).
 
-:class:`ExportableDepthNet` returns plain tensors at scale 0 — ``disp`` ``(B, 1, H, W)`` and, for
-discrete heads, ``prob`` ``(B, N, H, W)`` and ``bins`` ``(B, N)`` — so tracing needs no dataclasses.
+:class:`ExportableDepthNet` returns plain tensors at scale 0, so neither exporter needs dataclasses:
+
+- ``disp`` ``(B, 1, H, W)``: normalised disparity in [0, 1] (``depthbins.geometry.disp_to_depth``
+  with the run's depth range turns it into depth; :data:`METADATA` records the range);
+- for discrete heads also ``prob`` ``(B, N, H, W)``, ``bins`` ``(B, N)`` and the volume's
+  uncertainty: ``entropy`` ``(B, 1, H, W)`` (nats) and ``std`` ``(B, 1, H, W)`` (the bins' standard
+  deviation around the soft-argmax, in normalised disparity) — the ``entropy`` and ``std`` sources
+  of :mod:`depthbins.discretization.uncertainty`, written with operators every runtime has.
+
+ONNX: the ``torch.export``-based exporter (``dynamo=True``) at opset :data:`ONNX_OPSET`, a dynamic
+batch axis, and a check with onnxruntime against the eager module when onnxruntime is installed
+(``pip install 'depthbins[export]'``).
 """
 
 from __future__ import annotations
 
+import json
+import warnings
 from pathlib import Path
 
 import torch
@@ -14,25 +26,84 @@ from torch import Tensor
 
 from depthbins.networks.depth_net import DepthNet
 
+#: ONNX opset: onnxruntime has run it since 1.14 (2023); the exporter's own default
+ONNX_OPSET = 18
+FORMATS = ("torchscript", "onnx")
+
 
 class ExportableDepthNet(nn.Module):
-    def __init__(self, depth_net: DepthNet):
+    def __init__(self, depth_net: DepthNet, uncertainty: bool = True):
         super().__init__()
         self.depth_net = depth_net
+        self.uncertainty = bool(uncertainty)
+
+    def output_names(self) -> list[str]:
+        if not self.depth_net.decoder.head(0).is_discrete:
+            return ["disp"]
+        return ["disp", "prob", "bins"] + (["entropy", "std"] if self.uncertainty else [])
 
     def forward(self, image: Tensor) -> tuple[Tensor, ...]:
-        out = self.depth_net(image, scales=(0,))[0]
+        with torch.no_grad():  # the plain volume path (the fused one is for training's backward)
+            out = self.depth_net(image, scales=(0,))[0]
         if out.prob is None:
             return (out.disp,)
-        return out.disp, out.prob, out.bins
+        if not self.uncertainty:
+            return out.disp, out.prob, out.bins
+        prob, bins = out.prob, out.bins
+        if bins.dim() == 1:
+            bins = bins[None].expand(prob.shape[0], -1)
+        entropy = -(prob * torch.log(prob.clamp_min(1e-30))).sum(1, keepdim=True)
+        spread = bins[:, :, None, None] - out.disp
+        std = (prob * spread * spread).sum(1, keepdim=True).clamp_min(0).sqrt()
+        return out.disp, prob, bins, entropy, std
 
 
 def export_torchscript(depth_net: DepthNet, path: str | Path, height: int, width: int) -> Path:
-    """Trace the depth net at ``height × width`` and save it; returns the path."""
-    module = ExportableDepthNet(depth_net).eval()
+    """Trace the depth net at ``height × width`` and save it; returns the path. Its outputs are
+    ``disp`` and, for discrete heads, ``prob`` and ``bins``."""
+    module = ExportableDepthNet(depth_net, uncertainty=False).eval()
     example = torch.rand(1, 3, height, width)
     with torch.no_grad():
         traced = torch.jit.trace(module, example, check_trace=False)
     path = Path(path)
     traced.save(str(path))
     return path
+
+
+def export_onnx(depth_net: DepthNet, path: str | Path, height: int, width: int, opset: int = ONNX_OPSET, metadata: dict | None = None) -> Path:
+    """Export to ONNX at ``height × width`` with a dynamic batch; ``metadata`` (strings) goes into the
+    model's ``metadata_props`` (the depth range, the head, the resolution). Returns the path."""
+    module = ExportableDepthNet(depth_net).eval()
+    names = module.output_names()
+    batch = torch.export.Dim("batch", min=1, max=1024)
+    path = Path(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the exporter's deprecation chatter on Lightning's and torch's own modules
+        program = torch.onnx.export(module, (torch.rand(2, 3, height, width),), None, dynamo=True, opset_version=opset,
+                                    input_names=["image"], output_names=names, dynamic_shapes={"image": {0: batch}}, verbose=False)
+    model = program.model_proto
+    for key, value in (metadata or {}).items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = str(key), value if isinstance(value, str) else json.dumps(value)
+    import onnx
+
+    onnx.save(model, str(path))
+    return path
+
+
+def check_onnx(depth_net: DepthNet, path: str | Path, height: int, width: int, batch: int = 2, atol: float = 1e-4, seed: int = 0) -> dict[str, float]:
+    """Run the exported file with onnxruntime on a random batch and compare every output with the
+    eager module's: ``{output: max |difference|}``; ``AssertionError`` above ``atol``."""
+    import numpy as np
+    import onnxruntime as ort
+
+    module = ExportableDepthNet(depth_net).eval()
+    image = torch.rand(batch, 3, height, width, generator=torch.Generator().manual_seed(seed))
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    got = session.run(None, {session.get_inputs()[0].name: image.numpy()})
+    want = module(image)
+    errors = {o.name: float(np.abs(g - w.numpy()).max()) for o, g, w in zip(session.get_outputs(), got, want)}
+    bad = {k: v for k, v in errors.items() if not v <= atol}
+    if bad:
+        raise AssertionError(f"{path}: onnxruntime differs from the eager model by more than {atol}: {bad}")
+    return errors

@@ -273,7 +273,7 @@ def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, fl
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith(("val/", "train/loss"))} if trained else {}
         earlier, _ = read_json(run_dir / METRICS_FILE)
         has_test = bool(earlier and any(k.startswith("test/") for k in earlier.get("metrics", {})))
-        if cfg.get("test") and (Path(cfg.data.split_dir) / "test_files.txt").is_file() and (trained or not has_test):
+        if cfg.get("test") and getattr(datamodule, "has_test_split", True) and (Path(cfg.data.split_dir) / "test_files.txt").is_file() and (trained or not has_test):
             trainer.test(model, datamodule=datamodule)
             metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/")})
             if trainer.is_global_zero:

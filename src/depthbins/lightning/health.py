@@ -12,6 +12,9 @@ It reads the health numbers the LightningModule computes at every logging step
   its uniform start;
 - **collapsed volume** (discrete heads): ``top_bin_share > max_top_bin_share`` — nearly all pixels
   in one bin (the "model collapse" the paper's uniformizing loss is for);
+- **not learning, without ground truth** (``data=folder``): ``val/photometric >
+  max_const_photometric_ratio × val/const_photometric`` — the warped images are no closer to the
+  target than with one depth per image (the median of the prediction) and the same poses;
 - **not learning** (at each validation with depth ground truth, ``data.val_depth_gt``):
   ``val/abs_rel > max_const_ratio × val/const_abs_rel`` — the model is no better than predicting one
   (median-scaled) depth for every pixel. This one sees what the others cannot: a model whose output
@@ -54,7 +57,8 @@ class HealthMonitor(L.Callback):
     VAL_KINDS = ("not_learning",)
 
     def __init__(self, warmup_steps: int = 200, on_failure: str = "warn", min_spread: float = 0.02, max_pinned: float = 0.5,
-                 uniform_max_prob: float = 1.5, max_top_bin_share: float = 0.9, max_const_ratio: float = 0.9):
+                 uniform_max_prob: float = 1.5, max_top_bin_share: float = 0.9, max_const_ratio: float = 0.9,
+                 max_const_photometric_ratio: float = 1.0):
         if on_failure not in ON_FAILURE:
             raise ValueError(f"health.on_failure must be one of {ON_FAILURE}, got {on_failure!r}")
         self.warmup_steps = int(warmup_steps)
@@ -62,6 +66,7 @@ class HealthMonitor(L.Callback):
         self.min_spread, self.max_pinned = float(min_spread), float(max_pinned)
         self.uniform_max_prob, self.max_top_bin_share = float(uniform_max_prob), float(max_top_bin_share)
         self.max_const_ratio = float(max_const_ratio)
+        self.max_const_photometric_ratio = float(max_const_photometric_ratio)
         self.findings: list[dict] = []
         self.report: Callable[[list[dict]], None] | None = None
         self._seen_step: int | None = None
@@ -88,7 +93,16 @@ class HealthMonitor(L.Callback):
         return found
 
     def diagnose_validation(self, metrics: dict, step: int) -> list[dict]:
-        """What a validation's Eigen metrics say (empty: nothing, or no ground truth to judge by)."""
+        """What a validation's Eigen metrics say (empty: nothing, or no ground truth to judge by);
+        without depth ground truth, what its photometric loss says against a constant depth's."""
+        if "val/abs_rel" not in metrics and "val/photometric" in metrics and "val/const_photometric" in metrics:
+            loss, const = float(metrics["val/photometric"]), float(metrics["val/const_photometric"])
+            if not const > 0 or loss <= self.max_const_photometric_ratio * const:
+                return []
+            return [{"kind": "not_learning", "value": loss / const, "step": step,
+                     "message": f"the model is not learning depth: validation photometric loss {loss:.4f} is {loss / const:.3f}x the "
+                                f"constant-depth predictor's {const:.4f} (> health.max_const_photometric_ratio={self.max_const_photometric_ratio}; "
+                                "no depth ground truth here)"}]
         if "val/abs_rel" not in metrics or "val/const_abs_rel" not in metrics:
             return []
         abs_rel, const = float(metrics["val/abs_rel"]), float(metrics["val/const_abs_rel"])

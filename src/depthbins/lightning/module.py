@@ -208,6 +208,11 @@ class DepthModule(L.LightningModule):
             out = self.model(target, sources, K, target[0], sources[0], stereo_T=batch.get("stereo_T"))
         B = target[0].shape[0]
         self.log("val/loss", out.losses.loss, prog_bar=True, batch_size=B, sync_dist=True)
+        # the photometric loss and a constant-depth predictor's: what validation says without depth ground truth
+        self.log("val/photometric", out.losses.terms["photometric/0"], batch_size=B, sync_dist=True)
+        if "depth_gt" not in batch:
+            const = self.model.objective.constant_depth_photometric(out.heads[0].disp, target, sources, out.T, K)
+            self.log("val/const_photometric", const, batch_size=B, sync_dist=True)
         if "depth_gt" in batch:
             scaled, _ = self.depth_net.to_depth(out.heads[0].disp)
             self.val_metric.update(scaled, batch["depth_gt"])

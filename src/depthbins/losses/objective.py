@@ -222,6 +222,24 @@ class SelfSupervisedObjective(nn.Module):
         parts = {k: v / len(scales) for k, v in parts.items() if isinstance(v, Tensor)}
         return LossOutput(loss=total, terms=terms, maps=maps, parts=parts)
 
+    @float32_region
+    @torch.no_grad()
+    def constant_depth_photometric(self, disp: Tensor, target: Sequence[Tensor], sources: Sequence[Tensor], T: Tensor, K: Sequence[Tensor]) -> Tensor:
+        """``L_p`` at scale 0 of a constant-depth predictor: every pixel at the per-image median of the
+        depth that ``disp (B, 1, h, w)`` gives, warped with the same poses ``T`` (a floor to beat on
+        data without depth ground truth; with auto-masking, as the model's ``photometric/0``)."""
+        tgt, src = target[0], sources[0]
+        H, W = tgt.shape[-2:]
+        if disp.shape[-2:] != (H, W):
+            disp = F.interpolate(disp, [H, W], mode="bilinear", align_corners=False)
+        _, depth = self._range().to_depth(disp)
+        depth = depth.flatten(1).median(1).values.view(-1, 1, 1, 1).expand_as(depth).contiguous()
+        stats = target_statistics(tgt) if self.ssim_weight else None
+        warped, _ = synthesize_checked(src, depth, T, K[0], pixel_rays(K[0], H, W), self.align_corners)
+        reprojection = photometric_error(warped, tgt, self.ssim_weight, stats)
+        identity = photometric_error(src, tgt, self.ssim_weight, stats) if self.automask else None
+        return min_reprojection(reprojection, identity, self.identity_noise, self.avg_reprojection)[0].mean()
+
     def uniformizing_ramp(self, step: int | None) -> float:
         """The factor on α₃ at ``step``: ``min(1, step / warmup)`` (1 without a warm-up)."""
         if not self.uniformizing_warmup_steps or step is None:

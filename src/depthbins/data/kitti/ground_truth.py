@@ -14,7 +14,8 @@ then runs whatever code its pickle names. depthbins never does that:
   The result must be a 1-D array of numeric 2-D arrays.
 - A plain ``(N, H, W)`` numeric ``data`` array (all maps the same size) is read as it is.
 
-Monodepth2's own ``evaluate_depth.py`` cannot read the ragged layout; depthbins reads both.
+Monodepth2's own ``evaluate_depth.py`` cannot read the ragged layout; depthbins reads both, and
+``depthbins-export-gt format=monodepth2`` writes the object-array layout for such tools.
 """
 
 from __future__ import annotations
@@ -38,10 +39,19 @@ GT_FILE = "gt_depths.npz"
 
 
 # ------------------------------------------------------------------------- writing
-def save_gt_depths(maps: Sequence[np.ndarray], output: str | Path, force: bool = False) -> Path:
-    """Write ``maps`` (2-D float arrays) in the ragged layout, atomically; an existing file is
-    replaced only with ``force``."""
+GT_LAYOUTS = ("depthbins", "monodepth2")
+
+
+def save_gt_depths(maps: Sequence[np.ndarray], output: str | Path, force: bool = False, layout: str = "depthbins") -> Path:
+    """Write ``maps`` (2-D float arrays), atomically; an existing file is replaced only with ``force``.
+
+    ``layout``: ``depthbins`` (the ragged, pickle-free layout) or ``monodepth2`` — one 1-D object
+    array under ``data``, what Monodepth2's ``evaluate_depth.py`` and other tools load with
+    ``allow_pickle=True`` (depthbins reads it back without unpickling anything but arrays)."""
     import io
+
+    if layout not in GT_LAYOUTS:
+        raise ValueError(f"format={layout!r} must be one of {GT_LAYOUTS}")
 
     output = Path(output)
     if output.exists() and not force:
@@ -50,22 +60,29 @@ def save_gt_depths(maps: Sequence[np.ndarray], output: str | Path, force: bool =
     for i, m in enumerate(maps):
         if m.ndim != 2:
             raise ValueError(f"depth map {i} has shape {m.shape}; expected (H, W)")
-    shapes = np.array([m.shape for m in maps], dtype=np.int64).reshape(-1, 2)
-    depths = np.concatenate([m.ravel() for m in maps]) if maps else np.zeros(0, np.float32)
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, format=np.array(FORMAT), shapes=shapes, depths=depths)
+    if layout == "monodepth2":
+        data = np.empty(len(maps), dtype=object)  # 1-D even when every map has one size (np.array would stack them)
+        for i, m in enumerate(maps):
+            data[i] = m
+        np.savez_compressed(buffer, data=data)
+    else:
+        shapes = np.array([m.shape for m in maps], dtype=np.int64).reshape(-1, 2)
+        depths = np.concatenate([m.ravel() for m in maps]) if maps else np.zeros(0, np.float32)
+        np.savez_compressed(buffer, format=np.array(FORMAT), shapes=shapes, depths=depths)
     atomic_write_bytes(output, buffer.getvalue())
     return output
 
 
-def export_gt_depths(root: str | Path, entries: Sequence[SplitEntry], output: str | Path, variant: str = "monodepth2", force: bool = False) -> Path:
+def export_gt_depths(root: str | Path, entries: Sequence[SplitEntry], output: str | Path, variant: str = "monodepth2", force: bool = False,
+                     layout: str = "depthbins") -> Path:
     """Monodepth2's ``export_gt_depth.py``: camera 2, ``vel_depth=True``, one map per test line
     (the same maps, stored without pickles — see the module docstring)."""
     output = Path(output)
     if output.exists() and not force:
         raise FileExistsError(f"{output} exists; pass force=true to overwrite it")
     maps = [generate_depth_map(calib_dir(root, e.folder), velodyne_path(root, e.folder, e.frame), 2, True, variant) for e in entries]
-    return save_gt_depths(maps, output, force=True)
+    return save_gt_depths(maps, output, force=True, layout=layout)
 
 
 # ------------------------------------------------------------------------- reading
