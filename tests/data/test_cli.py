@@ -43,6 +43,28 @@ def test_export_gt_never_overwrites_without_force(kitti_copy):
     assert "depth maps" in forced.stdout
 
 
+def test_export_gt_writes_monodepth2s_object_array_for_other_tools(kitti_copy):
+    import numpy as np
+
+    from depthbins.data.kitti.ground_truth import load_gt_depths
+
+    root, split_dir = kitti_copy
+    ours = load_gt_depths(split_dir / "gt_depths.npz")
+    out = run("depthbins-export-gt", "data=kitti", f"data.root={root}", f"data.split_dir={split_dir}", "format=monodepth2", "force=true")
+    assert out.returncode == 0, out.stderr
+    assert "Monodepth2's object-array layout" in out.stdout
+    # what Monodepth2's evaluate_depth.py does with it
+    theirs = np.load(split_dir / "gt_depths.npz", fix_imports=True, encoding="latin1", allow_pickle=True)["data"]
+    assert theirs.dtype == object and theirs.shape == (len(ours),)
+    for a, b in zip(theirs, ours):
+        np.testing.assert_array_equal(a, b)
+    # and depthbins still reads it without unpickling anything but arrays
+    for a, b in zip(load_gt_depths(split_dir / "gt_depths.npz"), ours):
+        np.testing.assert_array_equal(a, b)
+    bad = run("depthbins-export-gt", "data=kitti", f"data.root={root}", f"data.split_dir={split_dir}", "format=pickle", "force=true")
+    assert bad.returncode != 0 and "format='pickle' must be one of depthbins, monodepth2" in bad.stderr
+
+
 def test_make_split_and_synth_refuse_to_overwrite(kitti_copy, tmp_path):
     root, split_dir = kitti_copy
     out = tmp_path / "mysplit"

@@ -15,9 +15,16 @@ from depthbins.cli._hydra import hydra_app
 
 @hydra_app("eval")
 def main(cfg: DictConfig) -> None:
-    from depthbins.app.evaluate import evaluate_checkpoint
+    import sys
 
-    evaluate_checkpoint(cfg)
+    from depthbins.app.evaluate import evaluate_checkpoint
+    from depthbins.config import ConfigError
+    from depthbins.data.errors import DataError
+
+    try:
+        evaluate_checkpoint(cfg)
+    except (ConfigError, DataError) as err:
+        sys.exit(f"depthbins-eval: {err}")
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 import time
+import warnings
 
 from omegaconf import DictConfig
 
@@ -21,6 +22,7 @@ def main(cfg: DictConfig) -> None:
     from depthbins.data.errors import DataError
     from depthbins.data.folder.video import prepare_videos
 
+    warnings.showwarning = lambda message, *_, **__: print(f"warning: {message}", file=sys.stderr)
     given = [cfg[k] is not None for k in ("fx", "fy", "cx", "cy")]
     if any(given) and not all(given):
         sys.exit("depthbins-prepare-video: give all of fx, fy, cx, cy (in the video's pixels), or hfov=")

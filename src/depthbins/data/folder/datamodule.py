@@ -10,12 +10,15 @@ what the health guard's "not learning" check compares (:mod:`depthbins.lightning
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 
 from depthbins.data.datamodule import KittiDataModule
 from depthbins.data.errors import DataError
 from depthbins.data.folder.dataset import FolderTripletDataset
 from depthbins.data.folder.layout import IMAGE_EXTS, scan_folder, split_entries
+
+log = logging.getLogger("depthbins")
 
 
 class FolderDataModule(KittiDataModule):
@@ -54,6 +57,7 @@ class FolderDataModule(KittiDataModule):
         if self.sequences is None:
             self.sequences = scan_folder(self.root, self.img_exts, self.crop, self.width / self.height)
             self._split = split_entries(self.sequences, self.frame_offsets, self.folder_split_dir, self.val_sequences, self.val_fraction)
+            log.info("%s", self.summary())
         return self.sequences
 
     def _folder_dataset(self, entries, is_train: bool, limit: int | None) -> FolderTripletDataset:
@@ -67,7 +71,8 @@ class FolderDataModule(KittiDataModule):
         if self.folder_split_dir and not self.split_dir.is_dir():
             raise DataError(f"data.split_dir={str(self.split_dir)!r} does not exist")
         if stage in ("test", "predict"):
-            raise DataError("data=folder has no depth ground truth to test against; depthbins-predict writes depth for any images or video")
+            raise DataError("data=folder has no depth ground truth to test against: evaluate on a split that has one "
+                            "(depthbins-eval ckpt_path=… data=kitti data.root=… data.split_dir=…); depthbins-predict writes depth for any images or video")
         self._scan()
         train, val = self._split
         if self.train_set is None and stage in (None, "fit"):
@@ -76,7 +81,6 @@ class FolderDataModule(KittiDataModule):
             self.val_set = self._folder_dataset(val, False, self.limit_val)
 
     def summary(self) -> str:
-        """One line on what was found (for the log)."""
-        self._scan()
+        """One line on what was found (logged at set-up)."""
         train, val = self._split
         return (f"data=folder: {len(self.sequences)} sequence(s) under {self.root}, {len(train)} training and {len(val)} validation targets")
