@@ -103,7 +103,7 @@ def test_onnx_outputs_equal_the_eager_models_within_1e_4(strategy, tmp_path):
     # the exported uncertainty is depthbins' own (discretization/uncertainty.py) and disp the evaluation's
     # network (the BatchNorm-folded inference copy that depthbins-eval and -predict run)
     image = torch.rand(2, 3, 64, 192)
-    outs = ExportableDepthNet(net)(image)
+    outs = ExportableDepthNet(net, uncertainty=True)(image)
     with torch.no_grad():
         torch.testing.assert_close(outs[0], inference_copy(net)(image, scales=(0,))[0].disp, atol=1e-5, rtol=1e-4)
     if strategy == "addv":

@@ -32,7 +32,7 @@ FORMATS = ("torchscript", "onnx")
 
 
 class ExportableDepthNet(nn.Module):
-    def __init__(self, depth_net: DepthNet, uncertainty: bool = True):
+    def __init__(self, depth_net: DepthNet, uncertainty: bool = False):
         super().__init__()
         self.depth_net = depth_net
         self.uncertainty = bool(uncertainty)
@@ -73,7 +73,7 @@ def export_torchscript(depth_net: DepthNet, path: str | Path, height: int, width
 def export_onnx(depth_net: DepthNet, path: str | Path, height: int, width: int, opset: int = ONNX_OPSET, metadata: dict | None = None) -> Path:
     """Export to ONNX at ``height × width`` with a dynamic batch; ``metadata`` (strings) goes into the
     model's ``metadata_props`` (the depth range, the head, the resolution). Returns the path."""
-    module = ExportableDepthNet(depth_net).eval()
+    module = ExportableDepthNet(depth_net, uncertainty=True).eval()
     names = module.output_names()
     batch = torch.export.Dim("batch", min=1, max=1024)
     path = Path(path)
@@ -97,7 +97,7 @@ def check_onnx(depth_net: DepthNet, path: str | Path, height: int, width: int, b
     import numpy as np
     import onnxruntime as ort
 
-    module = ExportableDepthNet(depth_net).eval()
+    module = ExportableDepthNet(depth_net, uncertainty=True).eval()
     image = torch.rand(batch, 3, height, width, generator=torch.Generator().manual_seed(seed))
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     got = session.run(None, {session.get_inputs()[0].name: image.numpy()})

@@ -65,7 +65,10 @@ def run_token() -> str:
 
 
 if not OmegaConf.has_resolver("depthbins_run_token"):
-    OmegaConf.register_new_resolver("depthbins_run_token", run_token)
+    # cached: the value lives in the config (and Hydra copies the cache into every sweep job's
+    # config), so a submitit job, and the same job requeued in a new process, resolve the sweep
+    # directory it was submitted with (app/launchers.py)
+    OmegaConf.register_new_resolver("depthbins_run_token", run_token, use_cache=True)
 
 
 class RunLocked(RuntimeError):
@@ -277,6 +280,11 @@ class RunDirCallback(_HydraCallback):
 
     # multiruns -----------------------------------------------------------------------------
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        from depthbins.app.launchers import check_launch
+
+        problem = check_launch(config)
+        if problem:
+            _fail(f"{problem}; nothing was submitted")
         sweep_dir = Path(str(config.hydra.sweep.dir)).resolve()
         self.sweep_lock = _take(sweep_dir, lambda: "multirun.yaml" if (sweep_dir / "multirun.yaml").is_file() else None,
                                 "a new sweep would overwrite its jobs. Choose another hydra.sweep.dir")

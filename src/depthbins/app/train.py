@@ -10,6 +10,7 @@ non-finite guard (:mod:`depthbins.lightning.guard`) and the checkpoints
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import sys
@@ -21,7 +22,7 @@ from pathlib import Path
 
 import hydra
 import lightning as L
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from depthbins.app.ddp import multirun_ddp_scope
 from depthbins.app.logs import single_log
@@ -142,12 +143,21 @@ def task_wrapper(status: Status | None):
     if status is not None:
         status.start_heartbeat()
     code = 0
+    requeue = None
     try:
         yield status
         if status is not None:
             status.update(status="completed")
     except preemption.Preempted as err:
         code = err.code
+        if err.requeue is not None:  # submitit's time-limit / pre-emption warning: saved; it resubmits the job
+            requeue = functools.partial(err.requeue, err.signum, None)
+            if status is not None:
+                requeues = list(status.data.get("requeues") or []) + [{"step": err.step, "signal": err.signal_name, "time": time.time()}]
+                status.update(status="requeued", signal=err.signal_name, checkpoint=err.checkpoint, global_step=err.step, requeues=requeues)
+            log.warning("job %s: the full state is saved; handing over to submitit, which requeues this job into %s", err.signal_name,
+                        status.path.parent if status else "its directory")
+            raise
         if status is not None:
             status.update(status="interrupted", signal=err.signal_name, error=str(err), checkpoint=err.checkpoint, global_step=err.step)
         log.error("job interrupted: %s; continue it with resume=%s", err, status.path.parent if status else "<run dir>")
@@ -173,6 +183,8 @@ def task_wrapper(status: Status | None):
             except OSError as err:
                 log.error("%s", err)
         close_loggers(code)
+        if requeue is not None:
+            requeue()  # submitit checkpoints the submission, requeues it and exits
 
 
 # ---------------------------------------------------------------------------- the job
@@ -197,6 +209,8 @@ def train(cfg: DictConfig) -> float | None:
             job_lock = lock_job_dir(run_dir)
         except RunLocked as err:
             raise ConfigError(str(err)) from None
+    if not child and hc.mode == RunMode.MULTIRUN:
+        cfg = requeued_into(cfg, run_dir, list(hc.overrides.task), OmegaConf.select(hc, "job.id", default=None, throw_on_missing=False))
     try:
         return _train(cfg, run_dir, list(hc.overrides.task), child, flag)
     except USER_ERRORS as err:
@@ -208,6 +222,26 @@ def train(cfg: DictConfig) -> float | None:
     finally:
         if job_lock is not None:
             job_lock.release()
+
+
+def requeued_into(cfg: DictConfig, run_dir: Path, overrides: list[str], job_id: str | None) -> DictConfig:
+    """A sweep job that starts in a directory holding a run: the same job requeued by the scheduler
+    (the directory's ``status.json`` names this job id and these overrides) resumes that run, as with
+    ``resume=<its directory>``; any other job there is refused. Returns the config to train with."""
+    earlier, _ = read_json(run_dir / "status.json")
+    has_checkpoints = (run_dir / "checkpoints").is_dir() and any((run_dir / "checkpoints").glob("*.ckpt"))
+    if cfg.get("resume") or (earlier is None and not has_checkpoints):
+        return cfg
+    same = earlier is not None and job_id not in (None, "", "???") and str(earlier.get("job_id")) == str(job_id) and earlier.get("overrides") == overrides
+    if not same:
+        raise ConfigError(f"{run_dir} already holds a run of another job ({'job ' + str(earlier.get('job_id')) if earlier else 'its checkpoints'}, "
+                          f"overrides {earlier.get('overrides') if earlier else '?'}); a new job would overwrite it. Continue it with resume={run_dir}, "
+                          "or choose another hydra.sweep.dir")
+    log.warning("requeued: %s is this job's run (job %s, %s at step %s); resuming it", run_dir, job_id, earlier.get("status"), earlier.get("global_step"))
+    cfg = cfg.copy()
+    with open_dict(cfg):
+        cfg.resume = str(run_dir)
+    return cfg
 
 
 def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, flag) -> float | None:
@@ -224,7 +258,14 @@ def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, fl
         cfg, restored, record = resume_config(cfg, resume_dir, overrides, resume_record(ckpt_path))
         cfg = checked(cfg, f"resume={resume_dir} ({resume_dir / '.hydra' / 'config.yaml'})")  # a run folder from outside chooses no code
         validate(cfg)
-    status = None if child else Status(run_dir, resumed=resuming or None, overrides=overrides)
+    from hydra.core.hydra_config import HydraConfig
+
+    job_id = OmegaConf.select(HydraConfig.get(), "job.id", default=None, throw_on_missing=False)
+    identity = {}
+    if job_id not in (None, "???"):  # a submitit / SLURM job: its id is the run's identity across requeues, which it counts
+        earlier = (read_json(run_dir / "status.json")[0] or {}) if resuming else {}
+        identity = {"job_id": str(job_id), "requeues": list(earlier.get("requeues") or [])}
+    status = None if child else Status(run_dir, resumed=resuming or None, overrides=overrides, **identity)
     with task_wrapper(status), multirun_ddp_scope():
         if not resuming:
             validate(cfg)
@@ -259,7 +300,12 @@ def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, fl
         callbacks.append(preemption.Preemption(flag))
         if any(restored.values()):
             callbacks.append(ApplyResumeOverrides(**restored))
-        trainer: L.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, plugins=[AtomicCheckpointIO()])
+        plugins: list = [AtomicCheckpointIO()]
+        from lightning.pytorch.plugins.environments import SLURMEnvironment
+
+        if SLURMEnvironment.detect():  # one requeue mechanism: submitit's (app/launchers.py), not Lightning's SIGUSR1 one
+            plugins.append(SLURMEnvironment(auto_requeue=False))
+        trainer: L.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, plugins=plugins)
         if status is not None:
             status.step_source = lambda: trainer.global_step
         if cfg.get("ckpt_path") and not ckpt_path:

@@ -1,4 +1,5 @@
-"""Pre-emption: SIGTERM, SIGINT and SIGUSR1 end a run with a checkpoint, never with lost work.
+"""Pre-emption: SIGTERM, SIGINT and SIGUSR1 end a run with a checkpoint, never with lost work;
+in a submitit job, its SIGUSR2 saves and requeues the run (:mod:`depthbins.app.launchers`).
 
 Schedulers stop jobs with a signal: SLURM and cloud preemption send SIGTERM (SLURM's
 ``--signal=USR1@90`` sends SIGUSR1 first), a terminal sends SIGINT (Ctrl-C). On any of them
@@ -37,15 +38,28 @@ log = logging.getLogger("depthbins")
 SIGNALS = tuple(s for s in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGINT", None), getattr(signal, "SIGUSR1", None)) if s is not None)
 
 
+def requeue_signal() -> int | None:
+    """The signal by which submitit warns of a time limit or pre-emption (``SIGUSR2``, or what
+    ``SUBMITIT_PREEMPT_SIGNAL`` names) when this process is a submitit job, else ``None``."""
+    import os
+
+    if not os.environ.get("SUBMITIT_EXECUTOR"):
+        return None
+    name = os.environ.get("SUBMITIT_PREEMPT_SIGNAL", "USR2")
+    return getattr(signal, name if name.startswith("SIG") else f"SIG{name}", None)
+
+
 class Preempted(SystemExit):
     """The run was stopped by a signal (after saving a checkpoint when it could). Its exit status is
-    ``128 + signum``."""
+    ``128 + signum``. ``requeue``: submitit's handler of that signal, which the job calls once its
+    records are written (it resubmits the job and exits)."""
 
-    def __init__(self, signum: int, checkpoint: str | None = None, step: int | None = None):
+    def __init__(self, signum: int, checkpoint: str | None = None, step: int | None = None, requeue=None):
         super().__init__(128 + int(signum))
         self.signum = int(signum)
         self.checkpoint = checkpoint
         self.step = step
+        self.requeue = requeue
 
     @property
     def signal_name(self) -> str:
@@ -61,6 +75,8 @@ class SignalFlag:
 
     def __init__(self) -> None:
         self.signum: int | None = None
+        #: submitit's handler of its requeue signal (kept when ours replaces it)
+        self.submitit_handler = None
 
     def __call__(self, signum, frame) -> None:
         if self.signum is not None and signum == getattr(signal, "SIGINT", None):
@@ -75,6 +91,12 @@ class SignalFlag:
             return  # signal handlers can only be set from the main thread
         for s in SIGNALS:
             signal.signal(s, self)
+        requeue = requeue_signal()
+        if requeue is not None:
+            previous = signal.getsignal(requeue)
+            if previous is not self and callable(previous):
+                self.submitit_handler = previous
+            signal.signal(requeue, self)
 
 
 #: The process's flag (shared by :func:`install`, the callback and the job's status record).
@@ -108,11 +130,14 @@ class Preemption(L.Callback):
             owner = next((c for c in trainer.callbacks if isinstance(c, LastCheckpoint)), None)
             if owner is not None:
                 path = str(owner.save(trainer))
-        raise Preempted(signum, path, trainer.global_step)
+        requeue = self.flag.submitit_handler if signum == requeue_signal() else None
+        raise Preempted(signum, path, trainer.global_step, requeue=requeue)
 
     def on_train_start(self, trainer, pl_module) -> None:
         self.flag.install()  # over Lightning's own SIGTERM handler (see the module docstring)
-        if self._requested(trainer):
+        # a requeue warning leaves signal_delay_s: train to the next step boundary first, so that
+        # every attempt makes progress even when the warning came during set-up
+        if self._requested(trainer) and self.flag.signum != requeue_signal():
             self._stop(trainer, save=False)  # nothing new to save yet
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:

@@ -21,6 +21,7 @@ class Job:
     metrics: dict[str, float] = field(default_factory=dict)
     error: str | None = None
     notes: list[str] = field(default_factory=list)  # what the table cannot show: non-finite metrics left out, an unreadable status
+    requeues: list = field(default_factory=list)  # the steps at which the scheduler's time limit / pre-emption requeued it
 
 
 #: A job whose status says "running" but whose heartbeat is older than this is reported as stale.
@@ -110,7 +111,9 @@ def collect(sweep_dir: str | Path) -> list[Job]:
         if state == "completed" and not metrics:
             state = "no metrics" if not found else "non-finite metrics"
             detail = notes[0] if found else detail
-        jobs.append(Job(d, overrides, state, metrics, detail, notes))
+        record, _ = read_json(d / "status.json")
+        requeues = [r.get("step") for r in (record or {}).get("requeues") or [] if isinstance(r, dict)]
+        jobs.append(Job(d, overrides, state, metrics, detail, notes, requeues))
     planned = planned_jobs(sweep_dir)
     if planned:
         present = {j.path.name for j in jobs}

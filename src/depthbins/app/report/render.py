@@ -44,6 +44,7 @@ def render(jobs: list[Job], fmt: str = "markdown", columns: tuple[str, ...] | No
         for j in done:
             out.write(f"| {_label(j, keys)} | " + " | ".join(cell(j, c, lambda t: f"**{t}**") for c in columns) + " |\n")
         out.write(_warnings(jobs))
+        out.write(_requeues(jobs, keys))
         if missing:
             out.write("\nNot in the table:\n")
             for j in missing:
@@ -65,6 +66,13 @@ def render(jobs: list[Job], fmt: str = "markdown", columns: tuple[str, ...] | No
     else:
         raise ValueError(f"format must be markdown, latex or csv, got {fmt!r}")
     return out.getvalue()
+
+
+def _requeues(jobs: list[Job], keys) -> str:
+    """A line per job that a time limit or pre-emption requeued (each time it resumed its own run)."""
+    lines = [f"- {j.path.name} ({_label(j, keys)}): {j.status}, requeued {len(j.requeues)}x (at step{'s' if len(j.requeues) > 1 else ''} "
+             f"{', '.join(str(s) for s in j.requeues)})" for j in jobs if j.requeues]
+    return ("\nRequeued at a time limit or pre-emption (each resumed its run):\n" + "\n".join(lines) + "\n") if lines else ""
 
 
 def _warnings(jobs: list[Job], prefix: str = "- ") -> str:

@@ -1,0 +1,84 @@
+"""Sweeps through submitit (hydra/launcher=local, the SLURM path on this machine): a time limit
+shorter than the run warns each job, which saves, is requeued into its own run and finishes as an
+uninterrupted run would; and what is refused before anything is submitted."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from tests.app import warm
+from tests.app.helpers import BIN, data_args, env, status, train
+
+pytestmark = pytest.mark.slow
+
+COMMON = ["debug=fast", "test=false", "trainer.max_steps=30", "trainer.max_epochs=200", "++trainer.limit_val_batches=0", "trainer.deterministic=true",
+          "callbacks.last_checkpoint.every_n_train_steps=1000", "callbacks.epoch_checkpoint=null", "model.scheduler.milestones=[4]"]
+
+
+def _ckpt(run_dir):
+    return torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+
+
+def test_a_local_executor_sweep_is_warned_saves_requeues_into_its_run_and_ends_as_an_uninterrupted_run(kitti_tree, tmp_path):
+    sweep = tmp_path / "sweep"
+    # each attempt gets 60 s and its warning (SIGUSR2) 30 s in: a run of 30 steps (two jobs sharing two cores, each start ~15 s) needs requeues
+    out = train(*data_args(kitti_tree), *COMMON, "seed=0,1", "hydra/launcher=local", "hydra.launcher.timeout_min=1",
+                "hydra.launcher.max_num_timeout=10", f"hydra.sweep.dir={sweep}", multirun=True, timeout=900)
+    assert out.returncode == 0, (out.stdout[-3000:], out.stderr[-3000:])
+    jobs = sorted(p for p in sweep.iterdir() if p.name.isdigit())
+    assert [p.name for p in jobs] == ["0", "1"]
+    for job in jobs:
+        record = status(job)
+        assert record["status"] == "completed", record
+        assert record["requeues"] and all(r["signal"] == "SIGUSR2" for r in record["requeues"]), record
+        assert _ckpt(job)["global_step"] == 30
+    # the same job uninterrupted: the same weights and optimiser state
+    reference = tmp_path / "reference"
+    ref = train(*data_args(kitti_tree), *COMMON, "seed=1", f"hydra.run.dir={reference}")
+    assert ref.returncode == 0, ref.stderr[-3000:]
+    a, b = _ckpt(reference), _ckpt(jobs[1])
+    for key, value in a["state_dict"].items():
+        assert torch.equal(value, b["state_dict"][key]), key
+    for s_a, s_b in zip(a["optimizer_states"][0]["state"].values(), b["optimizer_states"][0]["state"].values()):
+        assert torch.equal(s_a["exp_avg"], s_b["exp_avg"]) and torch.equal(s_a["exp_avg_sq"], s_b["exp_avg_sq"])
+    report = warm.run([str(BIN / "depthbins-report"), str(sweep)], env=env(), timeout=300)
+    assert report.returncode == 0, report.stderr[-2000:]
+    text = (sweep / "report.md").read_text()
+    assert "Requeued at a time limit or pre-emption (each resumed its run):" in text
+    for job in jobs:  # test=false: completed without test metrics ("no metrics"), with its requeues
+        steps = [r["step"] for r in status(job)["requeues"]]
+        assert f"- {job.name} (seed={job.name}): no metrics, requeued {len(steps)}x (at step{'s' if len(steps) > 1 else ''} {', '.join(map(str, steps))})" in text
+
+
+def test_a_requeued_job_killed_without_warning_resumes_from_its_newest_intact_checkpoint(kitti_tree, tmp_path):
+    """A node failure (SIGKILL, then the scheduler's requeue): the directory's record names this job,
+    so the restarted job resumes; another job in that directory is refused."""
+    from depthbins.app.train import requeued_into
+    from depthbins.config import ConfigError
+    from omegaconf import OmegaConf
+
+    run = tmp_path / "job"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "last.ckpt").write_bytes(b"")
+    overrides = ["seed=1", "bins=8"]
+    (run / "status.json").write_text(json.dumps({"status": "running", "job_id": "4242", "overrides": overrides, "global_step": 7, "pid": 1}))
+    cfg = OmegaConf.create({"resume": None, "seed": 1})
+    assert requeued_into(cfg, run, overrides, "4242").resume == str(run)
+    with pytest.raises(ConfigError, match=r"already holds a run of another job \(job 4242"):
+        requeued_into(cfg, run, ["seed=2", "bins=8"], "4242")
+    with pytest.raises(ConfigError, match="already holds a run of another job"):
+        requeued_into(cfg, run, overrides, "9999")
+    assert requeued_into(cfg, tmp_path / "fresh", overrides, "4242").resume is None  # a new job directory: a new run
+
+
+def test_what_the_cluster_would_refuse_is_refused_before_anything_is_submitted(kitti_tree, tmp_path):
+    no_limit = train(*data_args(kitti_tree), "debug=fast", "hydra/launcher=local", "hydra.launcher.timeout_min=null", "seed=0,1",
+                     f"hydra.sweep.dir={tmp_path / 'a'}", multirun=True)
+    assert no_limit.returncode != 0 and "asks for requeues at the time limit, but hydra.launcher.timeout_min=None sets none" in no_limit.stderr
+    assert not (tmp_path / "a" / ".submitit").exists()
+    multinode = train(*data_args(kitti_tree), "hydra/launcher=local", "trainer=multinode", "seed=0,1",
+                      f"hydra.sweep.dir={tmp_path / 'b'}", multirun=True)
+    assert multinode.returncode != 0 and "trainer=multinode takes its nodes and devices from SLURM" in multinode.stderr
