@@ -5,6 +5,10 @@ uninterrupted run would; and what is refused before anything is submitted."""
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import time
 
 import pytest
 import torch
@@ -14,7 +18,7 @@ from tests.app.helpers import BIN, data_args, env, status, train
 
 pytestmark = pytest.mark.slow
 
-COMMON = ["debug=fast", "test=false", "trainer.max_steps=30", "trainer.max_epochs=200", "++trainer.limit_val_batches=0", "trainer.deterministic=true",
+COMMON = ["debug=fast", "test=false", "trainer.max_steps=40", "trainer.max_epochs=200", "++trainer.limit_val_batches=0", "trainer.deterministic=true",
           "callbacks.last_checkpoint.every_n_train_steps=1000", "callbacks.epoch_checkpoint=null", "model.scheduler.milestones=[4]"]
 
 
@@ -23,18 +27,35 @@ def _ckpt(run_dir):
 
 
 def test_a_local_executor_sweep_is_warned_saves_requeues_into_its_run_and_ends_as_an_uninterrupted_run(kitti_tree, tmp_path):
+    """The scheduler's warning is submitit's SIGUSR2. submitit's local executor sends it 30 s before a
+    time limit of whole minutes, and on two busy cores a process can take longer than that to start.
+    So the test sends the same signal to each job process a few seconds into its run; from there on
+    the path is the time limit's (save, hand over to submitit, requeue, resume)."""
     sweep = tmp_path / "sweep"
-    # each attempt gets 60 s and its warning (SIGUSR2) 30 s in: a run of 30 steps (two jobs sharing two cores, each start ~15 s) needs requeues
-    out = train(*data_args(kitti_tree), *COMMON, "seed=0,1", "hydra/launcher=local", "hydra.launcher.timeout_min=1",
-                "hydra.launcher.max_num_timeout=10", f"hydra.sweep.dir={sweep}", multirun=True, timeout=900)
-    assert out.returncode == 0, (out.stdout[-3000:], out.stderr[-3000:])
+    cmd = [str(BIN / "depthbins-train"), "-m", *data_args(kitti_tree), *COMMON, "seed=0,1", "hydra/launcher=local", "hydra.launcher.timeout_min=10",
+           "hydra.launcher.max_num_timeout=3", f"hydra.sweep.dir={sweep}"]
+    sweep_process = subprocess.Popen(cmd, env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    warned: set[str] = set()
+    deadline = time.time() + 600
+    while sweep_process.poll() is None and time.time() < deadline:
+        for job in ("0", "1"):
+            record = sweep / job / "status.json"
+            if job in warned or not record.is_file():
+                continue
+            time.sleep(5)  # into its training (each attempt trains at least one step after a warning, whenever it comes)
+            os.kill(json.loads(record.read_text())["pid"], signal.SIGUSR2)
+            warned.add(job)
+        time.sleep(0.5)
+    output = sweep_process.communicate(timeout=60)[0]
+    assert sweep_process.returncode == 0, output[-3000:]
     jobs = sorted(p for p in sweep.iterdir() if p.name.isdigit())
-    assert [p.name for p in jobs] == ["0", "1"]
+    assert [p.name for p in jobs] == ["0", "1"] and warned == {"0", "1"}
     for job in jobs:
         record = status(job)
-        assert record["status"] == "completed", record
-        assert record["requeues"] and all(r["signal"] == "SIGUSR2" for r in record["requeues"]), record
-        assert _ckpt(job)["global_step"] == 30
+        assert record["status"] == "completed" and record["resumed"], record
+        assert len(record["requeues"]) == 1 and record["requeues"][0]["signal"] == "SIGUSR2", record
+        assert 1 <= record["requeues"][0]["step"] < 40 and record["resumed_at_step"] == record["requeues"][0]["step"], record
+        assert _ckpt(job)["global_step"] == 40
     # the same job uninterrupted: the same weights and optimiser state
     reference = tmp_path / "reference"
     ref = train(*data_args(kitti_tree), *COMMON, "seed=1", f"hydra.run.dir={reference}")
@@ -48,9 +69,9 @@ def test_a_local_executor_sweep_is_warned_saves_requeues_into_its_run_and_ends_a
     assert report.returncode == 0, report.stderr[-2000:]
     text = (sweep / "report.md").read_text()
     assert "Requeued at a time limit or pre-emption (each resumed its run):" in text
-    for job in jobs:  # test=false: completed without test metrics ("no metrics"), with its requeues
-        steps = [r["step"] for r in status(job)["requeues"]]
-        assert f"- {job.name} (seed={job.name}): no metrics, requeued {len(steps)}x (at step{'s' if len(steps) > 1 else ''} {', '.join(map(str, steps))})" in text
+    for job in jobs:  # test=false: completed without test metrics ("no metrics"), with its requeue
+        step = status(job)["requeues"][0]["step"]
+        assert f"- {job.name} (seed={job.name}): no metrics, requeued 1x (at step {step})" in text
 
 
 def test_a_requeued_job_killed_without_warning_resumes_from_its_newest_intact_checkpoint(kitti_tree, tmp_path):

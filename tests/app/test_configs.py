@@ -102,6 +102,9 @@ def test_optuna_search_and_submitit_launchers_compose():
         cfg = compose("train", overrides=["hparams_search=optuna"], return_hydra_config=True)
         slurm = compose("train", overrides=["hydra/launcher=submitit_slurm"], return_hydra_config=True)
         local = compose("train", overrides=["hydra/launcher=submitit_local"], return_hydra_config=True)
+        ours = {name: compose("train", overrides=[f"hydra/launcher={name}"], return_hydra_config=True).hydra.launcher for name in ("slurm", "local")}
+    assert ours["slurm"]._target_.endswith("SlurmLauncher") and ours["slurm"].signal_delay_s == 300 and ours["slurm"].max_num_timeout == 30
+    assert ours["local"]._target_.endswith("LocalLauncher") and ours["local"].max_num_timeout == 10
     assert set(cfg.hydra.sweeper.params) == {"temperature", "loss.uniformizing_weight"}
     assert "OptunaSweeper" in cfg.hydra.sweeper._target_ and cfg.optimized_metric == "test/abs_rel"
     assert "SlurmLauncher" in slurm.hydra.launcher._target_ and "LocalLauncher" in local.hydra.launcher._target_
