@@ -1,4 +1,5 @@
-# Run and sweep directories. A run lives in logs/<task>/runs/<time>_<token>; a sweep in
+# Run and sweep directories. A run lives in logs/<task>/runs/<time>_<token> (the tasks of one
+# multi-task srun share logs/<task>/runs/slurm-<job>.<step>); a sweep in
 # logs/<task>/multiruns/<time>_<token>/<job number>. The token (4 random hex digits per process)
 # keeps two launches in the same second apart. resume=<run dir> makes that directory the run's again.
 # The run-directory lock (src/depthbins/app/rundir.py) refuses a directory another process holds or
@@ -8,7 +9,7 @@ defaults:
   - override job_logging: default
 
 run:
-  dir: ${depthbins_unless_null:${oc.select:resume,null},${paths.log_dir}/${task_name}/runs/${now:%Y-%m-%d_%H-%M-%S}_${depthbins_run_token:}}
+  dir: ${depthbins_unless_null:${oc.select:resume,null},${paths.log_dir}/${task_name}/runs/${depthbins_run_stamp:}}
 sweep:
   dir: ${paths.log_dir}/${task_name}/multiruns/${now:%Y-%m-%d_%H-%M-%S}_${depthbins_run_token:}
   subdir: ${hydra.job.num}

@@ -103,3 +103,38 @@ def test_what_the_cluster_would_refuse_is_refused_before_anything_is_submitted(k
     multinode = train(*data_args(kitti_tree), "hydra/launcher=local", "trainer=multinode", "seed=0,1",
                       f"hydra.sweep.dir={tmp_path / 'b'}", multirun=True)
     assert multinode.returncode != 0 and "trainer=multinode takes its nodes and devices from SLURM" in multinode.stderr
+
+
+def test_the_ranks_of_an_srun_world_share_one_run_and_rank_zero_keeps_its_records(monkeypatch, tmp_path):
+    from omegaconf import OmegaConf
+
+    from depthbins.app.ddp import child_command
+    from depthbins.app.rundir import launched_rank, run_member, run_stamp
+    from depthbins.app.train import follow_rank_zero
+
+    for key in ("SLURM_NTASKS", "SLURM_PROCID", "SLURM_JOB_ID", "SLURM_STEP_ID", "SLURM_JOB_NAME", "RANK", "WORLD_SIZE", "DEPTHBINS_RUN_LOCK"):
+        monkeypatch.delenv(key, raising=False)
+    assert launched_rank() == 0 and not run_member(tmp_path) and run_stamp().count("_") == 2  # <date>_<time>_<token>
+    monkeypatch.setenv("RANK", "1")
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    assert launched_rank() == 1 and run_member(tmp_path)  # torchrun's rank 1
+    monkeypatch.delenv("RANK")
+    monkeypatch.setenv("SLURM_NTASKS", "4")
+    monkeypatch.setenv("SLURM_NTASKS_PER_NODE", "2")
+    monkeypatch.setenv("SLURM_PROCID", "3")
+    monkeypatch.setenv("SLURM_JOB_ID", "777")
+    monkeypatch.setenv("SLURM_STEP_ID", "2")
+    assert launched_rank() == 3 and run_member(tmp_path) and run_stamp() == "slurm-777.2"
+    monkeypatch.setenv("SLURM_JOB_NAME", "interactive")  # Lightning's "launch the processes yourself" escape: not an srun world
+    assert launched_rank() == 0
+    # a non-zero rank of a requeued sweep job resumes when the job's directory holds checkpoints
+    cfg = OmegaConf.create({"resume": None, "seed": 1})
+    assert follow_rank_zero(cfg, tmp_path).resume is None
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "checkpoints" / "last.ckpt").write_bytes(b"")
+    assert follow_rank_zero(cfg, tmp_path).resume == str(tmp_path)
+    # the DDP children of a requeued job resume with it (its command line does not say resume=)
+    cmd = child_command(["hydra/launcher=local", "hydra.launcher.timeout_min=5", "seed=1"], "/sweep/1", 1, resume="/sweep/1")
+    assert cmd[1:] == ["-m", "depthbins.cli.train", "seed=1", "resume=/sweep/1", "hydra.run.dir=/sweep/1", "hydra.job.name=train_ddp_process_1",
+                       "hydra.output_subdir=null"]
+    assert "resume=/sweep/1" not in child_command(["seed=1"], "/sweep/1", 1)

@@ -10,10 +10,22 @@ import hydra
 import torch
 
 
-def patch_ddp_for_multirun() -> None:
+def child_command(overrides: list[str], output_dir: str, local_rank: int, resume: str | None = None) -> list[str]:
+    """The command of a multirun job's DDP child: the job's own overrides (no launcher's), its
+    directory, and ``resume=`` when the job resumes its run (a requeued job decides that inside the
+    job, so its command line does not say it; a child that started afresh beside a resumed rank
+    zero would train other steps)."""
+    kept = [o for o in overrides if not o.startswith("hydra/launcher=") and not o.startswith("hydra.launcher") and not o.startswith("resume=")]
+    command = [sys.executable, "-m", "depthbins.cli.train", *kept]
+    if resume:
+        command.append(f"resume={resume}")
+    return command + [f"hydra.run.dir={output_dir}", f"hydra.job.name=train_ddp_process_{local_rank}", "hydra.output_subdir=null"]
+
+
+def patch_ddp_for_multirun(resume: str | None = None) -> None:
     """Lightning starts DDP children with the parent's ``sys.argv``; inside a Hydra multirun that is
     the whole sweep (``-m a=1,2``), so every child would start the sweep again. Rebuild the child's
-    command from *this job's* overrides and output directory instead."""
+    command from *this job's* overrides and output directory instead (:func:`child_command`)."""
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
 
@@ -24,10 +36,7 @@ def patch_ddp_for_multirun() -> None:
 
     def job_command(local_rank: int):
         hc = HydraConfig.get()
-        overrides = [o for o in hc.overrides.task if not o.startswith("hydra/launcher=") and not o.startswith("hydra.launcher")]
-        command = [sys.executable, "-m", "depthbins.cli.train", *overrides]
-        command += [f"hydra.run.dir={hc.runtime.output_dir}", f"hydra.job.name=train_ddp_process_{local_rank}", "hydra.output_subdir=null"]
-        return command, hydra.utils.get_original_cwd()
+        return child_command(list(hc.overrides.task), hc.runtime.output_dir, local_rank, resume), hydra.utils.get_original_cwd()
 
     # both launchers: Lightning's Trainer uses the pytorch one, which imported the function by name
     subprocess_script._hydra_subprocess_cmd = job_command
@@ -35,8 +44,9 @@ def patch_ddp_for_multirun() -> None:
 
 
 @contextmanager
-def multirun_ddp_scope():
-    """Make each job of a multirun its own DDP world (a no-op outside multiruns).
+def multirun_ddp_scope(resume: str | None = None):
+    """Make each job of a multirun its own DDP world (a no-op outside multiruns); ``resume``: the
+    run directory the job resumes, passed on to its children.
 
     Patches the children's command (:func:`patch_ddp_for_multirun`); afterwards destroys the
     job's process group and restores the environment. Lightning's launcher leaves ``LOCAL_RANK``,
@@ -49,7 +59,7 @@ def multirun_ddp_scope():
     if not HydraConfig.initialized() or HydraConfig.get().mode != RunMode.MULTIRUN:
         yield
         return
-    patch_ddp_for_multirun()
+    patch_ddp_for_multirun(resume)
     saved = dict(os.environ)
     try:
         yield

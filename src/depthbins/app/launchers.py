@@ -36,9 +36,10 @@ def check_launch(config) -> str | None:
     """What would fail only on the cluster (``None``: nothing), checked before any job is submitted."""
     launcher = OmegaConf.select(config, "hydra.launcher", default=None)
     target = str(OmegaConf.select(config, "hydra.launcher._target_", default="") or "")
+    if OmegaConf.select(config, "hydra.runtime.choices.trainer", default=None) == "multinode" and not target.endswith("SlurmLauncher"):
+        return "trainer=multinode takes its nodes and devices from SLURM: sweep it with hydra/launcher=slurm (this launcher is not SLURM's)"
     if launcher is None or "submitit" not in target:
-        trainer = OmegaConf.select(config, "hydra.runtime.choices.trainer", default=None)
-        return "trainer=multinode takes its nodes and devices from SLURM: run it with hydra/launcher=slurm" if trainer == "multinode" else None
+        return None
     params = OmegaConf.to_container(launcher, resolve=False)
     timeout = params.get("timeout_min")
     requeues = int(params.get("max_num_timeout") or 0)
@@ -48,7 +49,4 @@ def check_launch(config) -> str | None:
     if requeues > 0 and target.endswith("SlurmLauncher") and int(params.get("signal_delay_s") or 0) <= 0:
         return ("hydra.launcher.signal_delay_s must be positive when requeues are asked for: it is the warning before the limit "
                 "in which the job saves its state")
-    trainer = OmegaConf.select(config, "hydra.runtime.choices.trainer", default=None)
-    if trainer == "multinode" and not target.endswith("SlurmLauncher"):
-        return "trainer=multinode takes its nodes and devices from SLURM (hydra/launcher=slurm); this launcher is not SLURM's"
     return None

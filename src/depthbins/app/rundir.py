@@ -9,7 +9,10 @@ file other processes may have opened is the classic lock race); whether it is *h
 A second process that finds it held is refused with a message naming the holder.
 
 DDP children of a run (Lightning starts them with the parent's run directory) inherit
-``DEPTHBINS_RUN_LOCK`` from the parent and are let in: they are the same run.
+``DEPTHBINS_RUN_LOCK`` from the parent and are let in: they are the same run. So are the non-zero
+ranks of a world that ``srun`` or ``torchrun`` started, one process per task, each with the same
+command (:func:`launched_rank`; multi-node DDP, ``trainer=multinode``): rank zero locks, checks and
+records the run, the others write none of its records (not even ``.hydra/``).
 
 **When.** :class:`RunDirCallback` is a Hydra callback (``conf/hydra/default.yaml``). For a single
 run it acts in ``on_run_start`` — after composition, before Hydra creates the directory, opens the
@@ -26,7 +29,8 @@ the job itself, so that a conflict fails that job and the sweep goes on).
 
 **Unique defaults.** ``${depthbins_run_token:}`` is four random hex digits drawn once per process;
 the default directories are ``<time>_<token>``, so two launches in the same second (a job array,
-two terminals) get two directories.
+two terminals) get two directories. The tasks of one multi-task ``srun`` share one default run
+directory instead, named for the job and step (:func:`run_stamp`).
 """
 
 from __future__ import annotations
@@ -64,6 +68,17 @@ def run_token() -> str:
     return _TOKEN
 
 
+def run_stamp() -> str:
+    """The default run directory's name: ``<time>_<token>``; in a world that ``srun`` started with
+    several tasks, ``slurm-<job id>.<step id>``, the same in every task, so that all ranks of one
+    ``srun depthbins-train trainer=multinode`` find one directory (their clocks and tokens differ)."""
+    if int(os.environ.get("SLURM_NTASKS", "1") or 1) > 1 and os.environ.get("SLURM_JOB_ID"):
+        return f"slurm-{os.environ['SLURM_JOB_ID']}.{os.environ.get('SLURM_STEP_ID', '0')}"
+    return f"{time.strftime('%Y-%m-%d_%H-%M-%S')}_{_TOKEN}"
+
+
+if not OmegaConf.has_resolver("depthbins_run_stamp"):
+    OmegaConf.register_new_resolver("depthbins_run_stamp", run_stamp, use_cache=True)
 if not OmegaConf.has_resolver("depthbins_run_token"):
     # cached: the value lives in the config (and Hydra copies the cache into every sweep job's
     # config), so a submitit job, and the same job requeued in a new process, resolve the sweep
@@ -186,6 +201,30 @@ def inherited_lock(folder: Path) -> bool:
     return holder.get("token") == token and holder.get("pid") != os.getpid()
 
 
+def launched_rank() -> int:
+    """This process's global rank in a DDP world that a launcher outside Lightning started, one
+    process per task (``srun`` under SLURM: ``SLURM_PROCID`` of ``SLURM_NTASKS`` > 1; ``torchrun``:
+    ``RANK``); ``0`` for rank zero and for a process no such launcher started. Lightning's own DDP
+    children are told apart by the lock they inherit (:func:`inherited_lock`)."""
+    from lightning.pytorch.plugins.environments import SLURMEnvironment
+
+    try:
+        if SLURMEnvironment.detect() and int(os.environ.get("SLURM_NTASKS", "1")) > 1:
+            return int(os.environ.get("SLURM_PROCID", "0"))
+        if "RANK" in os.environ and int(os.environ.get("WORLD_SIZE", "1")) > 1:
+            return int(os.environ["RANK"])
+    except ValueError:
+        return 0
+    return 0
+
+
+def run_member(folder: Path) -> bool:
+    """True in a process that joins the run rank zero holds in ``folder`` (a DDP child Lightning
+    started, or a non-zero rank of an ``srun``/``torchrun`` world): it takes no lock and writes none
+    of the run's records (config, ``status.json``, results), which are rank zero's."""
+    return inherited_lock(folder) or launched_rank() > 0
+
+
 def holds_a_run(folder: Path) -> str | None:
     """What in ``folder`` shows that a depthbins run already lives there (``None`` if nothing)."""
     for marker in (".hydra/config.yaml", "status.json", "metrics.json"):
@@ -257,7 +296,16 @@ class RunDirCallback(_HydraCallback):
     # single runs ---------------------------------------------------------------------------
     def on_run_start(self, config: DictConfig, **kwargs) -> None:
         run_dir = Path(str(config.hydra.run.dir)).resolve()
+        if OmegaConf.select(config, "hydra.runtime.choices.trainer", default=None) == "multinode" and not _under_slurm():
+            _fail("trainer=multinode takes its nodes and devices from SLURM's environment (SLURM_NNODES, SLURM_NTASKS_PER_NODE): "
+                  "start it with srun inside an allocation, or sweep with hydra/launcher=slurm; nothing was written")
         if inherited_lock(run_dir):
+            return
+        if launched_rank() > 0:  # rank zero of this srun/torchrun world checks, locks and records the run
+            from omegaconf import read_write
+
+            with read_write(config.hydra):
+                config.hydra.output_subdir = None  # rank zero writes .hydra/; a second writer could tear the file it reads
             return
         resume = OmegaConf.select(config, "resume", default=None)
         if resume not in (None, "", "None", "null"):
@@ -295,8 +343,12 @@ class RunDirCallback(_HydraCallback):
             self.sweep_lock = None
 
 
+def _under_slurm() -> bool:
+    return all(os.environ.get(k) for k in ("SLURM_NNODES", "SLURM_NTASKS_PER_NODE"))
+
+
 def lock_job_dir(job_dir: Path) -> RunLock | None:
-    """The lock of a multirun job's directory (``None`` in a DDP child of that job)."""
-    if inherited_lock(job_dir):
+    """The lock of a multirun job's directory (``None`` in a process that joins rank zero's run)."""
+    if run_member(job_dir):
         return None
     return RunLock(job_dir).acquire()

@@ -29,7 +29,7 @@ from depthbins.app.logs import single_log
 from depthbins.app.results import (METRICS_FILE, Status, format_table, format_uncertainty_table, read_json, write_metrics, write_per_image,
                                    write_sparsification_plot)
 from depthbins.app.resume import ApplyResumeOverrides, find_resume_checkpoint, resume_config, resume_record
-from depthbins.app.rundir import RunLocked, inherited_lock, lock_job_dir
+from depthbins.app.rundir import RunLocked, lock_job_dir, run_member
 from depthbins.config import ConfigError, validate
 from depthbins.errors import DataError
 from depthbins.files import load_torch_file
@@ -202,17 +202,19 @@ def train(cfg: DictConfig) -> float | None:
     run_dir = Path(hc.runtime.output_dir)
     single_log()
     flag = preemption.install()  # a signal from now on ends the job cleanly
-    child = inherited_lock(run_dir)  # a DDP child process of this run: rank 0 keeps the records
+    child = run_member(run_dir)  # a DDP child, or a non-zero srun/torchrun rank: rank 0 keeps the records
     job_lock = None
     if hc.mode == RunMode.MULTIRUN and not child:
         try:
             job_lock = lock_job_dir(run_dir)
         except RunLocked as err:
             raise ConfigError(str(err)) from None
-    if not child and hc.mode == RunMode.MULTIRUN:
-        cfg = requeued_into(cfg, run_dir, list(hc.overrides.task), OmegaConf.select(hc, "job.id", default=None, throw_on_missing=False))
+    record = None if child else read_json(run_dir / "status.json")[0]  # read once: the requeue check and the requeue count
+    if hc.mode == RunMode.MULTIRUN:
+        job_id = OmegaConf.select(hc, "job.id", default=None, throw_on_missing=False)
+        cfg = follow_rank_zero(cfg, run_dir) if child else requeued_into(cfg, run_dir, list(hc.overrides.task), job_id, record)
     try:
-        return _train(cfg, run_dir, list(hc.overrides.task), child, flag)
+        return _train(cfg, run_dir, list(hc.overrides.task), child, flag, record)
     except USER_ERRORS as err:
         if hc.mode != RunMode.RUN:
             raise  # a sweep's launcher records the failed job
@@ -224,11 +226,11 @@ def train(cfg: DictConfig) -> float | None:
             job_lock.release()
 
 
-def requeued_into(cfg: DictConfig, run_dir: Path, overrides: list[str], job_id: str | None) -> DictConfig:
+def requeued_into(cfg: DictConfig, run_dir: Path, overrides: list[str], job_id: str | None, earlier: dict | None) -> DictConfig:
     """A sweep job that starts in a directory holding a run: the same job requeued by the scheduler
-    (the directory's ``status.json`` names this job id and these overrides) resumes that run, as with
-    ``resume=<its directory>``; any other job there is refused. Returns the config to train with."""
-    earlier, _ = read_json(run_dir / "status.json")
+    (``earlier``, the directory's ``status.json``, names this job id and these overrides) resumes
+    that run, as with ``resume=<its directory>``; any other job there is refused. Returns the config
+    to train with."""
     has_checkpoints = (run_dir / "checkpoints").is_dir() and any((run_dir / "checkpoints").glob("*.ckpt"))
     if cfg.get("resume") or (earlier is None and not has_checkpoints):
         return cfg
@@ -244,7 +246,22 @@ def requeued_into(cfg: DictConfig, run_dir: Path, overrides: list[str], job_id: 
     return cfg
 
 
-def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, flag) -> float | None:
+def follow_rank_zero(cfg: DictConfig, run_dir: Path) -> DictConfig:
+    """A non-zero rank of a multi-node sweep job (every ``srun`` task runs the job): it resumes when
+    the job's directory holds checkpoints, as rank zero does after a requeue (rank zero alone checks
+    the directory's record and refuses another job's; a rank that went on alone would wait for it
+    at the first collective). No checkpoint is written before the first step, so every rank sees the
+    same ones when the attempt starts."""
+    checkpoints = run_dir / "checkpoints"
+    if cfg.get("resume") or not (checkpoints.is_dir() and any(checkpoints.glob("*.ckpt"))):
+        return cfg
+    cfg = cfg.copy()
+    with open_dict(cfg):
+        cfg.resume = str(run_dir)
+    return cfg
+
+
+def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, flag, record: dict | None = None) -> float | None:
     resuming = bool(cfg.get("resume"))
     restored: dict = {}
     record: list[dict] = []
@@ -263,16 +280,15 @@ def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, fl
     job_id = OmegaConf.select(HydraConfig.get(), "job.id", default=None, throw_on_missing=False)
     identity = {}
     if job_id not in (None, "???"):  # a submitit / SLURM job: its id is the run's identity across requeues, which it counts
-        earlier = (read_json(run_dir / "status.json")[0] or {}) if resuming else {}
-        identity = {"job_id": str(job_id), "requeues": list(earlier.get("requeues") or [])}
+        identity = {"job_id": str(job_id), "requeues": list(((record or {}) if resuming else {}).get("requeues") or [])}
     status = None if child else Status(run_dir, resumed=resuming or None, overrides=overrides, **identity)
-    with task_wrapper(status), multirun_ddp_scope():
+    with task_wrapper(status), multirun_ddp_scope(str(cfg.resume) if resuming else None):
         if not resuming:
             validate(cfg)
         if resuming:
             for note in notes:
                 log.warning("resume: %s", note)
-            for stale in remove_stale_temporaries(run_dir / "checkpoints"):
+            for stale in ([] if child else remove_stale_temporaries(run_dir / "checkpoints")):  # rank zero's files
                 log.warning("resume: removed %s, a partial checkpoint that a killed save left behind", stale.name)
             if ckpt_path is None:
                 log.warning("resume: %s has no intact full-state checkpoint; the run starts again from step 0", run_dir / "checkpoints")

@@ -123,16 +123,20 @@ class SignalAtStep(L.Callback):
     kernel like a scheduler's. After the step, before its checkpoint (checkpoint callbacks run last);
     ``during="validation"``: after the first batch of the first validation from that step on.
     It fires once per run directory (a marker file), so the resumed run, which has the same config,
-    runs through."""
+    runs through. ``rank``: under DDP, only the process of that global rank is signalled (a
+    scheduler's signal that reached one node); ``None``: every rank."""
 
-    def __init__(self, step: int, signal: str = "SIGKILL", during: str = "train"):
+    def __init__(self, step: int, signal: str = "SIGKILL", during: str = "train", rank: int | None = None):
         if during not in ("train", "validation"):
             raise ValueError(f"during={during!r}: must be train or validation")
         self.step = int(step)
         self.signal = getattr(signal_module, str(signal))
         self.during = during
+        self.rank = None if rank is None else int(rank)
 
     def _fire(self, trainer) -> None:
+        if self.rank is not None and trainer.global_rank != self.rank:
+            return
         marker = Path(trainer.default_root_dir) / f".signalled_at_step_{self.step}"
         if trainer.global_step >= self.step and not marker.exists():
             marker.touch()
