@@ -2,7 +2,8 @@
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
-# Tests run on the CPU with offline trackers; xdist spreads them over the two cores.
+# Tests run on the CPU with offline trackers; xdist spreads them over the two cores (worksteal: an idle
+# worker takes tests from the other's queue; tests/conftest.py starts the longest modules first).
 TEST_ENV := WANDB_MODE=offline WANDB_SILENT=true CUDA_VISIBLE_DEVICES= OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
 .PHONY: install test test-fast bench train mini-core mini-tables clean
@@ -16,10 +17,10 @@ $(BIN)/depthbins-train: pyproject.toml
 	@touch $@
 
 test: install
-	$(TEST_ENV) $(BIN)/python -m pytest -n 2 --durations=15
+	$(TEST_ENV) $(BIN)/python -m pytest -n 2 --dist worksteal --durations=15
 
 test-fast: install
-	$(TEST_ENV) $(BIN)/python -m pytest -n 2 -m "not slow"
+	$(TEST_ENV) $(BIN)/python -m pytest -n 2 --dist worksteal -m "not slow"
 
 bench: install
 	$(BIN)/python bench/train_step.py

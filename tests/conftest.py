@@ -14,6 +14,22 @@ import torch
 
 torch.set_num_threads(1)
 
+#: The modules whose end-to-end runs take minutes, the longest single tests first. They start first
+#: (each module kept whole and in its order, so module fixtures run once per worker), and with
+#: ``--dist worksteal`` (Makefile) the worker that runs out of tests takes over the other's queue:
+#: the two workers end together instead of one waiting minutes on the other's tail.
+RUN_FIRST = (
+    "tests/app/test_cluster.py", "tests/app/test_own_footage.py", "tests/app/test_mini_tables.py", "tests/app/test_ddp.py",
+    "tests/app/test_resume.py", "tests/app/test_predict_eval.py", "tests/app/test_train.py", "tests/app/test_checkpoint_trust.py",
+    "tests/app/test_multirun.py", "tests/app/test_notebooks.py", "tests/app/test_configs.py", "tests/test_precision.py", "tests/test_bench.py",
+)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {path: i for i, path in enumerate(RUN_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(RUN_FIRST)))  # stable: the rest in collection order
+
+
 #: The tiny synthetic tree: 3 drives over 3 dates (different image sizes), 8 frames, ~1/5 of KITTI's size.
 TINY = dict(drives=3, frames=8, test_drives=2, seed=0, image_scale=0.2, ext="jpg", azimuth_step=1.0, val_fraction=0.2, test_stride=3, workers=1)
 
