@@ -85,14 +85,16 @@ def test_a_requeued_job_killed_without_warning_resumes_from_its_newest_intact_ch
     (run / "checkpoints").mkdir(parents=True)
     (run / "checkpoints" / "last.ckpt").write_bytes(b"")
     overrides = ["seed=1", "bins=8"]
-    (run / "status.json").write_text(json.dumps({"status": "running", "job_id": "4242", "overrides": overrides, "global_step": 7, "pid": 1}))
+    record = {"status": "running", "job_id": "4242", "overrides": overrides, "global_step": 7, "pid": 1}  # the directory's status.json
     cfg = OmegaConf.create({"resume": None, "seed": 1})
-    assert requeued_into(cfg, run, overrides, "4242").resume == str(run)
+    assert requeued_into(cfg, run, overrides, "4242", record).resume == str(run)
     with pytest.raises(ConfigError, match=r"already holds a run of another job \(job 4242"):
-        requeued_into(cfg, run, ["seed=2", "bins=8"], "4242")
+        requeued_into(cfg, run, ["seed=2", "bins=8"], "4242", record)
     with pytest.raises(ConfigError, match="already holds a run of another job"):
-        requeued_into(cfg, run, overrides, "9999")
-    assert requeued_into(cfg, tmp_path / "fresh", overrides, "4242").resume is None  # a new job directory: a new run
+        requeued_into(cfg, run, overrides, "9999", record)
+    with pytest.raises(ConfigError, match="already holds a run of another job"):
+        requeued_into(cfg, run, overrides, "4242", None)  # checkpoints without a record: not provably this job's
+    assert requeued_into(cfg, tmp_path / "fresh", overrides, "4242", None).resume is None  # a new job directory: a new run
 
 
 def test_what_the_cluster_would_refuse_is_refused_before_anything_is_submitted(kitti_tree, tmp_path):
@@ -125,6 +127,8 @@ def test_the_ranks_of_an_srun_world_share_one_run_and_rank_zero_keeps_its_record
     monkeypatch.setenv("SLURM_JOB_ID", "777")
     monkeypatch.setenv("SLURM_STEP_ID", "2")
     assert launched_rank() == 3 and run_member(tmp_path) and run_stamp() == "slurm-777.2"
+    monkeypatch.delenv("SLURM_STEP_ID")  # a batch script's own line, not an srun step: a directory of its own
+    assert run_stamp().count("_") == 2
     monkeypatch.setenv("SLURM_JOB_NAME", "interactive")  # Lightning's "launch the processes yourself" escape: not an srun world
     assert launched_rank() == 0
     # a non-zero rank of a requeued sweep job resumes when the job's directory holds checkpoints

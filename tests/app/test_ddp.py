@@ -48,7 +48,7 @@ def _srun(kitti_tree, *overrides, port: int, timeout: int = 900) -> list[subproc
     procs = []
     for rank in range(2):
         slurm = {"SLURM_JOB_ID": "4242", "SLURM_JOB_NAME": "depthbins", "SLURM_NNODES": "2", "SLURM_NTASKS_PER_NODE": "1", "SLURM_NTASKS": "2",
-                 "SLURM_PROCID": str(rank), "SLURM_LOCALID": "0", "SLURM_NODEID": str(rank), "SLURM_NODELIST": "127.0.0.1",
+                 "SLURM_PROCID": str(rank), "SLURM_STEP_ID": "0", "SLURM_LOCALID": "0", "SLURM_NODEID": str(rank), "SLURM_NODELIST": "127.0.0.1",
                  "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(port)}
         cmd = [str(BIN / "depthbins-train"), *data_args(kitti_tree), *STEPS, "trainer=multinode", *overrides]
         procs.append(subprocess.Popen(cmd, env=dict(env(), **slurm), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))

@@ -72,8 +72,8 @@ def run_stamp() -> str:
     """The default run directory's name: ``<time>_<token>``; in a world that ``srun`` started with
     several tasks, ``slurm-<job id>.<step id>``, the same in every task, so that all ranks of one
     ``srun depthbins-train trainer=multinode`` find one directory (their clocks and tokens differ)."""
-    if int(os.environ.get("SLURM_NTASKS", "1") or 1) > 1 and os.environ.get("SLURM_JOB_ID"):
-        return f"slurm-{os.environ['SLURM_JOB_ID']}.{os.environ.get('SLURM_STEP_ID', '0')}"
+    if int(os.environ.get("SLURM_NTASKS", "1") or 1) > 1 and os.environ.get("SLURM_JOB_ID") and os.environ.get("SLURM_STEP_ID"):
+        return f"slurm-{os.environ['SLURM_JOB_ID']}.{os.environ['SLURM_STEP_ID']}"  # srun sets the step; a batch script's own lines do not
     return f"{time.strftime('%Y-%m-%d_%H-%M-%S')}_{_TOKEN}"
 
 

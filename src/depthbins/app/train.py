@@ -209,12 +209,12 @@ def train(cfg: DictConfig) -> float | None:
             job_lock = lock_job_dir(run_dir)
         except RunLocked as err:
             raise ConfigError(str(err)) from None
-    record = None if child else read_json(run_dir / "status.json")[0]  # read once: the requeue check and the requeue count
+    earlier = None if child else read_json(run_dir / "status.json")[0]  # read once: the requeue check and the requeue count
     if hc.mode == RunMode.MULTIRUN:
         job_id = OmegaConf.select(hc, "job.id", default=None, throw_on_missing=False)
-        cfg = follow_rank_zero(cfg, run_dir) if child else requeued_into(cfg, run_dir, list(hc.overrides.task), job_id, record)
+        cfg = follow_rank_zero(cfg, run_dir) if child else requeued_into(cfg, run_dir, list(hc.overrides.task), job_id, earlier)
     try:
-        return _train(cfg, run_dir, list(hc.overrides.task), child, flag, record)
+        return _train(cfg, run_dir, list(hc.overrides.task), child, flag, earlier)
     except USER_ERRORS as err:
         if hc.mode != RunMode.RUN:
             raise  # a sweep's launcher records the failed job
@@ -261,7 +261,7 @@ def follow_rank_zero(cfg: DictConfig, run_dir: Path) -> DictConfig:
     return cfg
 
 
-def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, flag, record: dict | None = None) -> float | None:
+def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, flag, earlier_status: dict | None = None) -> float | None:
     resuming = bool(cfg.get("resume"))
     restored: dict = {}
     record: list[dict] = []
@@ -280,7 +280,7 @@ def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, fl
     job_id = OmegaConf.select(HydraConfig.get(), "job.id", default=None, throw_on_missing=False)
     identity = {}
     if job_id not in (None, "???"):  # a submitit / SLURM job: its id is the run's identity across requeues, which it counts
-        identity = {"job_id": str(job_id), "requeues": list(((record or {}) if resuming else {}).get("requeues") or [])}
+        identity = {"job_id": str(job_id), "requeues": list(((earlier_status or {}) if resuming else {}).get("requeues") or [])}
     status = None if child else Status(run_dir, resumed=resuming or None, overrides=overrides, **identity)
     with task_wrapper(status), multirun_ddp_scope(str(cfg.resume) if resuming else None):
         if not resuming:
