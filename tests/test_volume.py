@@ -40,14 +40,12 @@ def _plain(x, w, b, bins, weights, scope="image"):
     return soft_argmax(prob, bins), occ
 
 
-@pytest.fixture(params=["one_chunk", "chunk_per_image", "kept_until_occupancy", "recomputed"])
+@pytest.fixture(params=["one_chunk", "chunk_per_image", "recomputed"])
 def chunking(request, monkeypatch):
     if request.param != "one_chunk":
         monkeypatch.setattr(volume_module, "CHUNK_BYTES", 1)  # every image its own chunk
-    if request.param in ("kept_until_occupancy", "recomputed"):
-        monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)  # the backward recomputes the volume
     if request.param == "recomputed":
-        monkeypatch.setattr(volume_module, "OCCUPANCY_CACHE_BYTES", 0)  # ... and so does the occupancy
+        monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)  # the occupancy recomputes the volume
     return request.param
 
 
@@ -145,27 +143,22 @@ def test_no_volume_is_stored_for_the_backward():
     assert (2, 64, 16, 24) not in sizes and max(torch.Size(s).numel() for s in sizes) == x.numel()
 
 
-SIZE = 2 * 64 * 16 * 24 * 4  # the test volume's bytes
-
-
-@pytest.mark.parametrize("cache_bytes, occupancy_bytes, kept", [(0, 0, "nothing"), (0, SIZE, "until the occupancy"), (SIZE, 0, "until the backward")])
-def test_a_volume_is_kept_until_its_backward_or_its_occupancy_by_size(cache_bytes, occupancy_bytes, kept, monkeypatch):
-    """The head keeps its probabilities from the forward through the occupancy to the backward up to
-    ``CACHE_BYTES``; a larger one up to ``OCCUPANCY_CACHE_BYTES`` until the occupancy has read them
-    (dropped before the step's peak, recomputed in the backward); a larger one still is recomputed
-    for each. The same occupancy and the same gradients in every case."""
+@pytest.mark.parametrize("cache_bytes, kept", [(0, False), (2 * 64 * 16 * 24 * 4, True)])
+def test_only_a_small_volume_is_kept_until_its_backward(cache_bytes, kept, monkeypatch):
+    """The head keeps its probabilities from the forward through the occupancy to the backward only
+    up to ``CACHE_BYTES``; a larger volume is recomputed for each — the same occupancy and the same
+    gradients either way, and the backward drops what was kept."""
     monkeypatch.setattr(volume_module, "CACHE_BYTES", cache_bytes)
-    monkeypatch.setattr(volume_module, "OCCUPANCY_CACHE_BYTES", occupancy_bytes)
     x, w, b, bins, weights, gd = _inputs(torch.float32, B=2, N=64, H=16, W=24, C=4)
     xg = x.clone().requires_grad_(True)
     disp, volume = volume_head(xg, w, b, bins)
-    assert (volume.cache is not None) == (kept != "nothing")
-    if kept != "nothing":
+    assert (volume.cache is not None) == kept
+    if kept:
         assert sum(t.numel() for t in volume.cache) == 2 * 64 * 16 * 24
     occ, _ = bin_occupancy(None, weights, "image", volume)
     expected, _ = bin_occupancy(torch.softmax(F.conv2d(x, w, b), 1), weights, "image")
     torch.testing.assert_close(occ, expected)
-    assert (volume.cache is not None) == (kept == "until the backward")
+    assert (volume.cache is not None) == kept  # still there for the backward
     gocc = torch.randn_like(occ)
     ((disp * gd).sum() + (occ * gocc).sum()).backward()
     assert volume.cache is None  # dropped by the backward

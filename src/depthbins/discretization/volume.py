@@ -12,9 +12,9 @@ Here no full volume ever exists in training. :func:`volume_head` takes the head'
 small maps, see :data:`CHUNK_BYTES`), computes the logits ``y``, ``P = softmax(y)`` and
 ``d = Σₙ bₙ Pₙ``. The occupancy ``Tₙ = Σₓ w(x) Pₙ(x)`` needs the auto-mask weights ``w``, known
 only after ``d`` was used for warping. A volume of at most :data:`CACHE_BYTES` keeps its chunks of
-``P`` from the forward until its backward has read them (it is computed once); a larger one (up to
-:data:`OCCUPANCY_CACHE_BYTES`) keeps them only until :meth:`Volume.weighted_sum` has read them, before
-the step's peak, and the backward recomputes ``P`` chunk by chunk. The backward applies, per chunk,
+``P`` from the forward until its backward has read them (it is computed once); a larger one keeps
+nothing: :meth:`Volume.weighted_sum` and the backward each recompute ``P`` chunk by chunk. The
+backward applies, per chunk,
 
     ∂L/∂yₙ = Pₙ · ( g_d (bₙ − d) + w (g_Tₙ − Σₘ Pₘ g_Tₘ) ),    ∂L/∂bₙ = Σₓ g_d Pₙ,
 
@@ -26,7 +26,7 @@ does not compute a gradient itself: it leaves ``(g_T, w)`` in the :class:`Volume
 backward — which autograd runs after it, because it needs the gradient of the ``token`` output the
 occupancy consumed — folds them into the same pass.
 
-The price of a large volume is one more forward pass of the logits convolution per step; the gain
+The price of a large volume is two more forward passes of the logits convolution per step; the gain
 is the memory (no such volume and no gradient of it at the backward's peak) and the page faults. Values and
 gradients equal the unfused operations to float32 round-off (``tests/test_volume.py``, float64
 ``gradcheck``). Channels-last features keep their layout throughout. Evaluation does not come here:
@@ -52,15 +52,6 @@ CHUNK_BYTES = 16 * 2**20
 #: scales 1–3 of ADDV-128 (72 MB either way), recomputes ADDV-128's scale 0
 #: (``bench/train_step.py``; its ``addv-*-cached`` rows keep everything).
 CACHE_BYTES = 64 * 2**20
-
-#: Largest volume (bytes) whose forward chunks are kept until the occupancy has read them, then
-#: dropped (its backward recomputes them): one recomputation instead of two. The occupancy is computed
-#: in the loss's forward, right after that scale's photometric term (``losses/objective.py``), so the
-#: chunks are gone before the step's peak — the start of the backward, after the other scales' terms
-#: — and the peak is unchanged (``bench/train_step.py``: ADDV-128 at 416×128, B = 8, scale 0's
-#: 218 MB volume). A volume with no occupancy (``loss.uniformizing_variant=i``) keeps its chunks
-#: until the backward.
-OCCUPANCY_CACHE_BYTES = 1024 * 2**20
 
 
 def is_channels_last(t: Tensor) -> bool:
@@ -114,7 +105,6 @@ class Volume:
         self.shape = shape  # (B, N, H, W)
         self.token: Tensor | None = None
         self.cache: list[Tensor | None] | None = None  # the forward's chunks of P, kept until the backward has read them
-        self.cache_until_occupancy = False  # ... or only until the occupancy has read them
         self.pending: list[tuple[Tensor, Tensor]] = []  # (g_T (B, N), w (B, 1, H, W)) left by the occupancy's backward
 
     # -------------------------------------------------------------------- chunks
@@ -209,10 +199,8 @@ class _VolumeHead(torch.autograd.Function):
         N, H, W = weight.shape[0], x.shape[2] - 2, x.shape[3] - 2
         volume = Volume(x, weight, bias, N, (B, N, H, W))
         disp = x.new_empty(B, 1, H, W)
-        size = B * N * H * W * x.element_size()
-        keep = size <= CACHE_BYTES or size <= OCCUPANCY_CACHE_BYTES
+        keep = B * N * H * W * x.element_size() <= CACHE_BYTES
         volume.cache = [] if keep else None
-        volume.cache_until_occupancy = size > CACHE_BYTES
         for sl in volume.chunks():
             prob = volume.chunk_prob(sl)
             disp[sl] = contract_bins(prob, bins[sl])
@@ -266,8 +254,8 @@ class _WeightedSum(torch.autograd.Function):
     def forward(ctx, token: Tensor, weights: Tensor, volume: Volume):
         ctx.volume = volume
         ctx.save_for_backward(weights)
-        with torch.no_grad():  # a large volume's chunks are dropped as they are read (OCCUPANCY_CACHE_BYTES)
-            return torch.cat([contract_pixels(prob, weights[sl]) for sl, prob in volume.cached_probs(release=volume.cache_until_occupancy)])
+        with torch.no_grad():
+            return torch.cat([contract_pixels(prob, weights[sl]) for sl, prob in volume.cached_probs()])
 
     @staticmethod
     def backward(ctx, g_total: Tensor):
