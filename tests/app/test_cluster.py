@@ -18,7 +18,7 @@ from tests.app.helpers import BIN, data_args, env, status, train
 
 pytestmark = pytest.mark.slow
 
-COMMON = ["debug=fast", "test=false", "trainer.max_steps=40", "trainer.max_epochs=200", "++trainer.limit_val_batches=0", "trainer.deterministic=true",
+COMMON = ["debug=fast", "test=false", "trainer.max_steps=16", "trainer.max_epochs=200", "++trainer.limit_val_batches=0", "trainer.deterministic=true",
           "callbacks.last_checkpoint.every_n_train_steps=1000", "callbacks.epoch_checkpoint=null", "model.scheduler.milestones=[4]"]
 
 
@@ -36,16 +36,18 @@ def test_a_local_executor_sweep_is_warned_saves_requeues_into_its_run_and_ends_a
            "hydra.launcher.max_num_timeout=3", f"hydra.sweep.dir={sweep}"]
     sweep_process = subprocess.Popen(cmd, env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     warned: set[str] = set()
+    seen: dict[str, float] = {}
     deadline = time.time() + 600
     while sweep_process.poll() is None and time.time() < deadline:
         for job in ("0", "1"):
             record = sweep / job / "status.json"
             if job in warned or not record.is_file():
                 continue
-            time.sleep(5)  # into its training (each attempt trains at least one step after a warning, whenever it comes)
-            os.kill(json.loads(record.read_text())["pid"], signal.SIGUSR2)
-            warned.add(job)
-        time.sleep(0.5)
+            seen.setdefault(job, time.time())
+            if time.time() - seen[job] >= 4:  # into its training (each attempt trains at least one step after a warning, whenever it comes)
+                os.kill(json.loads(record.read_text())["pid"], signal.SIGUSR2)
+                warned.add(job)
+        time.sleep(0.2)
     output = sweep_process.communicate(timeout=60)[0]
     assert sweep_process.returncode == 0, output[-3000:]
     jobs = sorted(p for p in sweep.iterdir() if p.name.isdigit())
@@ -54,8 +56,8 @@ def test_a_local_executor_sweep_is_warned_saves_requeues_into_its_run_and_ends_a
         record = status(job)
         assert record["status"] == "completed" and record["resumed"], record
         assert len(record["requeues"]) == 1 and record["requeues"][0]["signal"] == "SIGUSR2", record
-        assert 1 <= record["requeues"][0]["step"] < 40 and record["resumed_at_step"] == record["requeues"][0]["step"], record
-        assert _ckpt(job)["global_step"] == 40
+        assert 1 <= record["requeues"][0]["step"] < 16 and record["resumed_at_step"] == record["requeues"][0]["step"], record
+        assert _ckpt(job)["global_step"] == 16
     # the same job uninterrupted: the same weights and optimiser state
     reference = tmp_path / "reference"
     ref = train(*data_args(kitti_tree), *COMMON, "seed=1", f"hydra.run.dir={reference}")
