@@ -21,24 +21,13 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 
 import torch
 
-from timing import head_overrides, load_average, rotated
+from timing import head_overrides, load_average, median_call_time, rotated
 
 H, W = 128, 416
 CHANNELS = {0: 16, 1: 32, 2: 64, 3: 128}  # the decoder's channels at each head's scale
-
-
-def _time(fn, steps: int) -> float:
-    fn()
-    times = []
-    for _ in range(steps):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def build(name: str, batch: int, compiled: bool = False):
@@ -74,7 +63,7 @@ def measure(name: str, batch: int, steps: int) -> dict[str, float]:
         (sum(o.disp.mean() for o in heads.values()) + model.poses(x, frames[:, 1:]).sum()).backward()
         opt.step()
 
-    out = {"step": _time(step, steps), "nets": _time(nets, steps)}
+    out = {"step": median_call_time(step, steps), "nets": median_call_time(nets, steps)}
     for s, ch in CHANNELS.items():
         head = model.depth_net.decoder.head(s)
         feats = torch.randn(batch, ch, H >> s, W >> s).contiguous(memory_format=torch.channels_last).requires_grad_(True)
@@ -82,7 +71,7 @@ def measure(name: str, batch: int, steps: int) -> dict[str, float]:
         def head_only():
             head(feats).disp.mean().backward()
 
-        out[f"head s{s}"] = _time(head_only, steps)
+        out[f"head s{s}"] = median_call_time(head_only, steps)
         if name != "continuous":
 
             def bins_only():
@@ -97,9 +86,9 @@ def measure(name: str, batch: int, steps: int) -> dict[str, float]:
                 o = head(feats)
                 (o.disp.mean() + uniformizing_loss(None, None, volume=o.volume)).backward()
 
-            out[f"bins s{s}"] = _time(bins_only, steps)
-            out[f"volume s{s}"] = _time(volume_only, steps)
-            out[f"head+Lu s{s}"] = _time(with_lu, steps)
+            out[f"bins s{s}"] = median_call_time(bins_only, steps)
+            out[f"volume s{s}"] = median_call_time(volume_only, steps)
+            out[f"head+Lu s{s}"] = median_call_time(with_lu, steps)
     return out
 
 

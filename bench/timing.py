@@ -9,6 +9,8 @@ interval is a bootstrap over the rounds; a target is "met" only when the whole i
 from __future__ import annotations
 
 import os
+import statistics
+import time
 
 import numpy as np
 
@@ -42,3 +44,14 @@ def head_overrides(row: str) -> list[str]:
 
 def load_average() -> str:
     return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def median_call_time(fn, steps: int = 3) -> float:
+    """Seconds: the median of ``steps`` timed calls of ``fn`` after one untimed warm-up call."""
+    fn()
+    times = []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)

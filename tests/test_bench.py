@@ -50,3 +50,11 @@ def test_the_benchmarks_ratio_statistics():
     assert med == 1.1 and 1.0 <= lo <= med <= hi <= 1.3
     assert ratio_interval([0.9] * 5) == (0.9, 0.9, 0.9)
     assert (verdict(0.9, 1.05, 1.1), verdict(1.12, 1.3, 1.1), verdict(1.0, 1.2, 1.1)) == ("met", "missed", "not resolved")
+
+
+def test_the_weight_gradient_benchmark_prints_every_scale_and_its_route():
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "conv_backward.py"), "--rounds", "1", "--bins", "8", "64"],
+                         capture_output=True, text=True, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    rows = [line.split() for line in out.stdout.splitlines() if line.split()[:1] in (["8"], ["64"])]
+    assert [(r[0], r[1], r[-1]) for r in rows] == [(n, str(s), "product" if n == "64" else "nchw_copies") for n in ("8", "64") for s in range(4)]

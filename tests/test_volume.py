@@ -129,7 +129,48 @@ def test_channels_last_features_equal_nchw():
     for a, b_ in zip(*out):
         torch.testing.assert_close(a, b_)
     xi = x.contiguous(memory_format=torch.channels_last).requires_grad_(True)
-    assert torch.autograd.gradcheck(lambda t, bb: _fused(t, w, b, bb, weights), (xi, bins.clone().requires_grad_(True)))
+    args = (xi, w.clone().requires_grad_(True), b.clone().requires_grad_(True), bins.clone().requires_grad_(True))
+    assert torch.autograd.gradcheck(lambda t, ww, bb, bn: _fused(t, ww, bb, bn, weights), args)  # the weight's gradient by its own product
+
+
+@pytest.mark.parametrize("cols_bytes", [1, 2**30], ids=["image_by_image", "one_product"])
+def test_the_weight_gradient_by_one_product_equals_the_convolution_backward(cols_bytes, monkeypatch):
+    """The logits convolution's weight and bias gradients from im2col of channels-last features
+    equal aten's convolution backward (on a slice of a batch too, as the chunks are)."""
+    monkeypatch.setattr(volume_module, "COLS_BYTES", cols_bytes)
+    g = torch.Generator().manual_seed(3)
+    for dtype, tol in ((torch.float32, 1e-5), (torch.float64, 1e-12)):
+        x = torch.randn(4, 6, 7, 11, generator=g, dtype=dtype).contiguous(memory_format=torch.channels_last)
+        grad = torch.randn(4, 9, 5, 9, generator=g, dtype=dtype).contiguous(memory_format=torch.channels_last)
+        weight = torch.randn(9, 6, 3, 3, generator=g, dtype=dtype)
+        _, ref_w, ref_b = torch.ops.aten.convolution_backward(grad[1:].contiguous(), x[1:].contiguous(), weight, [9], [1, 1], [0, 0], [1, 1],
+                                                              False, [0, 0], 1, [False, True, True])
+        got_w, got_b = volume_module.conv3x3_weight_grad(grad[1:], x[1:])
+        torch.testing.assert_close(got_w, ref_w, atol=tol, rtol=tol)
+        torch.testing.assert_close(got_b, ref_b, atol=tol, rtol=tol)
+
+
+@pytest.mark.parametrize("route_from", [2, 10**6], ids=["product", "nchw_copies"])
+@pytest.mark.parametrize("mask", [(True, True, True), (False, True, False), (True, False, True), (True, False, False)], ids=str)
+def test_each_backward_route_gives_what_is_asked_and_equals_aten(route_from, mask, monkeypatch):
+    """Both CPU routes of conv3x3_backward (the product from N bins on, NCHW copies below) return the
+    gradients the mask asks for, equal to aten's on the same channels-last tensors; the fused head's
+    float64 gradcheck holds through either."""
+    monkeypatch.setattr(volume_module, "PRODUCT_MIN_BINS", route_from)
+    g = torch.Generator().manual_seed(5)
+    x = torch.randn(3, 4, 6, 8, generator=g, dtype=torch.float64).contiguous(memory_format=torch.channels_last)
+    grad = torch.randn(3, 7, 4, 6, generator=g, dtype=torch.float64).contiguous(memory_format=torch.channels_last)
+    weight = torch.randn(7, 4, 3, 3, generator=g, dtype=torch.float64)
+    got = volume_module.conv3x3_backward(grad, x, weight, list(mask))
+    ref = torch.ops.aten.convolution_backward(grad, x, weight, [7], [1, 1], [0, 0], [1, 1], False, [0, 0], 1, list(mask))
+    for asked, a, b in zip(mask, got, ref):
+        assert (a is not None) == asked
+        if asked:
+            torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-12)
+    if mask == (True, True, True):
+        x_, w_, b_, bins, weights, _ = _inputs(torch.float64, N=7, C=4)
+        args = (x_.contiguous(memory_format=torch.channels_last).requires_grad_(True), w_.requires_grad_(True), b_.requires_grad_(True), bins.requires_grad_(True))
+        assert torch.autograd.gradcheck(lambda t, ww, bb, bn: _fused(t, ww, bb, bn, weights), args)
 
 
 def test_no_volume_is_stored_for_the_backward():

@@ -18,7 +18,8 @@ backward applies, per chunk,
 
     ∂L/∂yₙ = Pₙ · ( g_d (bₙ − d) + w (g_Tₙ − Σₘ Pₘ g_Tₘ) ),    ∂L/∂bₙ = Σₓ g_d Pₙ,
 
-then the convolution's own backward (input, weight, bias) on that chunk. The bracket is, per pixel
+then the convolution's own backward (input, weight, bias) on that chunk —
+:func:`conv3x3_backward`, whose weight gradient on the CPU avoids oneDNN's slow channels-last one. The bracket is, per pixel
 and bin, ``a(x) + g_d(x) bₙ + w(x) g_Tₙ`` with ``a = −g_d d − w Σₘ Pₘ g_Tₘ``: a product of a
 ``(pixels, 3)`` and a ``(3, N)`` matrix (one more column and row per uniformizing term read), one matrix product per image that writes it in the
 volume's layout (five broadcast passes over the chunk before). The occupancy's backward
@@ -157,6 +158,62 @@ class Volume:
         return torch.cat(out)
 
 
+#: Largest im2col matrix (bytes) built at once for the logits convolution's weight gradient (one image at
+#: scale 0 of 416×128 with C = 16: 31 MB, below the raised mmap threshold of 32 MiB).
+COLS_BYTES = 32 * 2**20
+
+#: Bin counts from which the CPU's channels-last weight gradient is one matrix product (see :func:`conv3x3_backward`).
+PRODUCT_MIN_BINS = 64
+
+
+def conv3x3_weight_grad(grad: Tensor, x: Tensor) -> tuple[Tensor, Tensor]:
+    """``(∂L/∂W (N, C, 3, 3), ∂L/∂b (N,))`` of the valid 3×3 convolution of channels-last ``x
+    (b, C, h + 2, w + 2)`` whose output ``(b, N, h, w)`` (channels-last) has the gradient ``grad``:
+    ``∂L/∂W = Gᵀ · cols(X)``, one ``(N, b·h·w) × (b·h·w, 9C)`` matrix product per :data:`COLS_BYTES`
+    of the im2col matrix ``cols``, which a strided view of the channels-last storage gives with one
+    copy. The same values as the convolution's backward to float32 round-off (the pixels summed in
+    another order)."""
+    b, N, h, w = grad.shape
+    C = x.shape[1]
+    xs = x.permute(0, 2, 3, 1)  # (b, h + 2, w + 2, C): the storage order
+    sb, sh, sw, sc = xs.stride()
+    g = grad.permute(0, 2, 3, 1)  # (b, h, w, N)
+    per = max(1, COLS_BYTES // max(1, h * w * 9 * C * x.element_size()))
+    g_w = x.new_zeros(N, 9 * C)
+    for start in range(0, b, per):
+        n = min(b, start + per) - start
+        cols = xs[start:start + n].as_strided((n, h, w, 3, 3, C), (sb, sh, sw, sh, sw, sc)).reshape(n * h * w, 9 * C)
+        g_w.addmm_(g[start:start + n].reshape(n * h * w, N).t(), cols)
+    return g_w.view(N, 3, 3, C).permute(0, 3, 1, 2), g.sum((0, 1, 2))
+
+
+def conv3x3_backward(grad: Tensor, x: Tensor, weight: Tensor, mask: list[bool]) -> tuple[Tensor | None, Tensor | None, Tensor | None]:
+    """``(∂L/∂x, ∂L/∂W, ∂L/∂b)`` (those ``mask`` asks for) of the valid 3×3 convolution ``conv2d(x, W, b)``
+    whose output has the gradient ``grad`` — aten's ``convolution_backward``, except for the weight
+    and bias of channels-last tensors on the CPU, where oneDNN's weight gradient took 1.3–4× the time
+    of the other routes (``bench/conv_backward.py``, its record in ``bench/records/``): there it is
+    :func:`conv3x3_weight_grad`'s single product for ``N ≥ 64`` bins (0.33–0.59× oneDNN's time for
+    N = 128, 0.42× at scale 0 for N = 64), else aten's on NCHW copies (0.5–0.8× for N = 32 and 64,
+    where the product's arithmetic no longer covers its im2col copy). The route is a speed choice
+    measured on this project's 2-core CPU; the values are the same to
+    float32 round-off."""
+    N = weight.shape[0]
+    need_x, need_w, need_b = mask
+    gi = gw = gb = None
+    if x.device.type == "cpu" and (need_w or need_b) and is_channels_last(x) and is_channels_last(grad):
+        if need_x:
+            gi = torch.ops.aten.convolution_backward(grad, x, weight, [N], [1, 1], [0, 0], [1, 1], False, [0, 0], 1, [True, False, False])[0]
+        if N >= PRODUCT_MIN_BINS:
+            gw, gb = conv3x3_weight_grad(grad, x)
+        else:
+            _, gw, gb = torch.ops.aten.convolution_backward(grad.contiguous(), x.contiguous(), weight, [N], [1, 1], [0, 0], [1, 1], False, [0, 0], 1,
+                                                            [False, need_w, need_b])
+        return gi, (gw if need_w else None), (gb if need_b else None)
+    if any(mask):
+        gi, gw, gb = torch.ops.aten.convolution_backward(grad, x, weight, [N], [1, 1], [0, 0], [1, 1], False, [0, 0], 1, mask)
+    return gi, gw, gb
+
+
 def _bracket(prob: Tensor, bins: Tensor, disp: Tensor, g_disp: Tensor | None, pending: list[tuple[Tensor, Tensor]]) -> Tensor:
     """``g_d (bₙ − d) + Σ w (g_Tₙ − Σₘ Pₘ g_Tₘ)`` ``(b, N, h, w)`` in ``prob``'s layout, as the
     product of per-pixel columns ``[a, g_d, w…]`` and per-bin rows ``[1, b, g_T…]`` (module docstring)."""
@@ -236,8 +293,7 @@ class _VolumeHead(torch.autograd.Function):
             g_logits = _bracket(prob, bins[sl], disp[sl], g_disp[sl] if g_disp is not None else None, [(g[sl], w[sl]) for g, w in pending])
             g_logits.mul_(prob)
             del prob
-            gi, gw, gb = torch.ops.aten.convolution_backward(
-                g_logits, x[sl], weight, [weight.shape[0]], [1, 1], [0, 0], [1, 1], False, [0, 0], 1, [need_x, need_w, need_b])
+            gi, gw, gb = conv3x3_backward(g_logits, x[sl], weight, [need_x, need_w, need_b])
             if need_x:
                 g_x[sl] = gi
             if need_w:
