@@ -3,7 +3,9 @@ steps (B = 8, 416x128, the job's models from conf/, fused Adam, allocator tuned)
 per round in a rotated order, the per-round ratio's median with a bootstrap 95 % interval and the
 issue-23 targets' verdicts (ADDV-32 <= 1.10x, ADDV-128 <= 1.25x). Beside bench/train_step.py (a
 process per configuration, peak RSS, Monodepth2's real step): steps here are seconds apart, so a
-ratio sees less of the machine's drift. Prints figures; asserts nothing.
+ratio sees less of the machine's drift. Beside the wall-clock ratio, the ratio of the process's CPU
+time (both threads; time the hypervisor steals from this VM is not in it, so it moves less on a
+shared host). Prints figures; asserts nothing.
 
     python bench/heads_ab.py ROUNDS eager|compile
 """
@@ -36,18 +38,22 @@ def main() -> None:
         step(n)
         step(n)
     t = {n: [] for n in names}
+    cpu = {n: [] for n in names}
     print(f"{'compiled' if compiled else 'eager'}; load before", load_average(), flush=True)
     for r in range(rounds):
         for n in rotated(names, r):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             step(n)
             t[n].append(time.perf_counter() - t0)
-        print(f"  round {r + 1}", {n: round(t[n][-1], 3) for n in names}, flush=True)
+            cpu[n].append(time.process_time() - c0)
+        print(f"  round {r + 1}", {n: round(t[n][-1], 3) for n in names}, "cpu", {n: round(cpu[n][-1], 3) for n in names}, flush=True)
     print("load after", load_average())
     for n, target_ in (("addv-32", 1.10), ("addv-128", 1.25)):
         m, lo, hi = ratio_interval([a / b for a, b in zip(t[n], t["continuous"])])
-        print(f"{n} / continuous: {m:.3f} [{lo:.3f}, {hi:.3f}]  target <= {target_}: {verdict(lo, hi, target_)}  (median step {statistics.median(t[n]):.3f} s)")
-    print(f"continuous median step {statistics.median(t['continuous']):.3f} s")
+        cm, clo, chi = ratio_interval([a / b for a, b in zip(cpu[n], cpu["continuous"])])
+        print(f"{n} / continuous: {m:.3f} [{lo:.3f}, {hi:.3f}]  target <= {target_}: {verdict(lo, hi, target_)}  (median step {statistics.median(t[n]):.3f} s);"
+              f"  process CPU time {cm:.3f} [{clo:.3f}, {chi:.3f}]: {verdict(clo, chi, target_)}")
+    print(f"continuous median step {statistics.median(t['continuous']):.3f} s (CPU {statistics.median(cpu['continuous']):.3f} s)")
 
 
 if __name__ == "__main__":
