@@ -58,3 +58,10 @@ def test_the_weight_gradient_benchmark_prints_every_scale_and_its_route():
     assert out.returncode == 0, out.stderr[-2000:]
     rows = [line.split() for line in out.stdout.splitlines() if line.split()[:1] in (["8"], ["64"])]
     assert [(r[0], r[1], r[-1]) for r in rows] == [(n, str(s), "product" if n == "64" else "nchw_copies") for n in ("8", "64") for s in range(4)]
+
+
+def test_the_occupancy_benchmark_prints_each_mask():
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "occupancy.py"), "--rounds", "1", "--batch", "1", "--size", "16", "24"],
+                         capture_output=True, text=True, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert [line.split(":")[0] for line in out.stdout.splitlines()] == ["kept 0.50", "kept 0.85", "kept 0.95"]

@@ -230,3 +230,46 @@ def test_the_volume_is_freed_without_the_cyclic_collector_after_the_backward():
     finally:
         if enabled:
             gc.enable()
+
+
+@pytest.mark.parametrize("kind", ["mostly_kept", "mostly_dropped", "all_kept", "all_dropped", "fractions"])
+def test_a_recomputed_volume_reads_its_occupancy_from_the_fewer_pixels(kind, monkeypatch):
+    """A volume that is not kept takes its occupancy from P at the pixels an auto-mask keeps, or
+    from the forward's totals minus the dropped pixels, whichever are fewer: the same occupancy
+    and gradients as the unfused ops for every mix of weights (zeros, ones, fractions), in both
+    layouts; float64 gradcheck through the complement."""
+    monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)
+    x, w, b, bins, _, gd = _inputs(torch.float64, B=3, N=9, H=6, W=7, C=4, seed=11)
+    g = torch.Generator().manual_seed(12)
+    u = torch.rand(3, 1, 6, 7, generator=g, dtype=torch.float64)
+    weights = {"mostly_kept": (u > 0.15).double(), "mostly_dropped": (u > 0.85).double(), "all_kept": torch.ones_like(u),
+               "all_dropped": torch.zeros_like(u), "fractions": torch.where(u > 0.5, 1.0, u * 2).where(u > 0.1, 0.0)}[kind]
+    gocc = torch.randn(3, 9, generator=g, dtype=torch.float64)
+    for cl in (False, True):
+        xs = x.contiguous(memory_format=torch.channels_last) if cl else x
+        results = []
+        for f in (_fused, _plain):
+            args = tuple(t.clone().requires_grad_(True) for t in (xs, w, b, bins))
+            disp, occ = f(*args, weights)
+            ((disp * gd).sum() + (occ * gocc).sum()).backward()
+            results.append((occ.detach(), *(a.grad for a in args)))
+        for got, expected in zip(*results):
+            torch.testing.assert_close(got, expected, atol=1e-12, rtol=1e-12)
+    if kind == "mostly_kept":
+        args = tuple(t.clone().requires_grad_(True) for t in (x, w, b, bins))
+        assert torch.autograd.gradcheck(lambda *a: _fused(*a, weights)[1], args)
+
+
+def test_the_occupancy_of_a_recomputed_volume_recomputes_only_the_fewer_pixels(monkeypatch):
+    """With 90 % of the pixels kept, the occupancy computes P at the 10 % dropped ones."""
+    monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)
+    x, w, b, bins, _, _ = _inputs(torch.float32, B=1, N=6, H=10, W=10, C=3)
+    weights = torch.ones(1, 1, 10, 10)
+    weights[0, 0, :1] = 0  # 10 of 100 pixels dropped
+    _, volume = volume_head(x.clone().requires_grad_(True), w, b, bins)
+    seen = []
+    real = volume.pixel_probs
+    monkeypatch.setattr(volume, "pixel_probs", lambda i, pixels: seen.append(int(pixels.sum())) or real(i, pixels))
+    occ, _ = bin_occupancy(None, weights, "image", volume)
+    assert seen == [10]
+    torch.testing.assert_close(occ, bin_occupancy(torch.softmax(F.conv2d(x, w, b), 1), weights, "image")[0])

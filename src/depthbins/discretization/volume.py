@@ -13,7 +13,8 @@ small maps, see :data:`CHUNK_BYTES`), computes the logits ``y``, ``P = softmax(y
 ``d = Σₙ bₙ Pₙ``. The occupancy ``Tₙ = Σₓ w(x) Pₙ(x)`` needs the auto-mask weights ``w``, known
 only after ``d`` was used for warping. A volume of at most :data:`CACHE_BYTES` keeps its chunks of
 ``P`` from the forward until its backward has read them (it is computed once); a larger one keeps
-nothing: :meth:`Volume.weighted_sum` and the backward each recompute ``P`` chunk by chunk. The
+only ``Σₓ Pₙ(x)`` per image: the occupancy recomputes ``P`` at the fewer of the pixels that the
+auto-mask keeps or drops (:meth:`Volume.sparse_weighted_sum`), the backward all of it chunk by chunk. The
 backward applies, per chunk,
 
     ∂L/∂yₙ = Pₙ · ( g_d (bₙ − d) + w (g_Tₙ − Σₘ Pₘ g_Tₘ) ),    ∂L/∂bₙ = Σₓ g_d Pₙ,
@@ -27,7 +28,8 @@ does not compute a gradient itself: it leaves ``(g_T, w)`` in the :class:`Volume
 backward — which autograd runs after it, because it needs the gradient of the ``token`` output the
 occupancy consumed — folds them into the same pass.
 
-The price of a large volume is two more forward passes of the logits convolution per step; the gain
+The price of a large volume is one more forward pass of the logits convolution per step and part of
+another (the occupancy's pixels); the gain
 is the memory (no such volume and no gradient of it at the backward's peak) and the page faults. Values and
 gradients equal the unfused operations to float32 round-off (``tests/test_volume.py``, float64
 ``gradcheck``). Channels-last features keep their layout throughout. Evaluation does not come here:
@@ -46,8 +48,8 @@ CHUNK_BYTES = 16 * 2**20
 
 #: Largest volume (bytes, all images of one head call) whose forward chunks are kept until its
 #: backward (read by the occupancy and the backward: the volume is computed once); a larger one is
-#: recomputed chunk by chunk for the occupancy and again in the backward. Keeping saves two passes
-#: of the logits convolution and the softmax per step, but what is kept sits on top of the step's
+#: recomputed at some of its pixels for the occupancy and wholly in the backward. Keeping saves
+#: those passes of the logits convolution and the softmax, but what is kept sits on top of the step's
 #: peak (the start of the backward): at 416×128, B = 8 the scale-0 volume of ADDV-128 alone is
 #: 218 MB, +6 % of the continuous step's peak RSS. The default keeps every volume of ADDV-32 and
 #: scales 1–3 of ADDV-128 (72 MB either way), recomputes ADDV-128's scale 0
@@ -106,6 +108,7 @@ class Volume:
         self.shape = shape  # (B, N, H, W)
         self.token: Tensor | None = None
         self.cache: list[Tensor | None] | None = None  # the forward's chunks of P, kept until the backward has read them
+        self.totals: Tensor | None = None  # Σₓ Pₙ(x) (B, N) from the forward of a volume that is not kept
         self.pending: list[tuple[Tensor, Tensor]] = []  # (g_T (B, N), w (B, 1, H, W)) left by the occupancy's backward
 
     # -------------------------------------------------------------------- chunks
@@ -132,6 +135,36 @@ class Volume:
             if release:
                 cache[i] = None
             yield sl, prob
+
+    def pixel_probs(self, image: int, pixels: Tensor) -> Tensor:
+        """``P`` at some pixels of one image, ``(n, N)`` for a boolean ``pixels (H, W)``: their im2col
+        rows (a strided view of the padded features, gathered) times the logits convolution's matrix,
+        then the softmax — the same values as :meth:`chunk_prob` there to float32 round-off."""
+        _, N, H, W = self.shape
+        C = self.x.shape[1]
+        xs = self.x[image].permute(1, 2, 0)  # (H + 2, W + 2, C), whatever the storage order
+        sh, sw, sc = xs.stride()
+        cols = xs.as_strided((H, W, 3, 3, C), (sh, sw, sh, sw, sc))[pixels].reshape(-1, 9 * C)
+        logits = torch.addmm(self.bias, cols, self.weight.permute(0, 2, 3, 1).reshape(N, 9 * C).t())
+        return torch.softmax(logits, dim=1)
+
+    def sparse_weighted_sum(self, weights: Tensor) -> Tensor:
+        """``Σₓ w(x) Pₙ(x)`` ``(B, N)`` of a volume that was not kept, from ``P`` at the fewer of two
+        pixel sets per image: those with ``w > 0`` (the sum itself), or those with ``w < 1`` (the
+        forward's ``Σₓ Pₙ(x)`` minus ``Σₓ (1 − w) Pₙ``). An auto-mask keeps most pixels or drops most,
+        so either way this reads a fraction of the volume instead of recomputing all of it; at worst
+        (every weight fractional) it is one full recomputation, as before."""
+        B, N, H, W = self.shape
+        out = weights.new_zeros(B, N)
+        for i in range(B):
+            w = weights[i, 0]
+            nonzero, short = w > 0, w < 1
+            if int(nonzero.sum()) <= int(short.sum()):
+                if nonzero.any():
+                    out[i] = w[nonzero] @ self.pixel_probs(i, nonzero)
+            else:
+                out[i] = self.totals[i] - (1 - w[short]) @ self.pixel_probs(i, short)
+        return out
 
     # -------------------------------------------------------------------- readers
     def weighted_sum(self, weights: Tensor) -> Tensor:
@@ -258,11 +291,15 @@ class _VolumeHead(torch.autograd.Function):
         disp = x.new_empty(B, 1, H, W)
         keep = B * N * H * W * x.element_size() <= CACHE_BYTES
         volume.cache = [] if keep else None
+        if not keep:
+            volume.totals = x.new_empty(B, N)
         for sl in volume.chunks():
             prob = volume.chunk_prob(sl)
             disp[sl] = contract_bins(prob, bins[sl])
             if keep:
                 volume.cache.append(prob)  # for the occupancy and the backward
+            else:
+                volume.totals[sl] = prob.sum((2, 3))  # for the occupancy (Volume.sparse_weighted_sum)
         token = x.new_zeros(())
         volume.token = token
         box.append(volume)
@@ -311,6 +348,8 @@ class _WeightedSum(torch.autograd.Function):
         ctx.volume = volume
         ctx.save_for_backward(weights)
         with torch.no_grad():
+            if volume.cache is None and volume.totals is not None:
+                return volume.sparse_weighted_sum(weights)
             return torch.cat([contract_pixels(prob, weights[sl]) for sl, prob in volume.cached_probs()])
 
     @staticmethod
