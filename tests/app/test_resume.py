@@ -207,8 +207,14 @@ def test_a_killed_trainer_frees_its_directory_even_while_its_loader_worker_lives
         "import os, sys, time, multiprocessing as mp\n"
         "from depthbins.app.rundir import RunLock\n"
         f"lock = RunLock({str(folder)!r}).acquire()\n"
-        "child = mp.get_context('fork').Process(target=time.sleep, args=(60,), daemon=False)\n"
+        "ctx = mp.get_context('fork')\n"
+        "ready = ctx.Event()\n"
+        "def work():\n"
+        "    ready.set()\n"  # the fork hooks have run in the child by now (a loaded machine may not have scheduled it yet at start())
+        "    time.sleep(60)\n"
+        "child = ctx.Process(target=work, daemon=False)\n"
         "child.start()\n"
+        "assert ready.wait(60)\n"
         "print(child.pid, flush=True)\n"
         "time.sleep(60)\n"
     )
