@@ -140,11 +140,8 @@ class Volume:
         """``P`` at some pixels of one image, ``(n, N)`` for a boolean ``pixels (H, W)``: their im2col
         rows (a strided view of the padded features, gathered) times the logits convolution's matrix,
         then the softmax — the same values as :meth:`chunk_prob` there to float32 round-off."""
-        _, N, H, W = self.shape
-        C = self.x.shape[1]
-        xs = self.x[image].permute(1, 2, 0)  # (H + 2, W + 2, C), whatever the storage order
-        sh, sw, sc = xs.stride()
-        cols = xs.as_strided((H, W, 3, 3, C), (sh, sw, sh, sw, sc))[pixels].reshape(-1, 9 * C)
+        N, C = self.num_bins, self.x.shape[1]
+        cols = im2col_view(self.x[image:image + 1])[0][pixels].reshape(-1, 9 * C)
         logits = torch.addmm(self.bias, cols, self.weight.permute(0, 2, 3, 1).reshape(N, 9 * C).t())
         return torch.softmax(logits, dim=1)
 
@@ -199,6 +196,16 @@ COLS_BYTES = 32 * 2**20
 PRODUCT_MIN_BINS = 64
 
 
+def im2col_view(x: Tensor) -> Tensor:
+    """The 3×3 windows of padded features ``(b, C, h + 2, w + 2)`` as a view ``(b, h, w, 3, 3, C)``
+    of their storage (no copy; ``[..., i, j, c]`` is tap ``(i, j)`` of channel ``c``, the order of
+    ``weight.permute(0, 2, 3, 1)``); flattening its last three dimensions is the im2col matrix."""
+    b, C, hp, wp = x.shape
+    xs = x.permute(0, 2, 3, 1)  # (b, h + 2, w + 2, C), whatever the storage order
+    sb, sh, sw, sc = xs.stride()
+    return xs.as_strided((b, hp - 2, wp - 2, 3, 3, C), (sb, sh, sw, sh, sw, sc))
+
+
 def conv3x3_weight_grad(grad: Tensor, x: Tensor) -> tuple[Tensor, Tensor]:
     """``(∂L/∂W (N, C, 3, 3), ∂L/∂b (N,))`` of the valid 3×3 convolution of channels-last ``x
     (b, C, h + 2, w + 2)`` whose output ``(b, N, h, w)`` (channels-last) has the gradient ``grad``:
@@ -208,15 +215,13 @@ def conv3x3_weight_grad(grad: Tensor, x: Tensor) -> tuple[Tensor, Tensor]:
     another order)."""
     b, N, h, w = grad.shape
     C = x.shape[1]
-    xs = x.permute(0, 2, 3, 1)  # (b, h + 2, w + 2, C): the storage order
-    sb, sh, sw, sc = xs.stride()
+    windows = im2col_view(x)
     g = grad.permute(0, 2, 3, 1)  # (b, h, w, N)
     per = max(1, COLS_BYTES // max(1, h * w * 9 * C * x.element_size()))
     g_w = x.new_zeros(N, 9 * C)
     for start in range(0, b, per):
         n = min(b, start + per) - start
-        cols = xs[start:start + n].as_strided((n, h, w, 3, 3, C), (sb, sh, sw, sh, sw, sc)).reshape(n * h * w, 9 * C)
-        g_w.addmm_(g[start:start + n].reshape(n * h * w, N).t(), cols)
+        g_w.addmm_(g[start:start + n].reshape(n * h * w, N).t(), windows[start:start + n].reshape(n * h * w, 9 * C))
     return g_w.view(N, 3, 3, C).permute(0, 3, 1, 2), g.sum((0, 1, 2))
 
 
