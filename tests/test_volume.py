@@ -133,6 +133,18 @@ def test_channels_last_features_equal_nchw():
     assert torch.autograd.gradcheck(lambda t, ww, bb, bn: _fused(t, ww, bb, bn, weights), args)  # the weight's gradient by its own product
 
 
+@pytest.mark.parametrize("layout", ["nchw", "channels_last"])
+def test_the_contractions_equal_einsum_in_either_layout(layout):
+    g = torch.Generator().manual_seed(3)
+    prob = torch.rand(3, 7, 5, 6, generator=g, dtype=torch.float64)
+    if layout == "channels_last":
+        prob = prob.contiguous(memory_format=torch.channels_last)
+    per_bin = torch.rand(3, 7, generator=g, dtype=torch.float64)
+    per_pixel = torch.rand(3, 2, 5, 6, generator=g, dtype=torch.float64)[:, 1:]  # a strided view, as a chunk's slice is
+    torch.testing.assert_close(volume_module.contract_bins(prob, per_bin), torch.einsum("bnhw,bn->bhw", prob, per_bin).unsqueeze(1))
+    torch.testing.assert_close(volume_module.contract_pixels(prob, per_pixel), torch.einsum("bnhw,bhw->bn", prob, per_pixel[:, 0]))
+
+
 @pytest.mark.parametrize("cols_bytes", [1, 2**30], ids=["image_by_image", "one_product"])
 def test_the_weight_gradient_by_one_product_equals_the_convolution_backward(cols_bytes, monkeypatch):
     """The logits convolution's weight and bias gradients from im2col of channels-last features

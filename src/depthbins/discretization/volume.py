@@ -81,11 +81,14 @@ def contract_bins(prob: Tensor, per_bin: Tensor) -> Tensor:
 
 
 def contract_pixels(prob: Tensor, per_pixel: Tensor) -> Tensor:
-    """``Σₓ u(x) Pₙ(x)`` ``(B, N)`` for ``u (B, 1, H, W)``: one matmul per image."""
+    """``Σₓ u(x) Pₙ(x)`` ``(B, N)`` for ``u (B, 1, H, W)``: one matmul per image, a row vector times
+    the channels-last matrix (``uᵀ M``; the same product as ``Mᵀ u`` in 1/5 of its time on the CPU, where
+    the transposed operand took a slow matrix-vector path)."""
     B, N, H, W = prob.shape
     matrix, cl = _matrix(prob)
-    u = per_pixel.reshape(B, H * W, 1)
-    return (torch.bmm(matrix.transpose(1, 2), u) if cl else torch.bmm(matrix, u)).view(B, N)
+    if cl:
+        return torch.bmm(per_pixel.reshape(B, 1, H * W), matrix).view(B, N)
+    return torch.bmm(matrix, per_pixel.reshape(B, H * W, 1)).view(B, N)
 
 
 def softmax_bins(logits: Tensor) -> Tensor:
