@@ -195,8 +195,9 @@ class Volume:
 #: scale 0 of 416×128 with C = 16: 31 MB, below the raised mmap threshold of 32 MiB).
 COLS_BYTES = 32 * 2**20
 
-#: Bin counts from which the CPU's channels-last weight gradient is one matrix product (see :func:`conv3x3_backward`).
-PRODUCT_MIN_BINS = 64
+#: Bin counts from which the CPU's channels-last weight gradient is one matrix product (see :func:`conv3x3_backward`;
+#: measured inside the head, ``bench/weight_grad_in_head.py``).
+PRODUCT_MIN_BINS = 32
 
 
 def im2col_view(x: Tensor) -> Tensor:
@@ -233,11 +234,13 @@ def conv3x3_backward(grad: Tensor, x: Tensor, weight: Tensor, mask: list[bool]) 
     whose output has the gradient ``grad`` — aten's ``convolution_backward``, except for the weight
     and bias of channels-last tensors on the CPU, where oneDNN's weight gradient took 1.3–4× the time
     of the other routes (``bench/conv_backward.py``, its record in ``bench/records/``): there it is
-    :func:`conv3x3_weight_grad`'s single product for ``N ≥ 64`` bins (0.33–0.59× oneDNN's time for
-    N = 128, 0.42× at scale 0 for N = 64), else aten's on NCHW copies (0.5–0.8× for N = 32 and 64,
-    where the product's arithmetic no longer covers its im2col copy). The route is a speed choice
-    measured on this project's 2-core CPU; the values are the same to
-    float32 round-off."""
+    :func:`conv3x3_weight_grad`'s single product for ``N ≥`` :data:`PRODUCT_MIN_BINS` = 32 bins
+    (0.33–0.59× oneDNN's time for N = 128 on its own, ``bench/conv_backward.py``), else aten's on NCHW
+    copies. For N = 32 the routes on their own looked the other way round, but inside the head
+    (``bench/weight_grad_in_head.py``, the head's forward and backward with L_u) the product took
+    ~270 ms against ~370–400 ms at scale 0 and ~150 against ~200 ms at scale 1; for N = 16 the
+    copies stay ahead (~185 against ~205 ms at scale 0). The route is a speed choice measured on
+    this project's 2-core CPU; the values are the same to float32 round-off."""
     N = weight.shape[0]
     need_x, need_w, need_b = mask
     gi = gw = gb = None
