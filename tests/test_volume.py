@@ -285,3 +285,38 @@ def test_the_occupancy_of_a_recomputed_volume_recomputes_only_the_fewer_pixels(m
     occ, _ = bin_occupancy(None, weights, "image", volume)
     assert seen == [10]
     torch.testing.assert_close(occ, bin_occupancy(torch.softmax(F.conv2d(x, w, b), 1), weights, "image")[0])
+
+
+def test_loss_compile_compiles_the_heads_volume_arithmetic_and_only_then():
+    from depthbins.discretization.base import ProbabilityEstimator
+    from depthbins.stack import build_model
+
+    for flag in (False, True):
+        model = build_model(["discretization=addv", "bins=4", "data.height=64", "data.width=192", f"loss.compile={str(flag).lower()}"])
+        estimators = [m for m in model.depth_net.modules() if isinstance(m, ProbabilityEstimator)]
+        assert len(estimators) == 4 and all(m.compiled is flag for m in estimators)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cache_bytes", [2**30, 0], ids=["kept", "recomputed"])
+def test_the_compiled_volume_arithmetic_equals_the_eager_one(cache_bytes, monkeypatch):
+    """``compiled=True`` (``loss.compile``): the softmax + soft-argmax of each chunk and the
+    backward's bracket times P run through torch.compile; values and every gradient equal eager."""
+    monkeypatch.setattr(volume_module, "CACHE_BYTES", cache_bytes)
+    used = []
+    real = volume_module.compiled_form
+    monkeypatch.setattr(volume_module, "compiled_form", lambda fn: used.append(fn.__name__) or real(fn))
+    x, w, b, bins, weights, gd = _inputs(torch.float32, B=2, N=6, H=5, W=7)
+    x = x.contiguous(memory_format=torch.channels_last)
+    gocc = torch.randn(2, 6)
+    out = {}
+    for compiled in (False, True):
+        leaves = [t.clone().requires_grad_(True) for t in (x, w, b, bins)]
+        disp, volume = volume_head(*leaves, compiled=compiled)
+        assert volume.compiled is compiled
+        occ, _ = bin_occupancy(None, weights, "image", volume)
+        ((disp * gd).sum() + (occ * gocc).sum()).backward()
+        out[compiled] = [disp.detach(), occ.detach(), *(t.grad for t in leaves)]
+    for eager, comp in zip(out[False], out[True]):
+        torch.testing.assert_close(comp, eager, rtol=1e-5, atol=1e-6)
+    assert set(used) == {"fused_forward_chunk", "fused_logits_grad"}

@@ -116,6 +116,9 @@ class ProbabilityEstimator(nn.Module):
             raise ValueError(f"logits_init must be one of {LOGITS_INITS}, got {init!r}")
         self.logits = Conv3x3(in_channels, num_bins)
         self.temperature = float(temperature)
+        #: the fused volume's per-chunk arithmetic through torch.compile (set with ``loss.compile``, see
+        #: :class:`~depthbins.model.DepthPoseModel`); not a parameter, not saved
+        self.compiled = False
         if init == "zero":  # an exactly uniform volume at the start (see docs/uniformizing.md)
             nn.init.zeros_(self.logits.conv.weight)
             nn.init.zeros_(self.logits.conv.bias)
@@ -136,7 +139,7 @@ class ProbabilityEstimator(nn.Module):
 
     def fused(self, features: Tensor, bins: Tensor) -> tuple[Tensor, Volume]:
         """Training: ``(disp, Volume)`` through :func:`~depthbins.discretization.volume.volume_head`."""
-        return volume_head(self.logits.pad(features), *self.tempered_conv(), bins)
+        return volume_head(self.logits.pad(features), *self.tempered_conv(), bins, compiled=self.compiled)
 
     def forward(self, features: Tensor) -> Tensor:
         """``(B, C, H, W)`` → probabilities ``(B, N, H, W)``."""

@@ -42,6 +42,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from depthbins.compiling import compiled as compiled_form
+
 #: Largest chunk of the volume computed at once (bytes): one image at scale 0 of 416×128 with
 #: N = 64 fits, so chunks stay below glibc's mmap threshold and are reused rather than faulted in.
 CHUNK_BYTES = 16 * 2**20
@@ -99,15 +101,41 @@ def softmax_bins(logits: Tensor) -> Tensor:
     return torch.softmax(logits, dim=1)
 
 
+def fused_forward_chunk(logits: Tensor, bins: Tensor) -> tuple[Tensor, Tensor]:
+    """``(P, d)`` of channels-last logits ``(b, N, h, w)`` and bins ``(b, N)``: the softmax over the
+    bins and the soft-argmax ``d = Σₙ bₙ Pₙ`` ``(b, 1, h, w)`` written as one per-pixel expression over
+    the innermost (bin) dimension, for ``torch.compile`` to fuse into one pass (eager: a softmax, then a
+    matrix-vector product reading the volume again)."""
+    y = logits.permute(0, 2, 3, 1)  # (b, h, w, N), the storage order
+    p = torch.softmax(y, dim=-1)
+    d = (p * bins[:, None, None, :]).sum(-1)
+    return p.permute(0, 3, 1, 2), d.unsqueeze(1)
+
+
+def fused_logits_grad(prob: Tensor, bins: Tensor, disp: Tensor, g_disp: Tensor, *pending: Tensor) -> Tensor:
+    """``∂L/∂y = P · (g_d (b − d) + Σ w (g_T − Σₘ Pₘ g_Tₘ))`` ``(b, N, h, w)`` (the module docstring's
+    bracket times ``P``) for a channels-last ``prob`` as one per-pixel expression, for ``torch.compile``
+    to fuse into one pass (eager: a contraction, the bracket's product and the multiply, three passes).
+    ``pending`` alternates ``g_T (b, N)`` and ``w (b, 1, h, w)``, one pair per occupancy read."""
+    p = prob.permute(0, 2, 3, 1)  # (b, h, w, N)
+    bracket = g_disp.permute(0, 2, 3, 1) * (bins[:, None, None, :] - disp.permute(0, 2, 3, 1))
+    for g_total, weights in zip(pending[0::2], pending[1::2]):
+        g = g_total[:, None, None, :]
+        bracket = bracket + weights.permute(0, 2, 3, 1) * (g - (p * g).sum(-1, keepdim=True))
+    return (p * bracket).permute(0, 3, 1, 2)
+
+
 class Volume:
     """The probability volume of one head call in training, never stored whole: it recomputes its
     values chunk by chunk from the saved features. :meth:`weighted_sum` is differentiable (through
     the main backward, see the module docstring); :meth:`prob` and :meth:`argmax_totals` are for
     monitors (no gradient)."""
 
-    def __init__(self, x_padded: Tensor, weight: Tensor, bias: Tensor, num_bins: int, shape: tuple[int, int, int, int]):
+    def __init__(self, x_padded: Tensor, weight: Tensor, bias: Tensor, num_bins: int, shape: tuple[int, int, int, int], compiled: bool = False):
         self.x, self.weight, self.bias = x_padded.detach(), weight.detach(), bias.detach()
         self.num_bins = num_bins
+        # the per-chunk arithmetic after the convolution through torch.compile (channels-last features only)
+        self.compiled = bool(compiled) and is_channels_last(self.x)
         self.shape = shape  # (B, N, H, W)
         self.token: Tensor | None = None
         self.cache: list[Tensor | None] | None = None  # the forward's chunks of P, kept until the backward has read them
@@ -123,6 +151,14 @@ class Volume:
 
     def chunk_prob(self, sl: slice) -> Tensor:
         return softmax_bins(F.conv2d(self.x[sl], self.weight, self.bias))
+
+    def chunk_forward(self, sl: slice, bins: Tensor) -> tuple[Tensor, Tensor]:
+        """``(P, d)`` of one chunk: the softmax volume and its soft-argmax with ``bins (b, N)``."""
+        logits = F.conv2d(self.x[sl], self.weight, self.bias)
+        if self.compiled:
+            return compiled_form(fused_forward_chunk)(logits, bins)
+        prob = softmax_bins(logits)
+        return prob, contract_bins(prob, bins)
 
     def cached_probs(self, release: bool = False):
         """``(slice, P chunk)`` pairs: the forward's kept chunks (each dropped once yielded with
@@ -295,18 +331,17 @@ class _VolumeHead(torch.autograd.Function):
     """``(x_padded, weight, bias, bins) → (disp, token)``; see the module docstring."""
 
     @staticmethod
-    def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor, bins: Tensor, box: list):
+    def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor, bins: Tensor, box: list, compiled: bool):
         B = x.shape[0]
         N, H, W = weight.shape[0], x.shape[2] - 2, x.shape[3] - 2
-        volume = Volume(x, weight, bias, N, (B, N, H, W))
+        volume = Volume(x, weight, bias, N, (B, N, H, W), compiled)
         disp = x.new_empty(B, 1, H, W)
         keep = B * N * H * W * x.element_size() <= CACHE_BYTES
         volume.cache = [] if keep else None
         if not keep:
             volume.totals = x.new_empty(B, N)
         for sl in volume.chunks():
-            prob = volume.chunk_prob(sl)
-            disp[sl] = contract_bins(prob, bins[sl])
+            prob, disp[sl] = volume.chunk_forward(sl, bins[sl])
             if keep:
                 volume.cache.append(prob)  # for the occupancy and the backward
             else:
@@ -338,8 +373,12 @@ class _VolumeHead(torch.autograd.Function):
                 g_bins[sl] = contract_pixels(prob, g_disp[sl])
             if not (need_x or need_w or need_b):
                 continue
-            g_logits = _bracket(prob, bins[sl], disp[sl], g_disp[sl] if g_disp is not None else None, [(g[sl], w[sl]) for g, w in pending])
-            g_logits.mul_(prob)
+            chunk_pending = [(g[sl], w[sl]) for g, w in pending]
+            if volume.compiled and g_disp is not None and is_channels_last(prob):
+                g_logits = compiled_form(fused_logits_grad)(prob, bins[sl], disp[sl], g_disp[sl], *[t for pair in chunk_pending for t in pair])
+            else:
+                g_logits = _bracket(prob, bins[sl], disp[sl], g_disp[sl] if g_disp is not None else None, chunk_pending)
+                g_logits.mul_(prob)
             del prob
             gi, gw, gb = conv3x3_backward(g_logits, x[sl], weight, [need_x, need_w, need_b])
             if need_x:
@@ -348,7 +387,7 @@ class _VolumeHead(torch.autograd.Function):
                 g_w += gw
             if need_b:
                 g_b += gb
-        return g_x, g_w, g_b, g_bins, None
+        return g_x, g_w, g_b, g_bins, None, None
 
 
 class _WeightedSum(torch.autograd.Function):
@@ -370,16 +409,19 @@ class _WeightedSum(torch.autograd.Function):
         return torch.zeros((), dtype=g_total.dtype, device=g_total.device), None, None
 
 
-def volume_head(x_padded: Tensor, weight: Tensor, bias: Tensor, bins: Tensor) -> tuple[Tensor, Volume]:
+def volume_head(x_padded: Tensor, weight: Tensor, bias: Tensor, bins: Tensor, compiled: bool = False) -> tuple[Tensor, Volume]:
     """Fused head: ``(disp (B, 1, H, W), Volume)`` from reflection-padded features
     ``(B, C, H + 2, W + 2)``, the 3×3 logits convolution ``weight (N, C, 3, 3)``, ``bias (N,)`` (the
-    temperature already applied) and bins ``(B, N)``."""
+    temperature already applied) and bins ``(B, N)``. ``compiled``: for channels-last features, the
+    arithmetic between the convolution and its backward (softmax + soft-argmax per chunk; the
+    bracket times ``P``) through ``torch.compile`` (:func:`fused_forward_chunk`,
+    :func:`fused_logits_grad`; the same values to float32 round-off; eager if compiling fails)."""
     if x_padded.dim() != 4 or weight.dim() != 4 or weight.shape[1] != x_padded.shape[1]:
         raise ValueError(f"features {tuple(x_padded.shape)} do not fit the logits convolution {tuple(weight.shape)}")
     if bins.shape != (x_padded.shape[0], weight.shape[0]):
         raise ValueError(f"bins {tuple(bins.shape)} do not match {x_padded.shape[0]} images and {weight.shape[0]} bins")
     box: list = []
-    disp, token = _VolumeHead.apply(x_padded, weight, bias, bins, box)
+    disp, token = _VolumeHead.apply(x_padded, weight, bias, bins, box, bool(compiled))
     volume = box[0]
     volume.token = token
     return disp, volume
