@@ -14,7 +14,8 @@ v1_multiscale: false         # true: losses at each decoder scale (set data.sour
 identity_noise: 1.0e-5
 align_corners: false         # Monodepth2 on current torch; true = consistent grid_sample convention
 keep_maps: false
-# the photometric error (SSIM + L1) through torch.compile: same values to float32 round-off, a faster
+# the photometric error (SSIM + L1), the sampling grid and the discrete heads' volume arithmetic
+# (softmax + soft-argmax per chunk, the backward's bracket) through torch.compile: same values to float32 round-off, a faster
 # step once compiled (tens of seconds at the first step on a CPU; eager with a warning if compiling
 # fails). On in the paper's experiment files (hours-long runs), off for the minutes-long jobs: at the
 # main job's scale (ADDV-32, 64x192, B 4, 1 CPU thread) it took a step from 2.46 s to 1.89 s after a

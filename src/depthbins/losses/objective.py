@@ -73,6 +73,8 @@ class SelfSupervisedObjective(nn.Module):
             sampling grid through ``torch.compile`` (:mod:`depthbins.compiling`): the same
             values to float32 round-off, a faster step once compiled (tens of seconds at the first
             step on a CPU); falls back to eager with a warning where compiling fails.
+            :class:`~depthbins.model.DepthPoseModel` turns on the discrete heads' compiled volume
+            arithmetic with it (``ProbabilityEstimator.compiled``, :mod:`depthbins.discretization.volume`).
     """
 
     def __init__(
