@@ -17,8 +17,10 @@ keep_maps: false
 # the photometric error (SSIM + L1), the sampling grid and the discrete heads' volume arithmetic
 # (softmax + soft-argmax per chunk, the backward's bracket) through torch.compile: same values to float32 round-off, a faster
 # step once compiled (tens of seconds at the first step on a CPU; eager with a warning if compiling
-# fails). On in the paper's experiment files (hours-long runs), off for the minutes-long jobs: at the
-# main job's scale (ADDV-32, 64x192, B 4, 1 CPU thread) it took a step from 2.46 s to 1.89 s after a
-# 57 s first step: about 18 % of the main job's time net, but every short run (the test suite's
-# dozens) would pay the compile; `loss.compile=true` turns it on for any job.
+# fails). On in the paper's experiment files (hours-long runs), off for the minutes-long jobs. At the
+# main job's scale (ADDV-32, 64x192, B 4, 2 threads) the eager step has caught up: compiled / eager
+# 1.03x [1.00, 1.09] with a cold compile cache (39 s of compiling) and 0.95x [0.93, 1.00] with a warm
+# one (8 s), 20 rounds each (bench/main_job_compile.py, bench/records/main_job_compile.log): from -8 %
+# to +6 % of the 516-step job, so the main job stays eager (an earlier eager step, 2.46 s, had made
+# it pay 18 %); `loss.compile=true` turns it on for any job.
 compile: false
