@@ -30,8 +30,10 @@ def build(compiled: bool, volume: bool = True):
     torch.manual_seed(0)
     model = build_model([f"loss.compile={str(compiled).lower()}"])
     if not volume:  # loss.compile for the objective only: the heads' volume arithmetic eager
+        from depthbins.discretization.base import ProbabilityEstimator
+
         for module in model.depth_net.modules():
-            if hasattr(module, "compiled"):
+            if isinstance(module, ProbabilityEstimator):
                 module.compiled = False
     opt = torch.optim.Adam(model.parameters(), 1e-4, fused=True)
     Ks, _ = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)

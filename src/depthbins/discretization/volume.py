@@ -149,12 +149,15 @@ class Volume:
         for start in range(0, B, step):
             yield slice(start, min(B, start + step))
 
+    def chunk_logits(self, sl: slice) -> Tensor:
+        return F.conv2d(self.x[sl], self.weight, self.bias)
+
     def chunk_prob(self, sl: slice) -> Tensor:
-        return softmax_bins(F.conv2d(self.x[sl], self.weight, self.bias))
+        return softmax_bins(self.chunk_logits(sl))
 
     def chunk_forward(self, sl: slice, bins: Tensor) -> tuple[Tensor, Tensor]:
         """``(P, d)`` of one chunk: the softmax volume and its soft-argmax with ``bins (b, N)``."""
-        logits = F.conv2d(self.x[sl], self.weight, self.bias)
+        logits = self.chunk_logits(sl)
         if self.compiled:
             return compiled_form(fused_forward_chunk)(logits, bins)
         prob = softmax_bins(logits)
@@ -222,7 +225,7 @@ class Volume:
         B, N, H, W = self.shape
         out = []
         for sl in self.chunks():
-            idx = F.conv2d(self.x[sl], self.weight, self.bias).argmax(1).flatten(1)  # argmax(softmax) = argmax(logits)
+            idx = self.chunk_logits(sl).argmax(1).flatten(1)  # argmax(softmax) = argmax(logits)
             out.append(torch.zeros(idx.shape[0], N, dtype=weights.dtype, device=idx.device).scatter_add_(1, idx, weights[sl].flatten(1)))
         return torch.cat(out)
 
