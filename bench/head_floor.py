@@ -33,7 +33,7 @@ import torch.nn.functional as F
 from depthbins.app.perf import tune_allocator
 
 tune_allocator()
-from step_profile import CHANNELS, H, W, build  # noqa: E402  (bench/, beside this file)
+from step_profile import CHANNELS, H, W, build, training_step  # noqa: E402  (bench/, beside this file)
 from timing import load_average, ratio_interval, rotated, verdict  # noqa: E402
 
 from depthbins.discretization import volume as V  # noqa: E402
@@ -72,16 +72,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=10)
     args = ap.parse_args()
     torch.manual_seed(0)
-    steps = {}
-    for name in ("continuous", "addv-32", "addv-128"):
-        model, opt, K, frames, target = build(name, BATCH)
-
-        def step(model=model, opt=opt, K=K, frames=frames, target=target):
-            opt.zero_grad(set_to_none=True)
-            model(target, [frames[:, 1:]], K, frames[:, 0], frames[:, 1:]).losses.loss.backward()
-            opt.step()
-
-        steps[name] = step
+    steps = {name: training_step(build(name, BATCH)) for name in ("continuous", "addv-32", "addv-128")}
     floors = {"floor 32": conv_passes(32, False), "floor 128": conv_passes(128, False), "floor 128 + recompute": conv_passes(128, True)}
     jobs = {**steps, **floors}
     for fn in jobs.values():  # warm-up

@@ -19,20 +19,17 @@ import time
 from depthbins.app.perf import tune_allocator
 
 tune_allocator()
-from step_profile import build  # noqa: E402  (bench/, beside this file)
+from step_profile import build, training_step  # noqa: E402  (bench/, beside this file)
 from timing import load_average, ratio_interval, rotated, verdict  # noqa: E402  (bench/, beside this file)
 
 
 def main() -> None:
     rounds, compiled = int(sys.argv[1]), sys.argv[2] == "compile"
     names = ["continuous", "addv-32", "addv-128"]
-    built = {n: build(n, 8, compiled) for n in names}
+    steps = {n: training_step(build(n, 8, compiled)) for n in names}
 
     def step(n):
-        model, opt, K, frames, target = built[n]
-        opt.zero_grad(set_to_none=True)
-        model(target, [frames[:, 1:]], K, frames[:, 0], frames[:, 1:]).losses.loss.backward()
-        opt.step()
+        steps[n]()
 
     for n in names:  # warm-up (and, compiled, the compilation)
         step(n)

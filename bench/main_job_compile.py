@@ -18,35 +18,23 @@ import torch
 from depthbins.app.perf import tune_allocator
 
 tune_allocator()
-from timing import load_average, ratio_interval, rotated  # noqa: E402  (bench/, beside this file)
+from step_profile import build as profile_build  # noqa: E402  (bench/, beside this file)
+from step_profile import training_step  # noqa: E402
+from timing import load_average, ratio_interval, rotated  # noqa: E402
 
 H, W, BATCH, MAIN_JOB_STEPS = 64, 192, 4, 516
 
 
 def build(compiled: bool, volume: bool = True):
-    from depthbins.geometry import DEFAULT_NORMALISED_K, scale_intrinsics
-    from depthbins.stack import build_model
-
-    torch.manual_seed(0)
-    model = build_model([f"loss.compile={str(compiled).lower()}"])
+    """The main job's training step (its head is ADDV-32, the config's default) at 64x192, B = 4."""
+    built = profile_build("addv-32", BATCH, compiled, height=H, width=W)
     if not volume:  # loss.compile for the objective only: the heads' volume arithmetic eager
         from depthbins.discretization.base import ProbabilityEstimator
 
-        for module in model.depth_net.modules():
+        for module in built[0].depth_net.modules():
             if isinstance(module, ProbabilityEstimator):
                 module.compiled = False
-    opt = torch.optim.Adam(model.parameters(), 1e-4, fused=True)
-    Ks, _ = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
-    K = [torch.from_numpy(k)[None].repeat(BATCH, 1, 1) for k in Ks]
-    frames = torch.rand(BATCH, 3, 3, H, W)
-    target = [torch.nn.functional.interpolate(frames[:, 0], scale_factor=1 / 2**s, mode="area") if s else frames[:, 0] for s in range(4)]
-
-    def step():
-        opt.zero_grad(set_to_none=True)
-        model(target, [frames[:, 1:]], K, frames[:, 0], frames[:, 1:]).losses.loss.backward()
-        opt.step()
-
-    return step
+    return training_step(built)
 
 
 def main() -> None:

@@ -30,31 +30,40 @@ H, W = 128, 416
 CHANNELS = {0: 16, 1: 32, 2: 64, 3: 128}  # the decoder's channels at each head's scale
 
 
-def build(name: str, batch: int, compiled: bool = False):
+def build(name: str, batch: int, compiled: bool = False, height: int = H, width: int = W):
     """``(model, fused Adam, K, frames, target)`` for ``continuous`` / ``addv-<N>``: the job's model
-    from conf/ (``loss.compile`` as given), random frames at 416x128."""
+    from conf/ (``loss.compile`` as given), random frames at ``width x height`` (416x128)."""
     from depthbins.geometry import DEFAULT_NORMALISED_K, scale_intrinsics
     from depthbins.stack import build_model
 
     torch.manual_seed(0)
     model = build_model([*head_overrides(name), f"loss.compile={str(compiled).lower()}"])
     opt = torch.optim.Adam(model.parameters(), 1e-4, fused=True)
-    Ks, _ = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
+    Ks, _ = scale_intrinsics(DEFAULT_NORMALISED_K, width, height, 4)
     K = [torch.from_numpy(k)[None].repeat(batch, 1, 1) for k in Ks]
-    frames = torch.rand(batch, 3, 3, H, W)
+    frames = torch.rand(batch, 3, 3, height, width)
     target = [torch.nn.functional.interpolate(frames[:, 0], scale_factor=1 / 2**s, mode="area") if s else frames[:, 0] for s in range(4)]
     return model, opt, K, frames, target
 
 
-def measure(name: str, batch: int, steps: int) -> dict[str, float]:
-    from depthbins.losses.uniformizing import uniformizing_loss
-
-    model, opt, K, frames, target = build(name, batch)
+def training_step(built):
+    """The full training step (zero the gradients, forward, loss backward, Adam) of :func:`build`'s result."""
+    model, opt, K, frames, target = built
 
     def step():
         opt.zero_grad(set_to_none=True)
         model(target, [frames[:, 1:]], K, frames[:, 0], frames[:, 1:]).losses.loss.backward()
         opt.step()
+
+    return step
+
+
+def measure(name: str, batch: int, steps: int) -> dict[str, float]:
+    from depthbins.losses.uniformizing import uniformizing_loss
+
+    built = build(name, batch)
+    model, opt, K, frames, target = built
+    step = training_step(built)
 
     def nets():
         opt.zero_grad(set_to_none=True)
