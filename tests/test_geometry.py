@@ -99,7 +99,9 @@ def test_project_with_several_sources_equals_one_by_one():
     pts = backproject(depth, pixel_rays(Ks[0], H, W))
     grids = project(pts, Ks[0], T)
     for s in range(3):
-        torch.testing.assert_close(grids[:, s], project(pts, Ks[0], T[:, s]))
+        # the sources' rotations are one product side by side, one source alone a narrower one: the
+        # same sums in another order (float32 round-off, amplified for points near a source's z = 0)
+        torch.testing.assert_close(grids[:, s], project(pts, Ks[0], T[:, s]), rtol=1e-4, atol=1e-5)
 
 
 def test_project_unproject_round_trip():

@@ -133,27 +133,32 @@ def test_channels_last_features_equal_nchw():
     assert torch.autograd.gradcheck(lambda t, ww, bb, bn: _fused(t, ww, bb, bn, weights), args)  # the weight's gradient by its own product
 
 
+@pytest.mark.parametrize("size", [(5, 6), (5, 7), (8, 8)], ids=["two_pixel_blocks", "odd_pixels", "eight_pixel_blocks"])
 @pytest.mark.parametrize("layout", ["nchw", "channels_last"])
-def test_the_contractions_equal_einsum_in_either_layout(layout):
+def test_the_contractions_equal_einsum_in_either_layout(layout, size):
     g = torch.Generator().manual_seed(3)
-    prob = torch.rand(3, 7, 5, 6, generator=g, dtype=torch.float64)
+    prob = torch.rand(3, 7, *size, generator=g, dtype=torch.float64)
     if layout == "channels_last":
         prob = prob.contiguous(memory_format=torch.channels_last)
     per_bin = torch.rand(3, 7, generator=g, dtype=torch.float64)
-    per_pixel = torch.rand(3, 2, 5, 6, generator=g, dtype=torch.float64)[:, 1:]  # a strided view, as a chunk's slice is
+    per_pixel = torch.rand(3, 2, *size, generator=g, dtype=torch.float64)[:, 1:]  # a strided view, as a chunk's slice is
+    assert volume_module.pixel_blocks(3, size[0] * size[1]) == {(5, 6): 2, (5, 7): 1, (8, 8): 8}[size]
     torch.testing.assert_close(volume_module.contract_bins(prob, per_bin), torch.einsum("bnhw,bn->bhw", prob, per_bin).unsqueeze(1))
     torch.testing.assert_close(volume_module.contract_pixels(prob, per_pixel), torch.einsum("bnhw,bhw->bn", prob, per_pixel[:, 0]))
 
 
+@pytest.mark.parametrize("size", [(5, 9), (4, 6)], ids=["odd_pixels", "pixel_blocks"])
 @pytest.mark.parametrize("cols_bytes", [1, 2**30], ids=["image_by_image", "one_product"])
-def test_the_weight_gradient_by_one_product_equals_the_convolution_backward(cols_bytes, monkeypatch):
+def test_the_weight_gradient_by_one_product_equals_the_convolution_backward(cols_bytes, size, monkeypatch):
     """The logits convolution's weight and bias gradients from im2col of channels-last features
-    equal aten's convolution backward (on a slice of a batch too, as the chunks are)."""
+    equal aten's convolution backward (on a slice of a batch too, as the chunks are), with the
+    product over whole rows or over pixel blocks."""
     monkeypatch.setattr(volume_module, "COLS_BYTES", cols_bytes)
     g = torch.Generator().manual_seed(3)
+    h, w = size
     for dtype, tol in ((torch.float32, 1e-5), (torch.float64, 1e-12)):
-        x = torch.randn(4, 6, 7, 11, generator=g, dtype=dtype).contiguous(memory_format=torch.channels_last)
-        grad = torch.randn(4, 9, 5, 9, generator=g, dtype=dtype).contiguous(memory_format=torch.channels_last)
+        x = torch.randn(4, 6, h + 2, w + 2, generator=g, dtype=dtype).contiguous(memory_format=torch.channels_last)
+        grad = torch.randn(4, 9, h, w, generator=g, dtype=dtype).contiguous(memory_format=torch.channels_last)
         weight = torch.randn(9, 6, 3, 3, generator=g, dtype=dtype)
         _, ref_w, ref_b = torch.ops.aten.convolution_backward(grad[1:].contiguous(), x[1:].contiguous(), weight, [9], [1, 1], [0, 0], [1, 1],
                                                               False, [0, 0], 1, [False, True, True])
@@ -301,7 +306,8 @@ def test_loss_compile_compiles_the_heads_volume_arithmetic_and_only_then():
 @pytest.mark.parametrize("cache_bytes", [2**30, 0], ids=["kept", "recomputed"])
 def test_the_compiled_volume_arithmetic_equals_the_eager_one(cache_bytes, monkeypatch):
     """``compiled=True`` (``loss.compile``): the softmax + soft-argmax of each chunk and the
-    backward's bracket times P run through torch.compile; values and every gradient equal eager."""
+    backward's bracket times P and bins' gradient (with the softmax, for a recomputed volume) run
+    through torch.compile; values and every gradient equal eager."""
     monkeypatch.setattr(volume_module, "CACHE_BYTES", cache_bytes)
     used = []
     real = volume_module.compiled_form
@@ -319,4 +325,4 @@ def test_the_compiled_volume_arithmetic_equals_the_eager_one(cache_bytes, monkey
         out[compiled] = [disp.detach(), occ.detach(), *(t.grad for t in leaves)]
     for eager, comp in zip(out[False], out[True]):
         torch.testing.assert_close(comp, eager, rtol=1e-5, atol=1e-6)
-    assert set(used) == {"fused_forward_chunk", "fused_logits_grad"}
+    assert set(used) == {"fused_forward_chunk", "fused_logits_grad" if cache_bytes else "fused_recomputed_grad"}

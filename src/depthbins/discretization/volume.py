@@ -22,8 +22,10 @@ backward applies, per chunk,
 then the convolution's own backward (input, weight, bias) on that chunk —
 :func:`conv3x3_backward`, whose weight gradient on the CPU avoids oneDNN's slow channels-last one. The bracket is, per pixel
 and bin, ``a(x) + g_d(x) bₙ + w(x) g_Tₙ`` with ``a = −g_d d − w Σₘ Pₘ g_Tₘ``: a product of a
-``(pixels, 3)`` and a ``(3, N)`` matrix (one more column and row per uniformizing term read), one matrix product per image that writes it in the
-volume's layout (five broadcast passes over the chunk before). The occupancy's backward
+``(pixels, 3)`` and a ``(3, N)`` matrix (one more column and row per uniformizing term read), one batched
+product over blocks of pixels that writes it in the volume's layout (five broadcast passes over the
+chunk before). With ``loss.compile`` the bracket, the multiply by ``P``, ``∂L/∂b`` and, for a chunk
+that was not kept, its softmax are one compiled graph instead (:func:`fused_logits_grad`). The occupancy's backward
 does not compute a gradient itself: it leaves ``(g_T, w)`` in the :class:`Volume`, and the main
 backward — which autograd runs after it, because it needs the gradient of the ``token`` output the
 occupancy consumed — folds them into the same pass.
@@ -82,14 +84,33 @@ def contract_bins(prob: Tensor, per_bin: Tensor) -> Tensor:
     return out.view(B, 1, H, W)
 
 
+#: Pixel blocks a contraction over the pixels is split into, images × blocks at least this many: a
+#: ``(1, HW) × (HW, N)`` product runs on one thread on the CPU (MKL's matrix-vector path), the same
+#: product as a batch of blocks summed afterwards on all of them (2.5 against 5.1 ms for one image at
+#: scale 0 of 416×128, N = 128, 2 threads).
+PIXEL_BLOCKS = 16
+
+
+def pixel_blocks(images: int, pixels: int) -> int:
+    """How many blocks to split ``pixels`` rows of each of ``images`` matrices into (a power of two
+    dividing ``pixels``, up to ``images × blocks ≥`` :data:`PIXEL_BLOCKS`)."""
+    k = 1
+    while images * k < PIXEL_BLOCKS and pixels % (2 * k) == 0:
+        k *= 2
+    return k
+
+
 def contract_pixels(prob: Tensor, per_pixel: Tensor) -> Tensor:
-    """``Σₓ u(x) Pₙ(x)`` ``(B, N)`` for ``u (B, 1, H, W)``: one matmul per image, a row vector times
-    the channels-last matrix (``uᵀ M``; the same product as ``Mᵀ u`` in 1/5 of its time on the CPU, where
-    the transposed operand took a slow matrix-vector path)."""
+    """``Σₓ u(x) Pₙ(x)`` ``(B, N)`` for ``u (B, 1, H, W)``: a row vector times the channels-last
+    matrix (``uᵀ M``; the same product as ``Mᵀ u`` in 1/5 of its time on the CPU, where the
+    transposed operand took a slow matrix-vector path), the pixels in :func:`pixel_blocks` blocks
+    (one batched product, then a sum over the blocks)."""
     B, N, H, W = prob.shape
     matrix, cl = _matrix(prob)
     if cl:
-        return torch.bmm(per_pixel.reshape(B, 1, H * W), matrix).view(B, N)
+        k = pixel_blocks(B, H * W)
+        rows = per_pixel.reshape(B * k, 1, H * W // k)
+        return torch.bmm(rows, matrix.reshape(B * k, H * W // k, N)).view(B, k, N).sum(1)
     return torch.bmm(matrix, per_pixel.reshape(B, H * W, 1)).view(B, N)
 
 
@@ -112,17 +133,25 @@ def fused_forward_chunk(logits: Tensor, bins: Tensor) -> tuple[Tensor, Tensor]:
     return p.permute(0, 3, 1, 2), d.unsqueeze(1)
 
 
-def fused_logits_grad(prob: Tensor, bins: Tensor, disp: Tensor, g_disp: Tensor, *pending: Tensor) -> Tensor:
-    """``∂L/∂y = P · (g_d (b − d) + Σ w (g_T − Σₘ Pₘ g_Tₘ))`` ``(b, N, h, w)`` (the module docstring's
-    bracket times ``P``) for a channels-last ``prob`` as one per-pixel expression, for ``torch.compile``
-    to fuse into one pass (eager: a contraction, the bracket's product and the multiply, three passes).
-    ``pending`` alternates ``g_T (b, N)`` and ``w (b, 1, h, w)``, one pair per occupancy read."""
+def fused_logits_grad(prob: Tensor, bins: Tensor, disp: Tensor, g_disp: Tensor, *pending: Tensor) -> tuple[Tensor, Tensor]:
+    """``(∂L/∂y, ∂L/∂b)`` for a channels-last ``prob`` ``(b, N, h, w)``: ``∂L/∂y = P · (g_d (b − d) +
+    Σ w (g_T − Σₘ Pₘ g_Tₘ))`` (the module docstring's bracket times ``P``) and ``∂L/∂bₙ = Σₓ g_d Pₙ``
+    ``(b, N)``, as per-pixel expressions for ``torch.compile`` to fuse (eager: two contractions, the
+    bracket's product and the multiply, four passes over the chunk). ``pending`` alternates
+    ``g_T (b, N)`` and ``w (b, 1, h, w)``, one pair per occupancy read."""
     p = prob.permute(0, 2, 3, 1)  # (b, h, w, N)
-    bracket = g_disp.permute(0, 2, 3, 1) * (bins[:, None, None, :] - disp.permute(0, 2, 3, 1))
+    g = g_disp.permute(0, 2, 3, 1)
+    bracket = g * (bins[:, None, None, :] - disp.permute(0, 2, 3, 1))
     for g_total, weights in zip(pending[0::2], pending[1::2]):
-        g = g_total[:, None, None, :]
-        bracket = bracket + weights.permute(0, 2, 3, 1) * (g - (p * g).sum(-1, keepdim=True))
-    return (p * bracket).permute(0, 3, 1, 2)
+        gt = g_total[:, None, None, :]
+        bracket = bracket + weights.permute(0, 2, 3, 1) * (gt - (p * gt).sum(-1, keepdim=True))
+    return (p * bracket).permute(0, 3, 1, 2), (p * g).sum((1, 2))
+
+
+def fused_recomputed_grad(logits: Tensor, bins: Tensor, disp: Tensor, g_disp: Tensor, *pending: Tensor) -> tuple[Tensor, Tensor]:
+    """:func:`fused_logits_grad` of a chunk that was not kept, from its recomputed channels-last
+    logits: the softmax in the same compiled graph (eager: one more pass writing ``P``)."""
+    return fused_logits_grad(softmax_bins(logits), bins, disp, g_disp, *pending)
 
 
 class Volume:
@@ -141,6 +170,7 @@ class Volume:
         self.cache: list[Tensor | None] | None = None  # the forward's chunks of P, kept until the backward has read them
         self.totals: Tensor | None = None  # Σₓ Pₙ(x) (B, N) from the forward of a volume that is not kept
         self.pending: list[tuple[Tensor, Tensor]] = []  # (g_T (B, N), w (B, 1, H, W)) left by the occupancy's backward
+        self.cache_kept = False  # whether the chunks cached_probs last yielded were kept ones
 
     # -------------------------------------------------------------------- chunks
     def chunks(self):
@@ -163,15 +193,17 @@ class Volume:
         prob = softmax_bins(logits)
         return prob, contract_bins(prob, bins)
 
-    def cached_probs(self, release: bool = False):
+    def cached_probs(self, release: bool = False, logits: bool = False):
         """``(slice, P chunk)`` pairs: the forward's kept chunks (each dropped once yielded with
-        ``release``, the backward's use), else recomputed."""
+        ``release``, the backward's use), else recomputed — as the chunk's logits with ``logits``
+        for a volume that is not kept (``cache_kept`` says which)."""
         cache = self.cache
         if release:
             self.cache = None
+        self.cache_kept = cache is not None
         for i, sl in enumerate(self.chunks()):
             if cache is None:
-                yield sl, self.chunk_prob(sl)
+                yield sl, (self.chunk_logits(sl) if logits else self.chunk_prob(sl))
                 continue
             prob = cache[i]
             if release:
@@ -252,20 +284,28 @@ def im2col_view(x: Tensor) -> Tensor:
 def conv3x3_weight_grad(grad: Tensor, x: Tensor) -> tuple[Tensor, Tensor]:
     """``(∂L/∂W (N, C, 3, 3), ∂L/∂b (N,))`` of the valid 3×3 convolution of channels-last ``x
     (b, C, h + 2, w + 2)`` whose output ``(b, N, h, w)`` (channels-last) has the gradient ``grad``:
-    ``∂L/∂W = Gᵀ · cols(X)``, one ``(N, b·h·w) × (b·h·w, 9C)`` matrix product per :data:`COLS_BYTES`
+    ``∂L/∂Wᵀ = cols(X)ᵀ · G``, a ``(9C, b·h·w) × (b·h·w, N)`` matrix product per :data:`COLS_BYTES`
     of the im2col matrix ``cols``, which a strided view of the channels-last storage gives with one
-    copy. The same values as the convolution's backward to float32 round-off (the pixels summed in
+    copy; the product runs as a batch of 4 pixel blocks summed afterwards (0.75–0.85× the single
+    product's time at every scale of 416×128, N = 128, 2 threads). The same values as the convolution's backward to float32 round-off (the pixels summed in
     another order)."""
     b, N, h, w = grad.shape
     C = x.shape[1]
     windows = im2col_view(x)
     g = grad.permute(0, 2, 3, 1)  # (b, h, w, N)
     per = max(1, COLS_BYTES // max(1, h * w * 9 * C * x.element_size()))
-    g_w = x.new_zeros(N, 9 * C)
+    g_wt = x.new_zeros(9 * C, N)  # ∂L/∂Wᵀ
     for start in range(0, b, per):
         n = min(b, start + per) - start
-        g_w.addmm_(g[start:start + n].reshape(n * h * w, N).t(), windows[start:start + n].reshape(n * h * w, 9 * C))
-    return g_w.view(N, 3, 3, C).permute(0, 3, 1, 2), g.sum((0, 1, 2))
+        cols = windows[start:start + n].reshape(n * h * w, 9 * C)  # the one copy
+        grads = g[start:start + n].reshape(n * h * w, N)
+        k = min(4, pixel_blocks(1, n * h * w))
+        if k > 1:  # colsᵀ G as a batch of pixel blocks: 0.8x the single product's time (bench/conv_backward.py)
+            rows = n * h * w // k
+            g_wt += torch.bmm(cols.view(k, rows, 9 * C).transpose(1, 2), grads.view(k, rows, N)).sum(0)
+        else:
+            g_wt.addmm_(cols.t(), grads)
+    return g_wt.view(3, 3, C, N).permute(3, 2, 0, 1), g.sum((0, 1, 2))
 
 
 def conv3x3_backward(grad: Tensor, x: Tensor, weight: Tensor, mask: list[bool]) -> tuple[Tensor | None, Tensor | None, Tensor | None]:
@@ -318,14 +358,16 @@ def _bracket(prob: Tensor, bins: Tensor, disp: Tensor, g_disp: Tensor | None, pe
         return torch.zeros_like(prob)
     u = torch.stack([a, *columns], 2)  # (b, hw, k)
     v = torch.stack([torch.ones_like(rows[0]), *rows], 1)  # (b, k, N)
-    # one mm per image: a bmm with an inner dimension of 3 takes 5x as long as the same mm on CPU
-    cl = is_channels_last(prob)
     out = torch.empty_like(prob)
-    matrix, _ = _matrix(out)  # (b, hw, N) channels-last, else (b, N, hw): views of out
-    for i in range(nb):
-        if cl:
-            torch.mm(u[i], v[i], out=matrix[i])
-        else:
+    matrix, cl = _matrix(out)  # (b, hw, N) channels-last, else (b, N, hw): views of out
+    if cl:
+        # one batched product over pixel blocks (a plain mm per image with an inner dimension of 3
+        # took 1.6x as long: MKL's path for it uses one thread)
+        blocks = pixel_blocks(nb, h * w)
+        torch.bmm(u.reshape(nb * blocks, h * w // blocks, -1), v.repeat_interleave(blocks, 0),
+                  out=matrix.reshape(nb * blocks, h * w // blocks, N))
+    else:
+        for i in range(nb):
             torch.mm(v[i].t(), u[i].t(), out=matrix[i])
     return out
 
@@ -371,18 +413,25 @@ class _VolumeHead(torch.autograd.Function):
         g_w = torch.zeros_like(weight) if need_w else None
         g_b = torch.zeros_like(bias) if need_b else None
         g_bins = torch.zeros_like(bins) if need_bins else None
-        for sl, prob in volume.cached_probs(release=True):  # kept since the forward, or recomputed
-            if need_bins and g_disp is not None:
-                g_bins[sl] = contract_pixels(prob, g_disp[sl])
-            if not (need_x or need_w or need_b):
-                continue
+        fused = volume.compiled and g_disp is not None
+        for sl, prob in volume.cached_probs(release=True, logits=fused):  # kept since the forward, or recomputed
             chunk_pending = [(g[sl], w[sl]) for g, w in pending]
-            if volume.compiled and g_disp is not None and is_channels_last(prob):
-                g_logits = compiled_form(fused_logits_grad)(prob, bins[sl], disp[sl], g_disp[sl], *[t for pair in chunk_pending for t in pair])
+            if fused:  # one compiled pass: the softmax of a recomputed chunk, the bracket times P, Σₓ g_d P
+                kept = volume.cache_kept
+                form = compiled_form(fused_logits_grad if kept else fused_recomputed_grad)
+                g_logits, chunk_g_bins = form(prob, bins[sl], disp[sl], g_disp[sl], *[t for pair in chunk_pending for t in pair])
+                if need_bins:
+                    g_bins[sl] = chunk_g_bins
             else:
+                if need_bins and g_disp is not None:
+                    g_bins[sl] = contract_pixels(prob, g_disp[sl])
+                if not (need_x or need_w or need_b):
+                    continue
                 g_logits = _bracket(prob, bins[sl], disp[sl], g_disp[sl] if g_disp is not None else None, chunk_pending)
                 g_logits.mul_(prob)
             del prob
+            if not (need_x or need_w or need_b):
+                continue
             gi, gw, gb = conv3x3_backward(g_logits, x[sl], weight, [need_x, need_w, need_b])
             if need_x:
                 g_x[sl] = gi

@@ -69,11 +69,15 @@ def project(points: Tensor, K: Tensor, T: Tensor, eps: float = PROJECTION_EPS) -
     single = T.dim() == 3
     if single:
         T = T.unsqueeze(1)
+    S = T.shape[1]
     P = torch.matmul(K.unsqueeze(1), T)[:, :, :3, :]  # (B, S, 3, 4)
-    cam = torch.matmul(points.reshape(B, 1, H * W, 3), P[..., :3].transpose(-1, -2)) + P[..., 3].unsqueeze(-2)
+    # every source's rotation side by side, (B, 3, 3S), and one product per image: the points times
+    # S separate (3, 3) matrices took twice as long on the CPU (a batched product of inner dimension 3)
+    rotations = P[..., :3].permute(0, 3, 1, 2).reshape(B, 3, S * 3)
+    cam = torch.baddbmm(P[..., 3].reshape(B, 1, S * 3), points.reshape(B, H * W, 3), rotations).view(B, H * W, S, 3)
     pix = cam[..., :2] / (cam[..., 2:3] + eps)
     size = torch.tensor([W - 1, H - 1], dtype=pix.dtype, device=pix.device)
-    grid = ((pix / size - 0.5) * 2).view(B, -1, H, W, 2)
+    grid = ((pix / size - 0.5) * 2).transpose(1, 2).contiguous().view(B, S, H, W, 2)
     return grid[:, 0] if single else grid
 
 
