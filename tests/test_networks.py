@@ -151,3 +151,67 @@ def test_torchscript_export_equals_eager(strategy, tmp_path):
     assert len(eager) == len(traced) == (1 if strategy == "continuous" else 3)
     for a, b in zip(eager, traced):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("padding, bias", [(1, False), (0, True)], ids=["encoder_zero_padded", "decoder_prepadded_with_bias"])
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_the_product_weight_gradient_conv_equals_nn_conv2d(padding, bias, dtype, monkeypatch):
+    """Conv3x3ProductGrad: on CPU channels-last inputs its backward takes the im2col product for the
+    weight (and bias) gradient, elsewhere aten's; output, input, weight and bias gradients equal
+    nn.Conv2d's, and the state dict is nn.Conv2d's."""
+    from depthbins.networks import cpu_conv
+
+    products = []
+    real = cpu_conv.conv3x3_weight_grad
+    monkeypatch.setattr(cpu_conv, "conv3x3_weight_grad", lambda *a: products.append(1) or real(*a))
+    g = torch.Generator().manual_seed(0)
+    ref = torch.nn.Conv2d(6, 64, 3, padding=padding, bias=bias).to(dtype)
+    ours = torch.nn.Sequential(torch.nn.Conv2d(6, 64, 3, padding=padding, bias=bias).to(dtype))
+    ours[0].load_state_dict(ref.state_dict())
+    assert cpu_conv.use_product_weight_grad(ours) == 1 and type(ours[0]) is cpu_conv.Conv3x3ProductGrad
+    assert list(ours.state_dict()) == ["0." + k for k in ref.state_dict()]
+    x = torch.randn(3, 6, 7, 10, generator=g, dtype=dtype)
+    gout = torch.randn(3, 64, 7 - 2 + 2 * padding, 10 - 2 + 2 * padding, generator=g, dtype=dtype)
+    tol = dict(rtol=1e-5, atol=1e-5) if dtype == torch.float32 else dict(rtol=1e-10, atol=1e-10)
+    for layout, route in ((torch.channels_last, [1]), (torch.contiguous_format, [])):
+        products.clear()
+        results = []
+        for net in (ref, ours):
+            net.zero_grad(set_to_none=True)
+            xi = x.contiguous(memory_format=layout).requires_grad_(True)
+            out = net(xi)
+            (out * gout).sum().backward()
+            results.append([out.detach(), xi.grad, *(p.grad for p in net.parameters())])
+        assert products == route, layout
+        assert len(results[0]) == len(results[1]) == 3 + bias
+        for a, b in zip(*results):
+            torch.testing.assert_close(b, a, **tol)
+    with torch.no_grad():
+        torch.testing.assert_close(ours(x.contiguous(memory_format=torch.channels_last)), ref(x), **tol)
+
+
+def test_only_plain_stride1_3x3_convolutions_take_the_product_route():
+    from depthbins.networks.cpu_conv import MIN_OUT_CHANNELS, Conv3x3ProductGrad, use_product_weight_grad
+
+    n = MIN_OUT_CHANNELS
+    net = torch.nn.Sequential(torch.nn.Conv2d(3, n, 3, padding=1), torch.nn.Conv2d(n, n, 3, stride=2, padding=1),
+                              torch.nn.Conv2d(n, n, 7, padding=3), torch.nn.Conv2d(n, n - 1, 3, padding=1),
+                              torch.nn.Conv2d(n, n, 3, padding=1, padding_mode="reflect"), torch.nn.Conv2d(n, n, 3, groups=2),
+                              torch.nn.Conv2d(n, n, 3))
+    assert use_product_weight_grad(net) == 2
+    assert [type(m) is Conv3x3ProductGrad for m in net] == [True, False, False, False, False, False, True]
+    assert use_product_weight_grad(net) == 0  # already swapped
+
+
+def test_the_jobs_networks_take_the_product_route_with_channels_last_only():
+    from depthbins.networks.cpu_conv import Conv3x3ProductGrad
+    from depthbins.stack import build_model
+
+    def swapped(model):
+        return sum(type(m) is Conv3x3ProductGrad for m in model.modules())
+
+    small = ["data.height=64", "data.width=192"]
+    # ResNet-18: 13 stride-1 3x3 convolutions per encoder; the depth decoder's to 256, 128 and 64 channels (two each); the pose decoder's two
+    assert swapped(build_model(small)) == 13 + 13 + 6 + 2
+    assert swapped(build_model([*small, "model.product_weight_grad=false"])) == 0
+    assert swapped(build_model([*small, "model.channels_last=false"])) == 0

@@ -45,6 +45,10 @@ guard: ${guard}
 # channels-last weights and activations: the same function, 10-20 % faster convolutions on this
 # project's CPU (bench/train_step.py) and the layout tensor cores want under mixed precision
 channels_last: true
+# with channels_last, the networks' stride-1 3x3 convolutions take their weight gradient on the CPU as
+# one im2col product instead of oneDNN's (src/depthbins/networks/cpu_conv.py, bench/net_weight_grad.py);
+# the same values to float32 round-off; GPUs keep aten's backward
+product_weight_grad: true
 # the uncertainty sources the test at the end of training scores (AUSE/AURG): auto = the volume's
 # for a discrete head, none for the continuous one; all = every source the head has (post included,
 # a second forward pass); none; or names (src/depthbins/discretization/uncertainty.py)

@@ -36,13 +36,17 @@ class DepthPoseModel(nn.Module):
         channels_last: run both networks on channels-last tensors (weights and activations). The
             same function to float round-off, and faster convolutions on CPUs (oneDNN) and on GPUs
             with tensor cores; the objective still sees ordinary tensors.
+        product_weight_grad: with ``channels_last``, the networks' stride-1 3×3 convolutions take their
+            weight gradient on the CPU as one im2col product instead of oneDNN's
+            (:mod:`depthbins.networks.cpu_conv`; the same values to float32 round-off, aten's
+            backward on GPUs).
         stereo: the last source is the other camera's frame, warped with the batch's fixed
             ``stereo_T`` instead of a pose (Monodepth2's ``"s"``). With ``frame_offsets=(0,)`` the
             pose net is not used (stereo-only) and frozen.
     """
 
     def __init__(self, depth_net: DepthNet, pose_net: PoseNet, objective: SelfSupervisedObjective, frame_offsets: Sequence[int] = (0, -1, 1),
-                 channels_last: bool = False, stereo: bool = False):
+                 channels_last: bool = False, stereo: bool = False, product_weight_grad: bool = True):
         super().__init__()
         from depthbins.config import frame_offsets_problem
 
@@ -68,6 +72,11 @@ class DepthPoseModel(nn.Module):
         if self.channels_last:
             self.depth_net.to(memory_format=torch.channels_last)
             self.pose_net.to(memory_format=torch.channels_last)
+            if product_weight_grad:
+                from depthbins.networks.cpu_conv import use_product_weight_grad
+
+                use_product_weight_grad(self.depth_net)
+                use_product_weight_grad(self.pose_net)
 
     def poses(self, target_aug: Tensor, sources_aug: Tensor, stereo_T: Tensor | None = None) -> Tensor:
         """``(B, S, 4, 4)`` target → source transforms from the augmented images (and, with stereo,
