@@ -20,7 +20,7 @@ from depthbins.app.perf import tune_allocator
 tune_allocator()
 from step_profile import build as profile_build  # noqa: E402  (bench/, beside this file)
 from step_profile import training_step  # noqa: E402
-from timing import load_average, ratio_interval, rotated  # noqa: E402
+from timing import interleaved_times, load_average, ratio_interval  # noqa: E402
 
 H, W, BATCH, MAIN_JOB_STEPS = 64, 192, 4, 516
 
@@ -49,12 +49,7 @@ def main() -> None:
     steps["compiled"]()
     first = time.perf_counter() - t0
     steps["compiled, volume eager"]()
-    t = {n: [] for n in steps}
-    for r in range(args.rounds):
-        for n in rotated(list(steps), r):
-            t0 = time.perf_counter()
-            steps[n]()
-            t[n].append(time.perf_counter() - t0)
+    t = interleaved_times(steps, args.rounds)
     print(f"load after {load_average()}")
     eager, comp = statistics.median(t["eager"]), statistics.median(t["compiled"])
     m, lo, hi = ratio_interval([c / e for c, e in zip(t["compiled"], t["eager"])])

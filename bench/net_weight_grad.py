@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 from collections import Counter
 
 import torch
@@ -26,7 +25,7 @@ from depthbins.app.perf import tune_allocator
 
 tune_allocator()
 from step_profile import build, training_step  # noqa: E402  (bench/, beside this file)
-from timing import load_average, median_call_time, ratio_interval, rotated  # noqa: E402
+from timing import interleaved_times, load_average, median_call_time, ratio_interval, rotated  # noqa: E402
 
 from depthbins.discretization.volume import conv3x3_weight_grad  # noqa: E402
 from depthbins.networks import cpu_conv  # noqa: E402
@@ -91,13 +90,7 @@ def main() -> None:
     for s in steps.values():
         s()
         s()
-    times = {k: [] for k in steps}
-    for r in range(args.step_rounds):
-        for k in rotated(list(steps), r):
-            t0 = time.perf_counter()
-            steps[k]()
-            times[k].append(time.perf_counter() - t0)
-        print(f"  round {r + 1} " + ", ".join(f"{k} {v[-1]:.3f} s" for k, v in times.items()), flush=True)
+    times = interleaved_times(steps, args.step_rounds, report=True)
     m, lo, hi = ratio_interval([a / b for a, b in zip(times["route on"], times["route off"])])
     print(f"continuous step, route on / off: {m:.3f} [{lo:.3f}, {hi:.3f}]  (median steps {statistics.median(times['route off']):.3f} s off, "
           f"{statistics.median(times['route on']):.3f} s on)")

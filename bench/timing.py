@@ -46,6 +46,20 @@ def load_average() -> str:
     return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
+def interleaved_times(calls: dict, rounds: int, report: bool = False) -> dict[str, list[float]]:
+    """Seconds of each of ``calls`` (name -> function), one call of each per round in the rotated
+    order, ``rounds`` rounds (no warm-up: call them first); with ``report`` one line per round."""
+    times: dict[str, list[float]] = {name: [] for name in calls}
+    for r in range(rounds):
+        for name in rotated(list(calls), r):
+            t0 = time.perf_counter()
+            calls[name]()
+            times[name].append(time.perf_counter() - t0)
+        if report:
+            print(f"  round {r + 1} " + ", ".join(f"{name} {t[-1]:.3f} s" for name, t in times.items()), flush=True)
+    return times
+
+
 def median_call_time(fn, steps: int = 3) -> float:
     """Seconds: the median of ``steps`` timed calls of ``fn`` after one untimed warm-up call."""
     fn()

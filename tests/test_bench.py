@@ -42,10 +42,14 @@ def test_the_benchmarks_ratio_statistics():
     interval on one side of the target."""
     sys.path.insert(0, str(ROOT / "bench"))
     try:
-        from timing import ratio_interval, rotated, verdict
+        from timing import interleaved_times, ratio_interval, rotated, verdict
     finally:
         sys.path.remove(str(ROOT / "bench"))
     assert [rotated(["a", "b", "c"], r) for r in range(4)] == [["a", "b", "c"], ["b", "c", "a"], ["c", "a", "b"], ["a", "b", "c"]]
+    order = []
+    times = interleaved_times({n: (lambda n=n: order.append(n)) for n in "abc"}, 2)
+    assert order == ["a", "b", "c", "b", "c", "a"] and {n: len(t) for n, t in times.items()} == {"a": 2, "b": 2, "c": 2}
+    assert all(t >= 0 for ts in times.values() for t in ts)
     med, lo, hi = ratio_interval([1.0, 1.2, 1.1, 1.05, 1.3])
     assert med == 1.1 and 1.0 <= lo <= med <= hi <= 1.3
     assert ratio_interval([0.9] * 5) == (0.9, 0.9, 0.9)
