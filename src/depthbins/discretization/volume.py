@@ -170,7 +170,6 @@ class Volume:
         self.cache: list[Tensor | None] | None = None  # the forward's chunks of P, kept until the backward has read them
         self.totals: Tensor | None = None  # Σₓ Pₙ(x) (B, N) from the forward of a volume that is not kept
         self.pending: list[tuple[Tensor, Tensor]] = []  # (g_T (B, N), w (B, 1, H, W)) left by the occupancy's backward
-        self.cache_kept = False  # whether the chunks cached_probs last yielded were kept ones
 
     # -------------------------------------------------------------------- chunks
     def chunks(self):
@@ -196,11 +195,10 @@ class Volume:
     def cached_probs(self, release: bool = False, logits: bool = False):
         """``(slice, P chunk)`` pairs: the forward's kept chunks (each dropped once yielded with
         ``release``, the backward's use), else recomputed — as the chunk's logits with ``logits``
-        for a volume that is not kept (``cache_kept`` says which)."""
+        for a volume that is not kept."""
         cache = self.cache
         if release:
             self.cache = None
-        self.cache_kept = cache is not None
         for i, sl in enumerate(self.chunks()):
             if cache is None:
                 yield sl, (self.chunk_logits(sl) if logits else self.chunk_prob(sl))
@@ -300,7 +298,7 @@ def conv3x3_weight_grad(grad: Tensor, x: Tensor) -> tuple[Tensor, Tensor]:
         cols = windows[start:start + n].reshape(n * h * w, 9 * C)  # the one copy
         grads = g[start:start + n].reshape(n * h * w, N)
         k = min(4, pixel_blocks(1, n * h * w))
-        if k > 1:  # colsᵀ G as a batch of pixel blocks: 0.8x the single product's time (bench/conv_backward.py)
+        if k > 1:  # colsᵀ G as a batch of pixel blocks: 0.75-0.85x the single product's time (docstring)
             rows = n * h * w // k
             g_wt += torch.bmm(cols.view(k, rows, 9 * C).transpose(1, 2), grads.view(k, rows, N)).sum(0)
         else:
@@ -414,10 +412,10 @@ class _VolumeHead(torch.autograd.Function):
         g_b = torch.zeros_like(bias) if need_b else None
         g_bins = torch.zeros_like(bins) if need_bins else None
         fused = volume.compiled and g_disp is not None
+        kept = volume.cache is not None  # else cached_probs recomputes (the logits, for the fused form)
         for sl, prob in volume.cached_probs(release=True, logits=fused):  # kept since the forward, or recomputed
             chunk_pending = [(g[sl], w[sl]) for g, w in pending]
             if fused:  # one compiled pass: the softmax of a recomputed chunk, the bracket times P, Σₓ g_d P
-                kept = volume.cache_kept
                 form = compiled_form(fused_logits_grad if kept else fused_recomputed_grad)
                 g_logits, chunk_g_bins = form(prob, bins[sl], disp[sl], g_disp[sl], *[t for pair in chunk_pending for t in pair])
                 if need_bins:
