@@ -33,6 +33,7 @@ def main() -> None:
     x = torch.randn(B, C, H + 2, W + 2).contiguous(memory_format=torch.channels_last).requires_grad_(True)
     weight, bias = torch.randn(N, C, 3, 3) * 0.1, torch.zeros(N)
     V.CACHE_BYTES = 0  # not kept, whatever the size
+    V.HOLD_FOR_OCCUPANCY = False  # nor held for the occupancy (the default route since; this bench times the one before)
     _, volume = V.volume_head(x, weight, bias, torch.rand(B, N).sort(1).values)
 
     def everywhere(weights):

@@ -159,11 +159,12 @@ def test_the_product_weight_gradient_conv_equals_nn_conv2d(padding, bias, dtype,
     """Conv3x3ProductGrad: on CPU channels-last inputs its backward takes the im2col product for the
     weight (and bias) gradient, elsewhere aten's; output, input, weight and bias gradients equal
     nn.Conv2d's, and the state dict is nn.Conv2d's."""
+    from depthbins.discretization import volume
     from depthbins.networks import cpu_conv
 
     products = []
-    real = cpu_conv.conv3x3_weight_grad
-    monkeypatch.setattr(cpu_conv, "conv3x3_weight_grad", lambda *a: products.append(1) or real(*a))
+    real = volume.conv3x3_weight_grad
+    monkeypatch.setattr(volume, "conv3x3_weight_grad", lambda *a: products.append(1) or real(*a))
     g = torch.Generator().manual_seed(0)
     ref = torch.nn.Conv2d(6, 64, 3, padding=padding, bias=bias).to(dtype)
     ours = torch.nn.Sequential(torch.nn.Conv2d(6, 64, 3, padding=padding, bias=bias).to(dtype))

@@ -40,12 +40,14 @@ def _plain(x, w, b, bins, weights, scope="image"):
     return soft_argmax(prob, bins), occ
 
 
-@pytest.fixture(params=["one_chunk", "chunk_per_image", "recomputed"])
+@pytest.fixture(params=["one_chunk", "chunk_per_image", "held", "recomputed"])
 def chunking(request, monkeypatch):
     if request.param != "one_chunk":
         monkeypatch.setattr(volume_module, "CHUNK_BYTES", 1)  # every image its own chunk
-    if request.param == "recomputed":
-        monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)  # the occupancy recomputes the volume
+    if request.param in ("held", "recomputed"):
+        monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)  # not kept: the backward recomputes the volume
+        # held: the forward's chunks serve the occupancy; recomputed: the occupancy recomputes P too
+        monkeypatch.setattr(volume_module, "HOLD_FOR_OCCUPANCY", request.param == "held")
     return request.param
 
 
@@ -201,22 +203,26 @@ def test_no_volume_is_stored_for_the_backward():
     assert (2, 64, 16, 24) not in sizes and max(torch.Size(s).numel() for s in sizes) == x.numel()
 
 
-@pytest.mark.parametrize("cache_bytes, kept", [(0, False), (2 * 64 * 16 * 24 * 4, True)])
-def test_only_a_small_volume_is_kept_until_its_backward(cache_bytes, kept, monkeypatch):
+@pytest.mark.parametrize("cache_bytes, hold, kept", [(0, False, False), (0, True, False), (2 * 64 * 16 * 24 * 4, True, True)],
+                         ids=["recomputed", "held_for_the_occupancy", "kept"])
+def test_only_a_small_volume_is_kept_until_its_backward(cache_bytes, hold, kept, monkeypatch):
     """The head keeps its probabilities from the forward through the occupancy to the backward only
-    up to ``CACHE_BYTES``; a larger volume is recomputed for each — the same occupancy and the same
-    gradients either way, and the backward drops what was kept."""
+    up to ``CACHE_BYTES``; a larger one is held until the occupancy has read it
+    (``HOLD_FOR_OCCUPANCY``), or recomputed for the occupancy too — the same occupancy and the same
+    gradients every way, and the backward drops what was kept."""
     monkeypatch.setattr(volume_module, "CACHE_BYTES", cache_bytes)
+    monkeypatch.setattr(volume_module, "HOLD_FOR_OCCUPANCY", hold)
     x, w, b, bins, weights, gd = _inputs(torch.float32, B=2, N=64, H=16, W=24, C=4)
     xg = x.clone().requires_grad_(True)
     disp, volume = volume_head(xg, w, b, bins)
-    assert (volume.cache is not None) == kept
-    if kept:
+    assert (volume.cache is not None) == (kept or hold) and volume.held == (hold and not kept)
+    if kept or hold:
         assert sum(t.numel() for t in volume.cache) == 2 * 64 * 16 * 24
+    assert (volume.totals is None) == (kept or hold)  # the sparse occupancy's totals only when nothing is held
     occ, _ = bin_occupancy(None, weights, "image", volume)
     expected, _ = bin_occupancy(torch.softmax(F.conv2d(x, w, b), 1), weights, "image")
     torch.testing.assert_close(occ, expected)
-    assert (volume.cache is not None) == kept  # still there for the backward
+    assert (volume.cache is not None) == kept  # still there for the backward if kept; a held one is gone
     gocc = torch.randn_like(occ)
     ((disp * gd).sum() + (occ * gocc).sum()).backward()
     assert volume.cache is None  # dropped by the backward
@@ -256,6 +262,7 @@ def test_a_recomputed_volume_reads_its_occupancy_from_the_fewer_pixels(kind, mon
     and gradients as the unfused ops for every mix of weights (zeros, ones, fractions), in both
     layouts; float64 gradcheck through the complement."""
     monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)
+    monkeypatch.setattr(volume_module, "HOLD_FOR_OCCUPANCY", False)
     x, w, b, bins, _, gd = _inputs(torch.float64, B=3, N=9, H=6, W=7, C=4, seed=11)
     g = torch.Generator().manual_seed(12)
     u = torch.rand(3, 1, 6, 7, generator=g, dtype=torch.float64)
@@ -280,6 +287,7 @@ def test_a_recomputed_volume_reads_its_occupancy_from_the_fewer_pixels(kind, mon
 def test_the_occupancy_of_a_recomputed_volume_recomputes_only_the_fewer_pixels(monkeypatch):
     """With 90 % of the pixels kept, the occupancy computes P at the 10 % dropped ones."""
     monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)
+    monkeypatch.setattr(volume_module, "HOLD_FOR_OCCUPANCY", False)
     x, w, b, bins, _, _ = _inputs(torch.float32, B=1, N=6, H=10, W=10, C=3)
     weights = torch.ones(1, 1, 10, 10)
     weights[0, 0, :1] = 0  # 10 of 100 pixels dropped
@@ -290,6 +298,35 @@ def test_the_occupancy_of_a_recomputed_volume_recomputes_only_the_fewer_pixels(m
     occ, _ = bin_occupancy(None, weights, "image", volume)
     assert seen == [10]
     torch.testing.assert_close(occ, bin_occupancy(torch.softmax(F.conv2d(x, w, b), 1), weights, "image")[0])
+
+
+def test_a_held_volume_serves_the_occupancy_without_a_convolution_and_is_dropped_by_it(monkeypatch):
+    """A volume over ``CACHE_BYTES`` held for the occupancy: the occupancy runs no logits
+    convolution of its own and drops the held chunks; without an occupancy read the backward uses
+    them and recomputes nothing. Gradients equal the unfused ops either way."""
+    monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)
+    monkeypatch.setattr(volume_module, "HOLD_FOR_OCCUPANCY", True)
+    monkeypatch.setattr(volume_module, "CHUNK_BYTES", 1)
+    x, w, b, bins, weights, gd = _inputs(torch.float32, B=3, N=7, H=5, W=6, C=3, seed=4)
+    calls = []
+    real = volume_module.Volume.chunk_logits
+    monkeypatch.setattr(volume_module.Volume, "chunk_logits", lambda self, sl: calls.append(sl) or real(self, sl))
+    for read_occupancy in (True, False):
+        calls.clear()
+        xg = x.clone().requires_grad_(True)
+        disp, volume = volume_head(xg, w, b, bins)
+        assert len(calls) == 3 and volume.held  # the forward: one convolution per image
+        loss = (disp * gd).sum()
+        if read_occupancy:
+            occ, _ = bin_occupancy(None, weights, "image", volume)
+            assert len(calls) == 3 and volume.cache is None and not volume.held
+            loss = loss + occ.square().sum()
+        loss.backward()
+        assert len(calls) == (6 if read_occupancy else 3)  # the backward recomputes only what the occupancy dropped
+        xr = x.clone().requires_grad_(True)
+        plain_disp, plain_occ = _plain(xr, w, b, bins, weights)
+        ((plain_disp * gd).sum() + (plain_occ.square().sum() if read_occupancy else 0)).backward()
+        torch.testing.assert_close(xg.grad, xr.grad, atol=2e-5, rtol=2e-5)
 
 
 def test_loss_compile_compiles_the_heads_volume_arithmetic_and_only_then():

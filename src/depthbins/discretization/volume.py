@@ -12,10 +12,12 @@ Here no full volume ever exists in training. :func:`volume_head` takes the head'
 small maps, see :data:`CHUNK_BYTES`), computes the logits ``y``, ``P = softmax(y)`` and
 ``d = Σₙ bₙ Pₙ``. The occupancy ``Tₙ = Σₓ w(x) Pₙ(x)`` needs the auto-mask weights ``w``, known
 only after ``d`` was used for warping. A volume of at most :data:`CACHE_BYTES` keeps its chunks of
-``P`` from the forward until its backward has read them (it is computed once); a larger one keeps
-only ``Σₓ Pₙ(x)`` per image: the occupancy recomputes ``P`` at the fewer of the pixels that the
-auto-mask keeps or drops (:meth:`Volume.sparse_weighted_sum`), the backward all of it chunk by chunk. The
-backward applies, per chunk,
+``P`` from the forward until its backward has read them (it is computed once); a larger one holds
+them only until the occupancy has read them (:data:`HOLD_FOR_OCCUPANCY`: the objective reads it
+right after that scale's photometric loss, so they are gone before the step's peak), and the
+backward recomputes it chunk by chunk. With the hold off, a larger volume keeps only ``Σₓ Pₙ(x)``
+per image and the occupancy recomputes ``P`` at the fewer of the pixels that the auto-mask keeps or
+drops (:meth:`Volume.sparse_weighted_sum`). The backward applies, per chunk,
 
     ∂L/∂yₙ = Pₙ · ( g_d (bₙ − d) + w (g_Tₙ − Σₘ Pₘ g_Tₘ) ),    ∂L/∂bₙ = Σₓ g_d Pₙ,
 
@@ -30,8 +32,8 @@ does not compute a gradient itself: it leaves ``(g_T, w)`` in the :class:`Volume
 backward — which autograd runs after it, because it needs the gradient of the ``token`` output the
 occupancy consumed — folds them into the same pass.
 
-The price of a large volume is one more forward pass of the logits convolution per step and part of
-another (the occupancy's pixels); the gain
+The price of a large volume is one more forward pass of the logits convolution per step (and, with
+the hold off, part of another: the occupancy's pixels); the gain
 is the memory (no such volume and no gradient of it at the backward's peak) and the page faults. Values and
 gradients equal the unfused operations to float32 round-off (``tests/test_volume.py``, float64
 ``gradcheck``). Channels-last features keep their layout throughout. Evaluation does not come here:
@@ -59,6 +61,14 @@ CHUNK_BYTES = 16 * 2**20
 #: scales 1–3 of ADDV-128 (72 MB either way), recomputes ADDV-128's scale 0
 #: (``bench/train_step.py``; its ``addv-*-cached`` rows keep everything).
 CACHE_BYTES = 64 * 2**20
+
+#: A volume larger than :data:`CACHE_BYTES` keeps its forward chunks until the occupancy has read
+#: them (then drops them; the backward recomputes it): the objective reads a scale's occupancy right
+#: after that scale's photometric loss, scale 0 first, so what is held is gone before the later
+#: scales' loss tensors exist and the step's peak (the end of the forward) does not rise, while the
+#: occupancy costs no recomputation at all. Off: the occupancy recomputes ``P`` at some pixels
+#: (:meth:`Volume.sparse_weighted_sum`), as before.
+HOLD_FOR_OCCUPANCY = True
 
 
 def is_channels_last(t: Tensor) -> bool:
@@ -168,6 +178,7 @@ class Volume:
         self.shape = shape  # (B, N, H, W)
         self.token: Tensor | None = None
         self.cache: list[Tensor | None] | None = None  # the forward's chunks of P, kept until the backward has read them
+        self.held = False  # the cache is only held until the occupancy has read it (HOLD_FOR_OCCUPANCY)
         self.totals: Tensor | None = None  # Σₓ Pₙ(x) (B, N) from the forward of a volume that is not kept
         self.pending: list[tuple[Tensor, Tensor]] = []  # (g_T (B, N), w (B, 1, H, W)) left by the occupancy's backward
 
@@ -306,32 +317,39 @@ def conv3x3_weight_grad(grad: Tensor, x: Tensor) -> tuple[Tensor, Tensor]:
     return g_wt.view(3, 3, C, N).permute(3, 2, 0, 1), g.sum((0, 1, 2))
 
 
-def conv3x3_backward(grad: Tensor, x: Tensor, weight: Tensor, mask: list[bool]) -> tuple[Tensor | None, Tensor | None, Tensor | None]:
-    """``(∂L/∂x, ∂L/∂W, ∂L/∂b)`` (those ``mask`` asks for) of the valid 3×3 convolution ``conv2d(x, W, b)``
-    whose output has the gradient ``grad`` — aten's ``convolution_backward``, except for the weight
-    and bias of channels-last tensors on the CPU, where oneDNN's weight gradient took 1.3–4× the time
-    of the other routes (``bench/conv_backward.py``, its record in ``bench/records/``): there it is
-    :func:`conv3x3_weight_grad`'s single product for ``N ≥`` :data:`PRODUCT_MIN_BINS` = 32 bins
-    (0.33–0.59× oneDNN's time for N = 128 on its own, ``bench/conv_backward.py``), else aten's on NCHW
-    copies. For N = 32 the routes on their own looked the other way round, but inside the head
-    (``bench/weight_grad_in_head.py``, the head's forward and backward with L_u) the product took
-    ~270 ms against ~370–400 ms at scale 0 and ~150 against ~200 ms at scale 1; for N = 16 the
-    copies stay ahead (~185 against ~205 ms at scale 0). The route is a speed choice measured on
-    this project's 2-core CPU; the values are the same to float32 round-off."""
+def conv3x3_backward(grad: Tensor, x: Tensor, weight: Tensor, mask: list[bool], padding: tuple[int, int] = (0, 0),
+                     product_from: int = PRODUCT_MIN_BINS) -> tuple[Tensor | None, Tensor | None, Tensor | None]:
+    """``(∂L/∂x, ∂L/∂W, ∂L/∂b)`` (those ``mask`` asks for) of the stride-1 3×3 convolution
+    ``conv2d(x, W, b, padding=padding)`` (zero padding; the heads pass padded features and no
+    padding) whose output has the gradient ``grad`` — aten's ``convolution_backward``, except for the
+    weight and bias of channels-last tensors on the CPU, where oneDNN's weight gradient took 1.3–4×
+    the time of the other routes (``bench/conv_backward.py``, its record in ``bench/records/``): there
+    it is :func:`conv3x3_weight_grad`'s single product for ``N ≥ product_from`` output channels
+    (the heads: :data:`PRODUCT_MIN_BINS` = 32 bins, 0.33–0.59× oneDNN's time for N = 128 on its own;
+    the networks' convolutions, :mod:`depthbins.networks.cpu_conv`, choose theirs when they are
+    swapped), else aten's on NCHW copies. For N = 32 the routes on their own looked the other way
+    round, but inside the head (``bench/weight_grad_in_head.py``, the head's forward and backward
+    with L_u) the product took ~270 ms against ~370–400 ms at scale 0 and ~150 against ~200 ms at
+    scale 1; for N = 16 the copies stay ahead (~185 against ~205 ms at scale 0). The route is a
+    speed choice measured on this project's 2-core CPU; the values are the same to float32
+    round-off."""
     N = weight.shape[0]
     need_x, need_w, need_b = mask
+    pad = list(padding)
     gi = gw = gb = None
     if x.device.type == "cpu" and (need_w or need_b) and is_channels_last(x) and is_channels_last(grad):
         if need_x:
-            gi = torch.ops.aten.convolution_backward(grad, x, weight, [N], [1, 1], [0, 0], [1, 1], False, [0, 0], 1, [True, False, False])[0]
-        if N >= PRODUCT_MIN_BINS:
-            gw, gb = conv3x3_weight_grad(grad, x)
+            gi = torch.ops.aten.convolution_backward(grad, x, weight, [N], [1, 1], pad, [1, 1], False, [0, 0], 1, [True, False, False])[0]
+        if N >= product_from:
+            ph, pw = padding
+            padded = F.pad(x, (pw, pw, ph, ph)).contiguous(memory_format=torch.channels_last) if ph or pw else x
+            gw, gb = conv3x3_weight_grad(grad, padded)
         else:
-            _, gw, gb = torch.ops.aten.convolution_backward(grad.contiguous(), x.contiguous(), weight, [N], [1, 1], [0, 0], [1, 1], False, [0, 0], 1,
+            _, gw, gb = torch.ops.aten.convolution_backward(grad.contiguous(), x.contiguous(), weight, [N], [1, 1], pad, [1, 1], False, [0, 0], 1,
                                                             [False, need_w, need_b])
         return gi, (gw if need_w else None), (gb if need_b else None)
     if any(mask):
-        gi, gw, gb = torch.ops.aten.convolution_backward(grad, x, weight, [N], [1, 1], [0, 0], [1, 1], False, [0, 0], 1, mask)
+        gi, gw, gb = torch.ops.aten.convolution_backward(grad, x, weight, [N], [1, 1], pad, [1, 1], False, [0, 0], 1, mask)
     return gi, gw, gb
 
 
@@ -380,13 +398,14 @@ class _VolumeHead(torch.autograd.Function):
         volume = Volume(x, weight, bias, N, (B, N, H, W), compiled)
         disp = x.new_empty(B, 1, H, W)
         keep = B * N * H * W * x.element_size() <= CACHE_BYTES
-        volume.cache = [] if keep else None
-        if not keep:
+        volume.held = not keep and HOLD_FOR_OCCUPANCY
+        volume.cache = [] if keep or volume.held else None
+        if volume.cache is None:
             volume.totals = x.new_empty(B, N)
         for sl in volume.chunks():
             prob, disp[sl] = volume.chunk_forward(sl, bins[sl])
-            if keep:
-                volume.cache.append(prob)  # for the occupancy and the backward
+            if volume.cache is not None:
+                volume.cache.append(prob)  # for the occupancy (and the backward, if kept)
             else:
                 volume.totals[sl] = prob.sum((2, 3))  # for the occupancy (Volume.sparse_weighted_sum)
         token = x.new_zeros(())
@@ -450,7 +469,10 @@ class _WeightedSum(torch.autograd.Function):
         with torch.no_grad():
             if volume.cache is None and volume.totals is not None:
                 return volume.sparse_weighted_sum(weights)
-            return torch.cat([contract_pixels(prob, weights[sl]) for sl, prob in volume.cached_probs()])
+            total = torch.cat([contract_pixels(prob, weights[sl]) for sl, prob in volume.cached_probs()])
+            if volume.held:  # read once: dropped before the later scales' loss tensors exist
+                volume.cache, volume.held = None, False
+            return total
 
     @staticmethod
     def backward(ctx, g_total: Tensor):

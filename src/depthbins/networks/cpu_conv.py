@@ -5,7 +5,7 @@ for this project's shapes: for the ResNet-18 encoders' and the decoder's stride-
 it took longer than their forward (``bench/net_weight_grad.py``). The weight gradient is a single
 product of the output gradient and the im2col matrix of the (padded) input,
 :func:`depthbins.discretization.volume.conv3x3_weight_grad`, which the discrete heads' logits
-convolution already uses. :class:`Conv3x3ProductGrad` is an ``nn.Conv2d`` whose backward takes that
+convolution already uses (through the same :func:`~depthbins.discretization.volume.conv3x3_backward`). :class:`Conv3x3ProductGrad` is an ``nn.Conv2d`` whose backward takes that
 route for CPU channels-last inputs and is aten's everywhere else (CUDA, NCHW inputs, autocast, no
 gradient wanted). Its parameters, state dict and forward are ``nn.Conv2d``'s: :func:`use_product_weight_grad`
 swaps the class of a network's eligible convolutions in place, so checkpoints and Monodepth2's
@@ -20,7 +20,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 from torch import Tensor
 
-from depthbins.discretization.volume import conv3x3_weight_grad, is_channels_last
+from depthbins.discretization.volume import conv3x3_backward, is_channels_last
 
 
 class _ProductGradConv(torch.autograd.Function):
@@ -38,15 +38,8 @@ class _ProductGradConv(torch.autograd.Function):
         x, weight = ctx.saved_tensors
         need_x, need_w, need_b = ctx.needs_input_grad[:3]
         grad = grad.contiguous(memory_format=torch.channels_last)
-        g_x = g_w = g_b = None
-        if need_x:
-            g_x = torch.ops.aten.convolution_backward(grad, x, weight, None, [1, 1], list(ctx.padding), [1, 1], False, [0, 0], 1,
-                                                      [True, False, False])[0]
-        if need_w or need_b:
-            ph, pw = ctx.padding
-            padded = F.pad(x, (pw, pw, ph, ph)).contiguous(memory_format=torch.channels_last) if ph or pw else x
-            g_w, g_b = conv3x3_weight_grad(grad, padded)
-        return g_x, (g_w if need_w else None), (g_b if need_b and ctx.has_bias else None), None
+        g_x, g_w, g_b = conv3x3_backward(grad, x, weight, [need_x, need_w, need_b and ctx.has_bias], ctx.padding, product_from=0)
+        return g_x, g_w, g_b, None
 
 
 class Conv3x3ProductGrad(nn.Conv2d):
