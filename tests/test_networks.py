@@ -164,7 +164,7 @@ def test_the_product_weight_gradient_conv_equals_nn_conv2d(padding, bias, dtype,
 
     products = []
     real = volume.conv3x3_weight_grad
-    monkeypatch.setattr(volume, "conv3x3_weight_grad", lambda *a: products.append(1) or real(*a))
+    monkeypatch.setattr(volume, "conv3x3_weight_grad", lambda *a, **k: products.append(1) or real(*a, **k))
     g = torch.Generator().manual_seed(0)
     ref = torch.nn.Conv2d(6, 64, 3, padding=padding, bias=bias).to(dtype)
     ours = torch.nn.Sequential(torch.nn.Conv2d(6, 64, 3, padding=padding, bias=bias).to(dtype))

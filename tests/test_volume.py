@@ -167,6 +167,9 @@ def test_the_weight_gradient_by_one_product_equals_the_convolution_backward(cols
         got_w, got_b = volume_module.conv3x3_weight_grad(grad[1:], x[1:])
         torch.testing.assert_close(got_w, ref_w, atol=tol, rtol=tol)
         torch.testing.assert_close(got_b, ref_b, atol=tol, rtol=tol)
+        only_w, no_b = volume_module.conv3x3_weight_grad(grad[1:], x[1:], bias=False)  # no pass for a bias that is not wanted
+        assert no_b is None
+        torch.testing.assert_close(only_w, ref_w, atol=tol, rtol=tol)
 
 
 @pytest.mark.parametrize("route_from", [2, 10**6], ids=["product", "nchw_copies"])

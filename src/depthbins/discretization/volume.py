@@ -290,8 +290,9 @@ def im2col_view(x: Tensor) -> Tensor:
     return xs.as_strided((b, hp - 2, wp - 2, 3, 3, C), (sb, sh, sw, sh, sw, sc))
 
 
-def conv3x3_weight_grad(grad: Tensor, x: Tensor) -> tuple[Tensor, Tensor]:
-    """``(∂L/∂W (N, C, 3, 3), ∂L/∂b (N,))`` of the valid 3×3 convolution of channels-last ``x
+def conv3x3_weight_grad(grad: Tensor, x: Tensor, bias: bool = True) -> tuple[Tensor, Tensor | None]:
+    """``(∂L/∂W (N, C, 3, 3), ∂L/∂b (N,))`` (``None`` for the bias without ``bias``: the sum is a
+    pass over ``grad``) of the valid 3×3 convolution of channels-last ``x
     (b, C, h + 2, w + 2)`` whose output ``(b, N, h, w)`` (channels-last) has the gradient ``grad``:
     ``∂L/∂Wᵀ = cols(X)ᵀ · G``, a ``(9C, b·h·w) × (b·h·w, N)`` matrix product per :data:`COLS_BYTES`
     of the im2col matrix ``cols``, which a strided view of the channels-last storage gives with one
@@ -314,7 +315,7 @@ def conv3x3_weight_grad(grad: Tensor, x: Tensor) -> tuple[Tensor, Tensor]:
             g_wt += torch.bmm(cols.view(k, rows, 9 * C).transpose(1, 2), grads.view(k, rows, N)).sum(0)
         else:
             g_wt.addmm_(cols.t(), grads)
-    return g_wt.view(3, 3, C, N).permute(3, 2, 0, 1), g.sum((0, 1, 2))
+    return g_wt.view(3, 3, C, N).permute(3, 2, 0, 1), (g.sum((0, 1, 2)) if bias else None)
 
 
 def conv3x3_backward(grad: Tensor, x: Tensor, weight: Tensor, mask: list[bool], padding: tuple[int, int] = (0, 0),
@@ -343,7 +344,7 @@ def conv3x3_backward(grad: Tensor, x: Tensor, weight: Tensor, mask: list[bool], 
         if N >= product_from:
             ph, pw = padding
             padded = F.pad(x, (pw, pw, ph, ph)).contiguous(memory_format=torch.channels_last) if ph or pw else x
-            gw, gb = conv3x3_weight_grad(grad, padded)
+            gw, gb = conv3x3_weight_grad(grad, padded, bias=need_b)
         else:
             _, gw, gb = torch.ops.aten.convolution_backward(grad.contiguous(), x.contiguous(), weight, [N], [1, 1], pad, [1, 1], False, [0, 0], 1,
                                                             [False, need_w, need_b])
