@@ -65,9 +65,10 @@ CACHE_BYTES = 64 * 2**20
 #: A volume larger than :data:`CACHE_BYTES` keeps its forward chunks until the occupancy has read
 #: them (then drops them; the backward recomputes it): the objective reads a scale's occupancy right
 #: after that scale's photometric loss, scale 0 first, so what is held is gone before the later
-#: scales' loss tensors exist and the step's peak (the end of the forward) does not rise, while the
-#: occupancy costs no recomputation at all. Off: the occupancy recomputes ``P`` at some pixels
-#: (:meth:`Volume.sparse_weighted_sum`), as before.
+#: scales' loss tensors exist, and the occupancy costs no recomputation at all. ADDV-128 at 416×128,
+#: B = 8: 25 against 136–175 ms a step under a 51 % auto-mask, for +57 MiB (+1.6 %) of peak RSS
+#: (medians of 8 alternated processes, ``bench/README.md``). Off: the occupancy recomputes ``P`` at
+#: some pixels (:meth:`Volume.sparse_weighted_sum`), as before.
 HOLD_FOR_OCCUPANCY = True
 
 
