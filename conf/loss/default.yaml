@@ -24,3 +24,13 @@ keep_maps: false
 # to +6 % of the 516-step job, so the main job stays eager (an earlier eager step, 2.46 s, had made
 # it pay 18 %); `loss.compile=true` turns it on for any job.
 compile: false
+# each scale's loss differentiated down to its head's input, its head's parameters and the poses as
+# soon as it is computed, and its graph freed then (depthbins/losses/staged.py): the same gradients to
+# float round-off, one scale's loss graph alive at a time instead of four (continuous step at 416x128,
+# B 8: peak RSS about 2.7 instead of 3.3 GB), and the discrete heads' volumes kept from forward to
+# backward instead of recomputed (bench/README.md). false: one backward over the whole step.
+staged_backward: true
+# with staged_backward: keep every discrete volume until its scale's stage (nothing recomputed);
+# false: a volume over volume.CACHE_BYTES (ADDV-128's scale 0 at 416x128, B 8: 218 MB) is recomputed
+# for its occupancy and its backward instead: less peak memory, more arithmetic a step
+keep_volumes: true

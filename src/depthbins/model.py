@@ -59,12 +59,14 @@ class DepthPoseModel(nn.Module):
         self.pose_net = pose_net
         self.objective = objective
         objective.bind_depth_range(depth_net.depth_range)  # one range, the network's; a disagreeing copy is refused
-        if objective.compile:  # loss.compile: the discrete heads' volume arithmetic is compiled too
-            from depthbins.discretization.base import ProbabilityEstimator
+        from depthbins.discretization.base import ProbabilityEstimator
 
-            for module in depth_net.modules():
-                if isinstance(module, ProbabilityEstimator):
-                    module.compiled = True
+        for module in depth_net.modules():
+            if isinstance(module, ProbabilityEstimator):
+                # loss.compile: the discrete heads' volume arithmetic is compiled too; loss.staged_backward:
+                # each volume's backward follows its scale's loss, so it is kept rather than recomputed
+                module.compiled = module.compiled or objective.compile
+                module.keep_volume = objective.keep_volumes if objective.staged_backward else None
         self.source_offsets = offsets[1:]
         if not self.source_offsets:  # stereo-only: no pose to predict (DDP must not wait for its gradients)
             self.pose_net.requires_grad_(False)

@@ -32,12 +32,16 @@ class HeadOutput:
         volume: in training, the fused :class:`~depthbins.discretization.volume.Volume`, which the
             uniformizing loss takes its occupancy from; ``prob`` is then ``None`` (the volume is
             never stored whole in training; ``volume.prob()`` computes it for monitors).
+        cut: the tensors through which this scale's loss reaches the rest of the graph — the head's
+            input features and its trainable parameters (the decoder fills it in; the objective's
+            :func:`~depthbins.losses.staged.stage` differentiates the scale's loss down to them).
     """
 
     disp: Tensor
     prob: Tensor | None = None
     bins: Tensor | None = None
     volume: Volume | None = None
+    cut: tuple[Tensor, ...] = ()
 
     def probabilities(self) -> Tensor | None:
         """``prob``, or in training the fused volume's values (computed now, without gradient)."""
@@ -119,6 +123,10 @@ class ProbabilityEstimator(nn.Module):
         #: the fused volume's per-chunk arithmetic through torch.compile (set with ``loss.compile``, see
         #: :class:`~depthbins.model.DepthPoseModel`); not a parameter, not saved
         self.compiled = False
+        #: the fused volume's ``keep`` (:func:`~depthbins.discretization.volume.volume_head`): ``None``
+        #: without ``loss.staged_backward``, else ``loss.keep_volumes`` (set by
+        #: :class:`~depthbins.model.DepthPoseModel`; see :mod:`depthbins.losses.staged`)
+        self.keep_volume: bool | None = None
         if init == "zero":  # an exactly uniform volume at the start (see docs/uniformizing.md)
             nn.init.zeros_(self.logits.conv.weight)
             nn.init.zeros_(self.logits.conv.bias)
@@ -139,7 +147,7 @@ class ProbabilityEstimator(nn.Module):
 
     def fused(self, features: Tensor, bins: Tensor) -> tuple[Tensor, Volume]:
         """Training: ``(disp, Volume)`` through :func:`~depthbins.discretization.volume.volume_head`."""
-        return volume_head(self.logits.pad(features), *self.tempered_conv(), bins, compiled=self.compiled)
+        return volume_head(self.logits.pad(features), *self.tempered_conv(), bins, compiled=self.compiled, keep=self.keep_volume)
 
     def forward(self, features: Tensor) -> Tensor:
         """``(B, C, H, W)`` → probabilities ``(B, N, H, W)``."""

@@ -394,13 +394,13 @@ class _VolumeHead(torch.autograd.Function):
     """``(x_padded, weight, bias, bins) → (disp, token)``; see the module docstring."""
 
     @staticmethod
-    def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor, bins: Tensor, box: list, compiled: bool):
+    def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor, bins: Tensor, box: list, compiled: bool, keep_all: bool | None = None):
         B = x.shape[0]
         N, H, W = weight.shape[0], x.shape[2] - 2, x.shape[3] - 2
         volume = Volume(x, weight, bias, N, (B, N, H, W), compiled)
         disp = x.new_empty(B, 1, H, W)
-        keep = B * N * H * W * x.element_size() <= CACHE_BYTES
-        volume.held = not keep and HOLD_FOR_OCCUPANCY
+        keep = bool(keep_all) or B * N * H * W * x.element_size() <= CACHE_BYTES
+        volume.held = not keep and HOLD_FOR_OCCUPANCY and keep_all is None
         volume.cache = [] if keep or volume.held else None
         if volume.cache is None:
             volume.totals = x.new_empty(B, N)
@@ -458,7 +458,7 @@ class _VolumeHead(torch.autograd.Function):
                 g_w += gw
             if need_b:
                 g_b += gb
-        return g_x, g_w, g_b, g_bins, None, None
+        return g_x, g_w, g_b, g_bins, None, None, None
 
 
 class _WeightedSum(torch.autograd.Function):
@@ -483,19 +483,24 @@ class _WeightedSum(torch.autograd.Function):
         return torch.zeros((), dtype=g_total.dtype, device=g_total.device), None, None
 
 
-def volume_head(x_padded: Tensor, weight: Tensor, bias: Tensor, bins: Tensor, compiled: bool = False) -> tuple[Tensor, Volume]:
+def volume_head(x_padded: Tensor, weight: Tensor, bias: Tensor, bins: Tensor, compiled: bool = False, keep: bool | None = None) -> tuple[Tensor, Volume]:
     """Fused head: ``(disp (B, 1, H, W), Volume)`` from reflection-padded features
     ``(B, C, H + 2, W + 2)``, the 3×3 logits convolution ``weight (N, C, 3, 3)``, ``bias (N,)`` (the
     temperature already applied) and bins ``(B, N)``. ``compiled``: for channels-last features, the
     arithmetic between the convolution and its backward (softmax + soft-argmax per chunk; the
     bracket times ``P``) through ``torch.compile`` (:func:`fused_forward_chunk`,
-    :func:`fused_logits_grad`; the same values to float32 round-off; eager if compiling fails)."""
+    :func:`fused_logits_grad`; the same values to float32 round-off; eager if compiling fails).
+    ``keep`` (the staged backward of :mod:`depthbins.losses.staged`, whose backward follows within the
+    same scale's loss): ``True`` keeps the forward's chunks until the backward whatever their size;
+    ``False`` keeps a volume up to :data:`CACHE_BYTES` and recomputes a larger one without holding it
+    for the occupancy (staged, the scale's loss is the step's peak, and a held volume sits on it);
+    ``None`` (one backward over the step): :data:`CACHE_BYTES` and :data:`HOLD_FOR_OCCUPANCY`."""
     if x_padded.dim() != 4 or weight.dim() != 4 or weight.shape[1] != x_padded.shape[1]:
         raise ValueError(f"features {tuple(x_padded.shape)} do not fit the logits convolution {tuple(weight.shape)}")
     if bins.shape != (x_padded.shape[0], weight.shape[0]):
         raise ValueError(f"bins {tuple(bins.shape)} do not match {x_padded.shape[0]} images and {weight.shape[0]} bins")
     box: list = []
-    disp, token = _VolumeHead.apply(x_padded, weight, bias, bins, box, bool(compiled))
+    disp, token = _VolumeHead.apply(x_padded, weight, bias, bins, box, bool(compiled), keep)
     volume = box[0]
     volume.token = token
     return disp, volume

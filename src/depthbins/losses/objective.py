@@ -31,6 +31,7 @@ from depthbins.geometry.disparity import DepthRange
 from depthbins.geometry.view_synthesis import pixel_rays, synthesize_checked
 from depthbins.losses.photometric import IDENTITY_NOISE, min_reprojection, photometric_error
 from depthbins.losses.ssim import TargetStatistics, target_statistics
+from depthbins.losses.staged import stage
 from depthbins.losses.smoothness import edge_aware_smoothness, mean_normalise
 from depthbins.losses.uniformizing import NORMS, SCOPES, VARIANTS, mask_to_weights, uniformizing_loss
 from depthbins.precision import float32_region
@@ -44,8 +45,8 @@ class LossOutput:
     loss: Tensor
     terms: dict[str, Tensor] = field(default_factory=dict)
     maps: dict[str, Tensor] = field(default_factory=dict)
-    #: the loss split into its parts, with their gradients (``photometric`` = L_p + α₂ L_smooth,
-    #: ``uniformizing`` = α₃ L_u, each averaged over scales; they sum to ``loss``)
+    #: the loss split into its parts (``photometric`` = L_p + α₂ L_smooth, ``uniformizing`` = α₃ L_u,
+    #: each averaged over scales; they sum to ``loss``), with their gradients unless the backward was staged
     parts: dict[str, Tensor] = field(default_factory=dict)
 
 
@@ -75,6 +76,19 @@ class SelfSupervisedObjective(nn.Module):
             step on a CPU); falls back to eager with a warning where compiling fails.
             :class:`~depthbins.model.DepthPoseModel` turns on the discrete heads' compiled volume
             arithmetic with it (``ProbabilityEstimator.compiled``, :mod:`depthbins.discretization.volume`).
+        staged_backward: differentiate each scale's loss down to its head's input, the head's
+            parameters and the poses as soon as it is computed, and free its graph then
+            (:mod:`depthbins.losses.staged`): the same gradients to float round-off, one scale's loss
+            graph alive at a time instead of four, and the discrete heads' volumes never recomputed
+            (:class:`~depthbins.model.DepthPoseModel` keeps them, ``ProbabilityEstimator.keep_volume``).
+            Not for float16 features (``16-mixed``: the gradient scaler scales only the step's own backward).
+        keep_volumes: with ``staged_backward``, keep every discrete volume from its forward to its
+            scale's stage (nothing recomputed); false: a volume over
+            :data:`~depthbins.discretization.volume.CACHE_BYTES` is not kept (nor held for the
+            occupancy: staged, the scale-0 loss is the step's peak and a held volume sits on it) and
+            is recomputed at some pixels for the occupancy and wholly in its backward (ADDV-128's
+            scale 0 at 416×128, B = 8: its 218 MB off the step's peak for more than one more logits
+            convolution a step, ``bench/README.md``).
     """
 
     def __init__(
@@ -96,6 +110,8 @@ class SelfSupervisedObjective(nn.Module):
         max_depth: float | None = None,
         keep_maps: bool = False,
         compile: bool = False,
+        staged_backward: bool = False,
+        keep_volumes: bool = True,
     ):
         super().__init__()
         if uniformizing_variant not in VARIANTS:
@@ -125,6 +141,8 @@ class SelfSupervisedObjective(nn.Module):
         self.depth_range: DepthRange | None = None
         self.keep_maps = keep_maps
         self.compile = bool(compile)
+        self.staged_backward = bool(staged_backward)
+        self.keep_volumes = bool(keep_volumes)
 
     def bind_depth_range(self, depth_range: DepthRange) -> SelfSupervisedObjective:
         """Take the depth network's range (the objective converts disparity to depth with it);
@@ -167,6 +185,7 @@ class SelfSupervisedObjective(nn.Module):
         total = 0.0
         parts = {"photometric": 0.0, "uniformizing": 0.0}
         alpha3 = self.uniformizing_weight * self.uniformizing_ramp(step)
+        staged = self.staged_backward and torch.is_grad_enabled()
         # Everything that depends only on the resolution, not on the scale's disparity, once per step:
         identity_cache: dict[int, Tensor] = {}
         rays_cache: dict[int, Tensor] = {}
@@ -214,6 +233,9 @@ class SelfSupervisedObjective(nn.Module):
                         terms[f"uniformizing_argmax/{scale}"] = uniformizing_loss(out.prob, weights, "i", volume=out.volume, **kwargs)
             terms[f"automask_valid/{scale}"] = valid.float().mean().detach()
             terms[f"loss/{scale}"] = loss.detach()
+            if staged and out.cut and not any(t.dtype == torch.float16 for t in out.cut):  # float16: the scaler's backward only
+                loss = stage(loss, (*out.cut, T), where=f"the loss at scale {scale}")
+                parts = {k: v.detach() if isinstance(v, Tensor) else v for k, v in parts.items()}
             if self.keep_maps:
                 maps[f"automask/{scale}"] = valid
                 maps[f"warped/{scale}"] = warped.detach()

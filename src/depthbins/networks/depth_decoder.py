@@ -69,7 +69,10 @@ class DepthDecoder(nn.Module):
                 x.append(features[i - 1])
             x = self.decoder[2 * k + 1](torch.cat(x, 1))
             if i in wanted:
-                outputs[i] = self.decoder[wanted[i]](x)
+                head = self.decoder[wanted[i]]
+                outputs[i] = out = head(x)
+                if torch.is_grad_enabled():  # where the scale's loss meets the rest of the graph (losses/staged.py)
+                    out.cut = (x, *(p for p in head.parameters() if p.requires_grad))
         return outputs
 
     def _wanted(self, scales: Sequence[int]) -> dict[int, int]:

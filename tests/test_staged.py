@@ -1,0 +1,157 @@
+"""The staged backward (``loss.staged_backward``): each scale's loss differentiated as it is computed
+gives the gradients of one backward over the whole step, frees that scale's graph, keeps the discrete
+volumes instead of recomputing them, and refuses a graph it would cut wrongly."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from depthbins.discretization import volume as volume_module
+from depthbins.geometry import DEFAULT_NORMALISED_K, scale_intrinsics
+from depthbins.losses.staged import check_cut, stage
+from depthbins.stack import build_model
+
+B, H, W = 2, 64, 96
+
+
+def _toy():
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(3, 4, generator=g, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(4, 2, generator=g, dtype=torch.float64, requires_grad=True)
+    head = torch.randn(2, generator=g, dtype=torch.float64, requires_grad=True)
+    return x, w, head
+
+
+def test_stage_passes_the_gradients_of_the_cut_scaled_by_the_incoming_one():
+    grads = {}
+    for staged in (False, True):
+        x, w, head = _toy()
+        hidden = torch.tanh(x @ w)  # the "network"
+        per_scale = [((hidden * head).sum() ** 2), (hidden.exp() * head).mean()]
+        if staged:
+            per_scale = [stage(loss, (hidden, head)) for loss in per_scale]
+        total = (3.0 * per_scale[0] - 0.25 * per_scale[1]) / 2
+        total.backward()
+        grads[staged] = (total.detach(), x.grad, w.grad, head.grad)
+    for plain, staged in zip(grads[False], grads[True]):
+        torch.testing.assert_close(staged, plain, rtol=1e-12, atol=0)
+
+
+def test_stage_refuses_a_graph_that_reaches_past_its_cut():
+    x, w, head = _toy()
+    hidden = torch.tanh(x @ w)
+    loss = (hidden * head).sum() + (w**2).sum()  # w reaches the loss beside hidden
+    with pytest.raises(RuntimeError, match=r"the loss at scale 2 reaches a parameter or leaf tensor of shape \(4, 2\).*staged_backward=false"):
+        stage(loss, (hidden, head), where="the loss at scale 2")
+    check_cut(loss, (hidden, head, w))  # with w in the cut the graph is fine
+
+
+def test_stage_leaves_a_loss_without_gradient_alone_and_takes_only_scalars():
+    x, w, head = _toy()
+    with torch.no_grad():
+        value = (x @ w).sum()
+    assert stage(value, (x,)) is value
+    with pytest.raises(ValueError, match="scalar"):
+        stage(x @ w, (x,))
+
+
+def _batch(dtype, stereo=False, seed=1):
+    Ks, _ = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
+    K = [torch.from_numpy(k)[None].repeat(B, 1, 1).to(dtype) for k in Ks]
+    g = torch.Generator().manual_seed(seed)
+    frames = torch.rand(B, 4 if stereo else 3, 3, H, W, generator=g, dtype=dtype)
+    target = [torch.nn.functional.interpolate(frames[:, 0], scale_factor=1 / 2**s, mode="area") if s else frames[:, 0] for s in range(4)]
+    stereo_T = None
+    if stereo:
+        stereo_T = torch.eye(4, dtype=dtype).repeat(B, 1, 1)
+        stereo_T[:, 0, 3] = 0.1
+    return target, [frames[:, 1:]], K, frames[:, 0], frames[:, 1:], stereo_T
+
+
+HEADS = {
+    "continuous": ["discretization=continuous"],
+    "ud": ["discretization=ud", "bins=6"],
+    "sid": ["discretization=sid", "bins=6"],
+    "addv": ["discretization=addv", "bins=6"],
+    "addv_ms_v1": ["discretization=addv", "bins=6", "supervision=ms", "loss.v1_multiscale=true", "data.source_scales=[0,1,2,3]"],
+    "addv_recomputed": ["discretization=addv", "bins=6", "loss.keep_volumes=false"],
+}
+
+
+@pytest.mark.parametrize("head", list(HEADS))
+def test_the_staged_step_has_the_gradients_of_one_backward(head, monkeypatch):
+    """float64, every parameter of both networks: the same loss and the same gradients (to round-off:
+    the poses' and features' gradients are summed over the scales in another order)."""
+    if "loss.keep_volumes=false" in HEADS[head]:  # every volume over CACHE_BYTES: recomputed, staged or not
+        monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)
+    stereo = "supervision=ms" in HEADS[head]
+    results = {}
+    for staged in (False, True):
+        torch.manual_seed(0)
+        model = build_model([*HEADS[head], f"loss.staged_backward={str(staged).lower()}", f"data.height={H}", f"data.width={W}"]).double()
+        target, sources, K, tgt_aug, src_aug, stereo_T = _batch(torch.float64, stereo)
+        if "loss.v1_multiscale=true" in HEADS[head]:
+            sources = [torch.nn.functional.interpolate(sources[0].flatten(0, 1), scale_factor=1 / 2**s, mode="area").unflatten(0, (B, -1))
+                       if s else sources[0] for s in range(4)]
+        torch.manual_seed(1)  # the tie-breaking noise
+        out = model(target, sources, K, tgt_aug, src_aug, stereo_T=stereo_T)
+        out.losses.loss.backward()
+        results[staged] = (out.losses.loss.detach(), {n: p.grad for n, p in model.named_parameters() if p.grad is not None})
+    (loss, grads), (staged_loss, staged_grads) = results[False], results[True]
+    assert staged_grads.keys() == grads.keys() and len(grads) > 100
+    torch.testing.assert_close(staged_loss, loss, rtol=1e-13, atol=0)
+    for name, g in grads.items():
+        torch.testing.assert_close(staged_grads[name], g, rtol=1e-9, atol=1e-12 * float(g.abs().max()), msg=name)
+
+
+def test_the_staged_step_keeps_every_volume_and_frees_it_before_the_step_backward(monkeypatch):
+    """With the volume under CACHE_BYTES nowhere, no chunk is ever recomputed: the logits convolution
+    runs once per chunk (the forward), and each scale's volume is released by its own stage."""
+    monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)
+    calls = []
+    real = volume_module.Volume.chunk_logits
+    monkeypatch.setattr(volume_module.Volume, "chunk_logits", lambda self, sl: calls.append(sl) or real(self, sl))
+    model = build_model(["discretization=addv", "bins=6", "loss.staged_backward=true", f"data.height={H}", f"data.width={W}"])
+    target, sources, K, tgt_aug, src_aug, _ = _batch(torch.float32)
+    out = model(target, sources, K, tgt_aug, src_aug)
+    forward_calls = len(calls)
+    assert forward_calls == sum(len(list(o.volume.chunks())) for o in out.heads.values())
+    assert all(o.volume.cache is None and not o.volume.pending for o in out.heads.values())  # read by their stage's backward
+    out.losses.loss.backward()
+    assert len(calls) == forward_calls  # the step's backward recomputed nothing
+    assert all(p.grad is not None for n, p in model.depth_net.named_parameters() if ".fc." not in n)  # (torchvision's unused classifier)
+
+
+@pytest.mark.parametrize("staged, held", [(False, True), (True, False)], ids=["one_backward_holds", "staged_does_not"])
+def test_a_volume_that_is_not_kept_is_held_for_its_occupancy_only_without_staging(staged, held, monkeypatch):
+    """``loss.keep_volumes=false``: staged, a volume over CACHE_BYTES is not held for the occupancy
+    (the scale's loss is the step's peak); with one backward it is (HOLD_FOR_OCCUPANCY)."""
+    monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)
+    seen = []
+    real = volume_module._WeightedSum.forward
+    monkeypatch.setattr(volume_module._WeightedSum, "forward", staticmethod(lambda ctx, t, w, v: seen.append((v.held, v.cache is not None)) or real(ctx, t, w, v)))
+    model = build_model(["discretization=addv", "bins=6", f"loss.staged_backward={str(staged).lower()}", "loss.keep_volumes=false",
+                         f"data.height={H}", f"data.width={W}"])
+    target, sources, K, tgt_aug, src_aug, _ = _batch(torch.float32)
+    model(target, sources, K, tgt_aug, src_aug).losses.loss.backward()
+    assert seen == [(held, held)] * 4
+
+
+def test_the_staged_step_frees_each_scales_loss_graph():
+    """After the forward, nothing of a scale's loss graph is reachable from the step's loss but the
+    staged node: its inputs are the heads' features and parameters and the poses."""
+    model = build_model(["discretization=continuous", "loss.staged_backward=true", f"data.height={H}", f"data.width={W}"])
+    target, sources, K, tgt_aug, src_aug, _ = _batch(torch.float32)
+    out = model(target, sources, K, tgt_aug, src_aug)
+    names = set()
+    todo = [out.losses.loss.grad_fn]
+    while todo:
+        node = todo.pop()
+        if node is None:
+            continue
+        names.add(type(node).__name__)
+        if type(node).__name__ != "_StagedBackward":
+            todo.extend(n for n, _ in node.next_functions)
+    assert "_StagedBackward" in names
+    assert not {"GridSampler2DBackward0", "SigmoidBackward0"} & names  # warping and the heads are behind the stages
