@@ -21,10 +21,11 @@ runs them (allocator tuned, :mod:`depthbins.app.perf`; channels-last networks, `
 and with the job's fused Adam (``model.optimizer.fused``); ``*-untuned``, ``*+nchw`` and
 ``*-unfused`` rows show what each of the three buys; ``*+compile`` rows run the photometric error
 through ``torch.compile`` (``loss.compile=true``; compiled in the warm-up steps, not timed);
-``addv-*-cached`` rows keep every scale's probability volume from the head's forward until its
-backward (``discretization.volume.CACHE_BYTES`` unlimited) instead of recomputing the large ones
-(by default ADDV-128's scale 0) for the occupancy and the backward — two convolution passes less,
-the volume held on top of the step's peak. The
+every row stages the backward by scale (``loss.staged_backward``, :mod:`depthbins.losses.staged`) and
+keeps each probability volume until its scale's stage; ``*-unstaged`` rows run one backward over the
+step instead (and recompute ADDV-128's scale-0 volume, ``CACHE_BYTES``), ``addv-*-recomputed`` rows
+stage but recompute that volume (``loss.keep_volumes=false``); ``addv-*-cached`` rows (unstaged
+only) keep every volume (``discretization.volume.CACHE_BYTES`` unlimited). The
 ``vs cont.`` column divides a row's peak RSS by the continuous row's of the same kind (compiled or
 not).
 
@@ -65,6 +66,10 @@ DEFAULT_CONFIGS = ["md2-real", "continuous", "addv-32", "addv-128", "continuous+
 TARGETS = [("addv-32", "continuous", 1.10), ("addv-128", "continuous", 1.25), ("addv-32+compile", "continuous+compile", 1.10),
            ("addv-128+compile", "continuous+compile", 1.25), ("continuous+compile", "md2-real", 0.60)]
 RSS_TARGET = ("addv-128", "continuous", 1.05)
+#: The ratios printed beside the targets' when their rows ran: the recomputed volume and the unstaged
+#: step (``addv-128-recomputed``: ``loss.keep_volumes=false``; ``*-unstaged``: ``loss.staged_backward=false``).
+STEP_OTHERS = [("addv-128-recomputed", "continuous", 1.25), ("addv-128-unstaged", "continuous-unstaged", 1.25)]
+RSS_OTHERS = [("addv-128-recomputed", "continuous", 1.05), ("addv-128-unstaged", "continuous-unstaged", 1.05)]
 
 
 def _rss_mib() -> float:
@@ -77,6 +82,9 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
     compiled = config.endswith("+compile")
     config = config.removesuffix("+compile")
     cached = config.endswith("-cached")
+    staging = {"-unstaged": ["loss.staged_backward=false"], "-recomputed": ["loss.keep_volumes=false"]}
+    extra = [o for suffix, o in staging.items() if config.endswith(suffix)]
+    config = config.removesuffix("-unstaged").removesuffix("-recomputed")
     config = config.removesuffix("-untuned").removesuffix("-unfused").removesuffix("-cached")
     if cached:
         from depthbins.discretization import volume
@@ -93,7 +101,8 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
 
     torch.manual_seed(0)
     # the training job's model from conf/ (ADDV: τ 0.5, the config's defaults), as depthbins-train builds it
-    model = build_model([*head_overrides(config), f"loss.compile={str(compiled).lower()}", f"model.channels_last={str(channels_last).lower()}"])
+    model = build_model([*head_overrides(config), f"loss.compile={str(compiled).lower()}", f"model.channels_last={str(channels_last).lower()}",
+                         *(o for overrides in extra for o in overrides)])
     # the job's optimiser (conf/model/default.yaml: fused Adam); the restatement keeps Monodepth2's plain Adam
     opt = torch.optim.Adam(model.parameters(), 1e-4, fused=fused and config != "md2-style")
     Ks, inv_Ks = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
@@ -205,7 +214,11 @@ def main() -> None:
     print(f"load average after: {load_average()}")
     print("\nTargets (per-round ratios: median [bootstrap 95 % interval] over the rounds that ran both rows):")
     for batch in args.batch:
-        for row, base, target, key in [(*t, "median_s") for t in TARGETS] + [(*RSS_TARGET, "peak_rss_mib")]:
+        targets = [(*t, "median_s", True) for t in TARGETS] + [(*RSS_TARGET, "peak_rss_mib", True)]
+        others = [(*t, "median_s", False) for t in STEP_OTHERS] + [(*t, "peak_rss_mib", False) for t in RSS_OTHERS]
+        for row, base, target, key, always in targets + others:
+            if not always and (row, batch) not in results:
+                continue
             ratios = [per_round[row, batch, r][key] / per_round[base, batch, r][key] for r in range(args.rounds)
                       if (row, batch, r) in per_round and (base, batch, r) in per_round]
             what = "peak RSS" if key == "peak_rss_mib" else "step"

@@ -30,6 +30,15 @@ def test_the_training_step_benchmark_runs_with_and_without_the_cached_suffix():
     assert abs(cached["loss"] - plain["loss"]) <= 1e-5 * plain["loss"]
 
 
+def test_the_training_step_benchmark_parses_the_staging_suffixes():
+    """``-unstaged`` (one backward over the step) and ``-recomputed`` (``loss.keep_volumes=false``)
+    are the same step as the staged default: the same loss."""
+    plain = _one("addv-8")
+    for suffix in ("-unstaged", "-recomputed"):
+        other = _one(f"addv-8{suffix}")
+        assert abs(other["loss"] - plain["loss"]) <= 1e-5 * plain["loss"], suffix
+
+
 def test_the_uncertainty_evaluation_benchmark_runs_and_prints_its_verdict():
     out = subprocess.run([sys.executable, str(ROOT / "bench" / "uncertainty_eval.py"), "--frames", "3", "--batch", "3", "--rounds", "2"],
                          capture_output=True, text=True, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=600)

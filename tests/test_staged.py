@@ -155,3 +155,31 @@ def test_the_staged_step_frees_each_scales_loss_graph():
             todo.extend(n for n, _ in node.next_functions)
     assert "_StagedBackward" in names
     assert not {"GridSampler2DBackward0", "SigmoidBackward0"} & names  # warping and the heads are behind the stages
+
+
+def _staged_nodes(loss) -> int:
+    count, todo, seen = 0, [loss.grad_fn], set()
+    while todo:
+        node = todo.pop()
+        if node is None or node in seen:
+            continue
+        seen.add(node)
+        count += type(node).__name__ == "_StagedBackward"
+        todo.extend(n for n, _ in node.next_functions)
+    return count
+
+
+def test_float16_features_are_not_staged():
+    """Under float16 autocast (``16-mixed``) the gradient scaler's factor reaches only the step's own
+    backward, so the objective leaves those scales unstaged; float32 features are staged."""
+    model = build_model(["discretization=continuous", "loss.staged_backward=true", f"data.height={H}", f"data.width={W}"])
+    target, sources, K, tgt_aug, src_aug, _ = _batch(torch.float32)
+    assert _staged_nodes(model(target, sources, K, tgt_aug, src_aug).losses.loss) == 4
+    with torch.autocast("cpu", dtype=torch.float16):
+        heads = model.depth_net(tgt_aug.contiguous(memory_format=torch.channels_last))
+        assert heads[0].cut[0].dtype == torch.float16
+        T = model.poses(tgt_aug, src_aug)
+        loss = model.objective(heads, target, sources, T, K).loss
+    assert _staged_nodes(loss) == 0
+    loss.backward()
+    assert model.depth_net.decoder.head(0).conv.weight.grad is not None

@@ -32,6 +32,12 @@ does not compute a gradient itself: it leaves ``(g_T, w)`` in the :class:`Volume
 backward — which autograd runs after it, because it needs the gradient of the ``token`` output the
 occupancy consumed — folds them into the same pass.
 
+With the staged backward (``loss.staged_backward``, :mod:`depthbins.losses.staged`, the training
+default) a volume's backward runs within its own scale's loss, before the later scales' forward
+tensors exist, so :class:`~depthbins.discretization.base.ProbabilityEstimator` keeps every volume
+(``keep=True``, ``loss.keep_volumes``) and nothing is recomputed; ``loss.keep_volumes=false`` keeps
+the rule above without the hold (``keep=False``).
+
 The price of a large volume is one more forward pass of the logits convolution per step (and, with
 the hold off, part of another: the occupancy's pixels); the gain
 is the memory (no such volume and no gradient of it at the backward's peak) and the page faults. Values and
