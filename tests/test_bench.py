@@ -19,23 +19,17 @@ def _one(config: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def test_the_training_step_benchmark_runs_with_and_without_the_cached_suffix():
-    """The script's one-configuration mode, with the ``-cached`` suffix parsed off (at B = 1 an
-    8-bin volume is under ``CACHE_BYTES`` either way: the same step, the same loss; the recomputed
-    occupancy's values are ``tests/test_volume.py``'s)."""
-    cached, plain = _one("addv-8-cached"), _one("addv-8")
-    for result in (cached, plain):
-        assert result["median_s"] > 0 and result["peak_rss_mib"] > 0
-    assert 0 < plain["loss"] < 10
-    assert abs(cached["loss"] - plain["loss"]) <= 1e-5 * plain["loss"]
-
-
-def test_the_training_step_benchmark_parses_the_staging_suffixes():
-    """``-unstaged`` (one backward over the step) and ``-recomputed`` (``loss.keep_volumes=false``)
-    are the same step as the staged default: the same loss."""
+def test_the_training_step_benchmark_runs_with_and_without_its_suffixes():
+    """The script's one-configuration mode, with the ``-cached``, ``-unstaged`` (one backward over
+    the step) and ``-recomputed`` (``loss.keep_volumes=false``) suffixes parsed off: at B = 1 an
+    8-bin volume is under ``CACHE_BYTES`` either way, so each is the same step with the same loss (the
+    recomputed occupancy's values are ``tests/test_volume.py``'s, the staged gradients
+    ``tests/test_staged.py``'s)."""
     plain = _one("addv-8")
-    for suffix in ("-unstaged", "-recomputed"):
+    assert plain["median_s"] > 0 and plain["peak_rss_mib"] > 0 and 0 < plain["loss"] < 10
+    for suffix in ("-cached", "-unstaged", "-recomputed"):
         other = _one(f"addv-8{suffix}")
+        assert other["median_s"] > 0 and other["peak_rss_mib"] > 0
         assert abs(other["loss"] - plain["loss"]) <= 1e-5 * plain["loss"], suffix
 
 
