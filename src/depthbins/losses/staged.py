@@ -18,7 +18,8 @@ values, the gradients of ``X_s`` and ``T`` summed over the scales in another ord
   without staging);
 - **the discrete heads' volume** is kept from its forward to its backward at every scale, because
   that backward now runs within the same scale's loss instead of after the whole forward: nothing is
-  recomputed (:data:`~depthbins.discretization.volume.CACHE_BYTES` no longer applies).
+  recomputed (``loss.keep_volumes``; with it off, :data:`~depthbins.discretization.volume.CACHE_BYTES`
+  decides as without staging, without the hold for the occupancy).
 
 :func:`stage` checks, before it differentiates, that every path from ``L_s`` back to a tensor that
 needs a gradient goes through the tensors it was given; a head that read anything else (a custom head
