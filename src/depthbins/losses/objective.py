@@ -82,6 +82,7 @@ class SelfSupervisedObjective(nn.Module):
             graph alive at a time instead of four, and the discrete heads' volumes never recomputed
             (:class:`~depthbins.model.DepthPoseModel` keeps them, ``ProbabilityEstimator.keep_volume``).
             Not for float16 features (``16-mixed``: the gradient scaler scales only the step's own backward).
+            Off when the class is built directly; on in ``conf/loss/default.yaml``, which the jobs compose.
         keep_volumes: with ``staged_backward``, keep every discrete volume from its forward to its
             scale's stage (nothing recomputed); false: a volume over
             :data:`~depthbins.discretization.volume.CACHE_BYTES` is not kept (nor held for the

@@ -24,7 +24,7 @@ values, the gradients of ``X_s`` and ``T`` summed over the scales in another ord
 :func:`stage` checks, before it differentiates, that every path from ``L_s`` back to a tensor that
 needs a gradient goes through the tensors it was given; a head that read anything else (a custom head
 sharing a module with another scale's head through something other than its parameters, say) gets
-a ``RuntimeError`` naming the node, instead of gradients that silently miss a part. The objective
+a ``RuntimeError`` naming the leaf's shape, instead of gradients that silently miss a part. The objective
 does not stage a scale whose features are float16 (``16-mixed``): the gradient scaler's factor, which
 keeps float16 gradients from underflowing, is applied by the step's backward only.
 """
