@@ -16,35 +16,17 @@ import time
 from depthbins.app.perf import tune_allocator
 
 tune_allocator()
-import torch  # noqa: E402
-from timing import head_overrides, load_average, ratio_interval, rotated  # noqa: E402  (bench/, beside this file)
-
-from depthbins.geometry import DEFAULT_NORMALISED_K, scale_intrinsics  # noqa: E402
-from depthbins.stack import build_model  # noqa: E402
-
-B, H, W = 8, 128, 416
+from step_profile import build, training_step  # noqa: E402  (bench/, beside this file)
+from timing import load_average, ratio_interval, rotated  # noqa: E402  (bench/, beside this file)
 
 
 def main() -> None:
     rounds = int(sys.argv[1])
-    compiled = "true" if len(sys.argv) > 2 and sys.argv[2] == "compile" else "false"
+    compiled = len(sys.argv) > 2 and sys.argv[2] == "compile"
     heads = (sys.argv[3] if len(sys.argv) > 3 else "continuous,addv-128").split(",")
-    Ks, _ = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
-    K = [torch.from_numpy(k)[None].repeat(B, 1, 1) for k in Ks]
-    frames = torch.rand(B, 3, 3, H, W)
-    target = [torch.nn.functional.interpolate(frames[:, 0], scale_factor=1 / 2**s, mode="area") if s else frames[:, 0] for s in range(4)]
 
     def make(head: str, staged: str):
-        torch.manual_seed(0)
-        model = build_model([*head_overrides(head), f"loss.compile={compiled}", f"loss.staged_backward={staged}"])
-        opt = torch.optim.Adam(model.parameters(), 1e-4, fused=True)
-
-        def step():
-            opt.zero_grad(set_to_none=True)
-            model(target, [frames[:, 1:]], K, frames[:, 0], frames[:, 1:]).losses.loss.backward()
-            opt.step()
-
-        return step
+        return training_step(build(head, 8, compiled, extra=(f"loss.staged_backward={staged}",)))
 
     names = [(h, s) for h in heads for s in ("false", "true")]
     steps = {k: make(*k) for k in names}
@@ -52,7 +34,7 @@ def main() -> None:
         steps[k]()
         steps[k]()
     t = {k: [] for k in names}
-    print(f"{'compiled' if compiled == 'true' else 'eager'}; load before", load_average(), flush=True)
+    print(f"{'compiled' if compiled else 'eager'}; load before", load_average(), flush=True)
     for r in range(rounds):
         for k in rotated(names, r):
             t0 = time.perf_counter()

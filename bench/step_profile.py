@@ -30,10 +30,11 @@ H, W = 128, 416
 CHANNELS = {0: 16, 1: 32, 2: 64, 3: 128}  # the decoder's channels at each head's scale
 
 
-def build(name: str, batch: int, compiled: bool = False, height: int = H, width: int = W, product_weight_grad: bool | None = None):
+def build(name: str, batch: int, compiled: bool = False, height: int = H, width: int = W, product_weight_grad: bool | None = None,
+          extra: tuple[str, ...] = ()):
     """``(model, fused Adam, K, frames, target)`` for ``continuous`` / ``addv-<N>``: the job's model
     from conf/ (``loss.compile`` as given; ``model.product_weight_grad`` the config's unless given),
-    random frames at ``width x height`` (416x128)."""
+    random frames at ``width x height`` (416x128); ``extra``: more config overrides."""
     from depthbins.geometry import DEFAULT_NORMALISED_K, scale_intrinsics
     from depthbins.stack import build_model
 
@@ -41,6 +42,7 @@ def build(name: str, batch: int, compiled: bool = False, height: int = H, width:
     overrides = [*head_overrides(name), f"loss.compile={str(compiled).lower()}"]
     if product_weight_grad is not None:
         overrides.append(f"model.product_weight_grad={str(product_weight_grad).lower()}")
+    overrides.extend(extra)
     model = build_model(overrides)
     opt = torch.optim.Adam(model.parameters(), 1e-4, fused=True)
     Ks, _ = scale_intrinsics(DEFAULT_NORMALISED_K, width, height, 4)

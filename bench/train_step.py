@@ -82,7 +82,7 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
     compiled = config.endswith("+compile")
     config = config.removesuffix("+compile")
     cached = config.endswith("-cached")
-    staging = {"-unstaged": ["loss.staged_backward=false"], "-recomputed": ["loss.keep_volumes=false"]}
+    staging = {"-unstaged": "loss.staged_backward=false", "-recomputed": "loss.keep_volumes=false"}
     extra = [o for suffix, o in staging.items() if config.endswith(suffix)]
     config = config.removesuffix("-unstaged").removesuffix("-recomputed")
     config = config.removesuffix("-untuned").removesuffix("-unfused").removesuffix("-cached")
@@ -102,7 +102,7 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
     torch.manual_seed(0)
     # the training job's model from conf/ (ADDV: τ 0.5, the config's defaults), as depthbins-train builds it
     model = build_model([*head_overrides(config), f"loss.compile={str(compiled).lower()}", f"model.channels_last={str(channels_last).lower()}",
-                         *(o for overrides in extra for o in overrides)])
+                         *extra])
     # the job's optimiser (conf/model/default.yaml: fused Adam); the restatement keeps Monodepth2's plain Adam
     opt = torch.optim.Adam(model.parameters(), 1e-4, fused=fused and config != "md2-style")
     Ks, inv_Ks = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
