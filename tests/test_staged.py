@@ -79,17 +79,25 @@ HEADS = {
 }
 
 
+STAGINGS = {"scales": ["loss.stage_images=0"], "images": ["loss.stage_images=1"]}
+
+
+@pytest.mark.parametrize("staging", list(STAGINGS))
 @pytest.mark.parametrize("head", list(HEADS))
-def test_the_staged_step_has_the_gradients_of_one_backward(head, monkeypatch):
+def test_the_staged_step_has_the_gradients_of_one_backward(head, staging, monkeypatch):
     """float64, every parameter of both networks: the same loss and the same gradients (to round-off:
-    the poses' and features' gradients are summed over the scales in another order)."""
+    the poses' and features' gradients are summed over the scales in another order), staged per scale
+    or per scale and image (the heads then run in the objective, one image at a time); the
+    tie-breaking noise is on, drawn alike."""
     if "loss.keep_volumes=false" in HEADS[head]:  # every volume over CACHE_BYTES: recomputed, staged or not
         monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)
     stereo = "supervision=ms" in HEADS[head]
     results = {}
     for staged in (False, True):
         torch.manual_seed(0)
-        model = build_model([*HEADS[head], f"loss.staged_backward={str(staged).lower()}", f"data.height={H}", f"data.width={W}"]).double()
+        how = STAGINGS[staging] if staged else []
+        model = build_model([*HEADS[head], *how, f"loss.staged_backward={str(staged).lower()}", f"data.height={H}", f"data.width={W}"]).double()
+        assert model.objective.defers_heads() == (staged and staging == "images")
         target, sources, K, tgt_aug, src_aug, stereo_T = _batch(torch.float64, stereo)
         if "loss.v1_multiscale=true" in HEADS[head]:
             sources = [torch.nn.functional.interpolate(sources[0].flatten(0, 1), scale_factor=1 / 2**s, mode="area").unflatten(0, (B, -1))
@@ -105,19 +113,25 @@ def test_the_staged_step_has_the_gradients_of_one_backward(head, monkeypatch):
         torch.testing.assert_close(staged_grads[name], g, rtol=1e-9, atol=1e-12 * float(g.abs().max()), msg=name)
 
 
-def test_the_staged_step_keeps_every_volume_and_frees_it_before_the_step_backward(monkeypatch):
+@pytest.mark.parametrize("stage_images", [0, 1])
+def test_the_staged_step_keeps_every_volume_and_frees_it_before_the_step_backward(stage_images, monkeypatch):
     """With the volume under CACHE_BYTES nowhere, no chunk is ever recomputed: the logits convolution
-    runs once per chunk (the forward), and each scale's volume is released by its own stage."""
+    runs once per chunk (the forward; one chunk per head call at this size: per stage of images),
+    and each scale's volume is released by its own stage."""
     monkeypatch.setattr(volume_module, "CACHE_BYTES", 0)
     calls = []
     real = volume_module.Volume.chunk_logits
     monkeypatch.setattr(volume_module.Volume, "chunk_logits", lambda self, sl: calls.append(sl) or real(self, sl))
-    model = build_model(["discretization=addv", "bins=6", "loss.staged_backward=true", f"data.height={H}", f"data.width={W}"])
+    volumes = []
+    real_head = volume_module.volume_head
+    monkeypatch.setattr("depthbins.discretization.base.volume_head", lambda *a, **k: (lambda r: volumes.append(r[1]) or r)(real_head(*a, **k)))
+    model = build_model(["discretization=addv", "bins=6", "loss.staged_backward=true", f"loss.stage_images={stage_images}",
+                         f"data.height={H}", f"data.width={W}"])
     target, sources, K, tgt_aug, src_aug, _ = _batch(torch.float32)
     out = model(target, sources, K, tgt_aug, src_aug)
     forward_calls = len(calls)
-    assert forward_calls == sum(len(list(o.volume.chunks())) for o in out.heads.values())
-    assert all(o.volume.cache is None and not o.volume.pending for o in out.heads.values())  # read by their stage's backward
+    assert forward_calls == len(volumes) == 4 * (B if stage_images else 1)
+    assert all(v.cache is None and not v.pending for v in volumes)  # read by their stage's backward
     out.losses.loss.backward()
     assert len(calls) == forward_calls  # the step's backward recomputed nothing
     assert all(p.grad is not None for n, p in model.depth_net.named_parameters() if ".fc." not in n)  # (torchvision's unused classifier)
@@ -131,7 +145,7 @@ def test_a_volume_that_is_not_kept_is_held_for_its_occupancy_only_without_stagin
     seen = []
     real = volume_module._WeightedSum.forward
     monkeypatch.setattr(volume_module._WeightedSum, "forward", staticmethod(lambda ctx, t, w, v: seen.append((v.held, v.cache is not None)) or real(ctx, t, w, v)))
-    model = build_model(["discretization=addv", "bins=6", f"loss.staged_backward={str(staged).lower()}", "loss.keep_volumes=false",
+    model = build_model(["discretization=addv", "bins=6", f"loss.staged_backward={str(staged).lower()}", "loss.keep_volumes=false", "loss.stage_images=0",
                          f"data.height={H}", f"data.width={W}"])
     target, sources, K, tgt_aug, src_aug, _ = _batch(torch.float32)
     model(target, sources, K, tgt_aug, src_aug).losses.loss.backward()
@@ -183,3 +197,79 @@ def test_float16_features_are_not_staged():
     assert _staged_nodes(loss) == 0
     loss.backward()
     assert model.depth_net.decoder.head(0).conv.weight.grad is not None
+
+
+def _step_grads(overrides, batch):
+    torch.manual_seed(0)
+    model = build_model([*overrides, f"data.height={H}", f"data.width={W}"]).double()
+    torch.manual_seed(1)
+    out = model(*batch[:5])
+    out.losses.loss.backward()
+    return model, out, {n: p.grad for n, p in model.named_parameters() if p.grad is not None}
+
+
+def test_per_image_stages_give_way_to_the_whole_batch_where_an_image_keeps_no_pixel(monkeypatch):
+    """L_u is averaged over the images that have a pixel auto-masking keeps, a count no single stage
+    knows: a scale where an image keeps none is staged as a whole (its sources equal its target, and
+    without tie-breaking noise the identity error wins everywhere) — the gradients are still one
+    backward's, and the head runs once more there, on the whole batch."""
+    target, sources, K, tgt_aug, src_aug, _ = _batch(torch.float64)
+    sources = [sources[0].clone()]
+    sources[0][0] = target[0][0, None]  # image 0: both sources are its target
+    batch = (target, sources, K, tgt_aug, src_aug)
+    common = ["discretization=addv", "bins=6", "loss.identity_noise=0"]
+    _, out, grads = _step_grads([*common, "loss.staged_backward=false"], batch)
+    assert float(out.losses.terms["automask_valid/0"]) < 0.5 + 1e-9  # image 0 keeps nothing
+    calls = []
+    from depthbins.discretization.adaptive import AdaptiveBinsHead
+
+    real = AdaptiveBinsHead.forward
+    monkeypatch.setattr(AdaptiveBinsHead, "forward", lambda self, x: calls.append(x.shape[0]) or real(self, x))
+    _, staged_out, staged_grads = _step_grads([*common, "loss.staged_backward=true", "loss.stage_images=1"], batch)
+    assert calls == [1, B] * 4  # every scale: image 0's stage finds no kept pixel, then the whole batch
+    torch.testing.assert_close(staged_out.losses.loss, out.losses.loss, rtol=1e-13, atol=0)
+    for name, g in grads.items():
+        torch.testing.assert_close(staged_grads[name], g, rtol=1e-9, atol=1e-12 * float(g.abs().max()), msg=name)
+
+
+def test_per_image_stages_keep_one_images_volume_and_fill_in_the_outputs(monkeypatch):
+    """Deferred heads run one image at a time: no volume of more than one image exists, the step's
+    outputs carry the batch's detached disparity and bins, and the terms equal the whole batch's."""
+    shapes = []
+    real = volume_module.volume_head
+    monkeypatch.setattr("depthbins.discretization.base.volume_head", lambda x, *a, **k: shapes.append(x.shape[0]) or real(x, *a, **k))
+    target, sources, K, tgt_aug, src_aug, _ = _batch(torch.float64)
+    results = {}
+    for si in (0, 1):
+        shapes.clear()
+        model, out, _ = _step_grads(["discretization=addv", "bins=6", "loss.staged_backward=true", f"loss.stage_images={si}", "loss.keep_maps=true"],
+                                    (target, sources, K, tgt_aug, src_aug))
+        results[si] = (out, list(shapes))
+    (whole, whole_shapes), (per_image, per_image_shapes) = results[0], results[1]
+    assert whole_shapes == [B] * 4 and per_image_shapes == [1] * (4 * B)
+    for s, o in per_image.heads.items():
+        assert o.deferred and o.disp.shape == whole.heads[s].disp.shape and not o.disp.requires_grad
+        torch.testing.assert_close(o.disp, whole.heads[s].disp.detach(), rtol=1e-12, atol=0)
+        torch.testing.assert_close(o.bins, whole.heads[s].bins.detach(), rtol=1e-12, atol=0)
+    assert per_image.losses.terms.keys() == whole.losses.terms.keys()
+    for k, v in whole.losses.terms.items():
+        tol = 1e-6 if v.dtype == torch.float32 else 1e-11  # (automask_valid: a float32 share)
+        torch.testing.assert_close(per_image.losses.terms[k], v, rtol=tol, atol=1e-15, msg=k)
+    for k, v in whole.losses.maps.items():
+        assert torch.equal(per_image.losses.maps[k], v) if v.dtype == torch.bool else torch.allclose(per_image.losses.maps[k], v), k
+
+
+@pytest.mark.parametrize("overrides, defers", [(["loss.uniformizing_scope=batch"], False), (["loss.staged_backward=false"], False),
+                                                (["loss.stage_images=0"], False), ([], True)],
+                         ids=["batch_scope", "unstaged", "zero", "default"])
+def test_which_objectives_defer_the_heads(overrides, defers):
+    model = build_model(["discretization=addv", "bins=6", *overrides, f"data.height={H}", f"data.width={W}"])
+    assert model.objective.defers_heads() == defers
+
+
+def test_stage_images_must_be_a_count():
+    from depthbins.losses import SelfSupervisedObjective
+
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match=r"loss.stage_images must be an integer >= 0"):
+            SelfSupervisedObjective(stage_images=bad)

@@ -34,3 +34,7 @@ staged_backward: true
 # false: a volume over volume.CACHE_BYTES (ADDV-128's scale 0 at 416x128, B 8: 218 MB) is recomputed
 # for its occupancy and its backward instead: less peak memory, more arithmetic a step
 keep_volumes: true
+# with staged_backward: stage each scale's loss this many images at a time, the heads run by the
+# objective on those images only (one image's volume and loss graph alive at a time); 0 = the whole
+# batch in one stage per scale. The same gradients to float round-off (tests/test_staged.py).
+stage_images: 1

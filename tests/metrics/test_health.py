@@ -58,6 +58,23 @@ def test_the_fused_training_volume_gives_the_dense_volumes_numbers():
     assert 1 / 8 < fused["max_prob"] < 1 and 0 < fused["entropy"] < 1
 
 
+def test_a_head_left_to_the_objective_gives_the_whole_volumes_numbers():
+    """A deferred output (the objective's per-image stages ran the head; ``disp`` and ``bins`` filled
+    in, no volume kept): the health recomputes the volume image by image, with the same numbers."""
+    from depthbins.discretization.base import HeadOutput
+
+    torch.manual_seed(0)
+    head = AdaptiveBinsHead(16, num_bins=8, temperature=0.5)
+    x = torch.randn(3, 16, 12, 20, requires_grad=True)
+    with torch.no_grad():
+        whole = head(x)
+    deferred = HeadOutput(disp=whole.disp, bins=whole.bins, cut=(x,), head=head)
+    got, want = head_health(deferred), head_health(whole)
+    assert set(got) == set(want) and "entropy" in got
+    for key, value in want.items():
+        assert got[key] == pytest.approx(value, rel=1e-5, abs=1e-7), key
+
+
 HEALTHY = {"disp_spread": 0.5, "pinned": 0.0, "max_prob": 0.4, "top_bin_share": 0.1, "num_bins": 32}
 CASES = {
     "healthy": ({}, []),

@@ -8,7 +8,7 @@ through one code path.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn as nn
@@ -35,13 +35,23 @@ class HeadOutput:
         cut: the tensors through which this scale's loss reaches the rest of the graph — the head's
             input features and its trainable parameters (the decoder fills it in; the objective's
             :func:`~depthbins.losses.staged.stage` differentiates the scale's loss down to them).
+        head: set when the decoder *deferred* the head (``defer=True``, the objective's per-image
+            stages, ``loss.stage_images``): the head module, which the objective runs on the
+            features ``cut[0]`` a few images at a time; ``disp`` is ``None`` until the objective has
+            done so, then the detached disparity of the whole batch (and ``bins`` the detached bins).
     """
 
-    disp: Tensor
+    disp: Tensor | None
     prob: Tensor | None = None
     bins: Tensor | None = None
     volume: Volume | None = None
     cut: tuple[Tensor, ...] = ()
+    head: DiscretizationHead | None = field(default=None, repr=False)
+
+    @property
+    def deferred(self) -> bool:
+        """The decoder left the head for the objective to run (see ``head``)."""
+        return self.head is not None
 
     def probabilities(self) -> Tensor | None:
         """``prob``, or in training the fused volume's values (computed now, without gradient)."""

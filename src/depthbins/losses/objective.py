@@ -29,12 +29,82 @@ from torch import Tensor
 from depthbins.discretization.base import HeadOutput
 from depthbins.geometry.disparity import DepthRange
 from depthbins.geometry.view_synthesis import pixel_rays, synthesize_checked
-from depthbins.losses.photometric import IDENTITY_NOISE, min_reprojection, photometric_error
+from depthbins.losses.photometric import IDENTITY_NOISE, min_reprojection, photometric_error, select_min, tie_broken_identity
 from depthbins.losses.ssim import TargetStatistics, target_statistics
-from depthbins.losses.staged import stage
+from depthbins.losses.staged import check_cut, stage, staged_value
 from depthbins.losses.smoothness import edge_aware_smoothness, mean_normalise
 from depthbins.losses.uniformizing import NORMS, SCOPES, VARIANTS, mask_to_weights, uniformizing_loss
 from depthbins.precision import float32_region
+
+
+@dataclass
+class _ScaleInputs:
+    """What one scale's loss reads besides the head's output, for a batch or some of its images:
+    ``target (B, 3, H, W)``, ``sources (B, S, 3, H, W)``, ``K (B, 4, 4)``, ``rays (B, H, W, 3)`` and
+    ``stats`` at the loss resolution, ``identity`` the tie-broken identity errors (or ``None``),
+    ``colour`` the target at the scale's own resolution (smoothness), ``T (B, S, 4, 4)``."""
+
+    scale: int
+    target: Tensor
+    sources: Tensor
+    K: Tensor
+    rays: Tensor
+    stats: TargetStatistics | None
+    identity: Tensor | None
+    colour: Tensor
+    T: Tensor
+
+    def images(self, sl: slice, T: Tensor) -> _ScaleInputs:
+        """The same inputs for the images ``sl``, with their poses ``T`` (a leaf of the stage)."""
+        stats = None if self.stats is None else TargetStatistics(self.stats.padded[sl], self.stats.mean[sl], self.stats.mean_sq[sl])
+        return _ScaleInputs(self.scale, self.target[sl], self.sources[sl], self.K[sl], self.rays[sl], stats,
+                            None if self.identity is None else self.identity[sl], self.colour[sl], T)
+
+
+@dataclass
+class _ScaleResult:
+    """One scale's loss (``loss``, with its graph until staged) and what is logged of it."""
+
+    loss: Tensor
+    photometric_part: Tensor  # L_p + α₂ L_smooth / 2^s
+    photometric: Tensor
+    smooth: Tensor
+    valid: Tensor  # (B, H, W) bool
+    warped: Tensor  # (B, S, 3, H, W)
+    grid_nonfinite: Tensor
+    valid_share: Tensor
+    uniform: Tensor | None = None
+    uniform_argmax: Tensor | None = None
+    every_image_valid: bool = True  # every image has a pixel that auto-masking keeps (L_u's mean over images)
+
+    def detach_(self) -> None:
+        self.loss, self.photometric_part, self.warped = self.loss.detach(), self.photometric_part.detach(), self.warped.detach()
+        if self.uniform is not None:
+            self.uniform = self.uniform.detach()
+
+    @staticmethod
+    def combine(results: Sequence[tuple[float, _ScaleResult]]) -> _ScaleResult:
+        """The batch's result from per-image stages ``(share of the images, result)``: means weighted
+        by the shares (every term is a mean over equally many pixels per image, or over images)."""
+
+        def mean(name: str) -> Tensor | None:
+            values = [getattr(r, name) for _, r in results]
+            return None if values[0] is None else sum(share * v for (share, _), v in zip(results, values))
+
+        return _ScaleResult(loss=mean("loss"), photometric_part=mean("photometric_part"), photometric=mean("photometric"),
+                            smooth=mean("smooth"), valid=torch.cat([r.valid for _, r in results]),
+                            warped=torch.cat([r.warped for _, r in results]),
+                            grid_nonfinite=torch.stack([r.grid_nonfinite for _, r in results]).any(),
+                            valid_share=mean("valid_share"), uniform=mean("uniform"), uniform_argmax=mean("uniform_argmax"))
+
+    def terms(self, scale: int) -> dict[str, Tensor]:
+        out = {f"grid_nonfinite/{scale}": self.grid_nonfinite, f"photometric/{scale}": self.photometric, f"smoothness/{scale}": self.smooth}
+        if self.uniform is not None:
+            out[f"uniformizing/{scale}"] = self.uniform.detach()
+            if self.uniform_argmax is not None:
+                out[f"uniformizing_argmax/{scale}"] = self.uniform_argmax
+        out[f"automask_valid/{scale}"] = self.valid_share
+        return out
 
 
 @dataclass
@@ -90,6 +160,13 @@ class SelfSupervisedObjective(nn.Module):
             is recomputed at some pixels for the occupancy and wholly in its backward (ADDV-128's
             scale 0 at 416×128, B = 8: its 218 MB off the step's peak for more than one more logits
             convolution a step, ``bench/README.md``).
+        stage_images: with ``staged_backward``, stage each scale's loss this many images at a time
+            (0: the whole batch in one stage). The depth net then leaves its heads to the objective
+            (:meth:`defers_heads`), which runs each head on a stage's images only, so that one
+            stage's volume and loss graph are alive at a time (:meth:`_per_image`): the same values
+            and gradients to float round-off. Not with ``uniformizing_scope="batch"`` (whose L_u
+            pools the batch; the whole batch is one stage then), nor at a scale where some image
+            has no pixel that auto-masking keeps (one stage for that scale, see :meth:`_per_image`).
     """
 
     def __init__(
@@ -113,6 +190,7 @@ class SelfSupervisedObjective(nn.Module):
         compile: bool = False,
         staged_backward: bool = False,
         keep_volumes: bool = True,
+        stage_images: int = 0,
     ):
         super().__init__()
         if uniformizing_variant not in VARIANTS:
@@ -144,6 +222,9 @@ class SelfSupervisedObjective(nn.Module):
         self.compile = bool(compile)
         self.staged_backward = bool(staged_backward)
         self.keep_volumes = bool(keep_volumes)
+        if isinstance(stage_images, bool) or not isinstance(stage_images, int) or stage_images < 0:
+            raise ValueError(f"loss.stage_images must be an integer >= 0 (0 = the whole batch in one stage), got {stage_images!r}")
+        self.stage_images = int(stage_images)
 
     def bind_depth_range(self, depth_range: DepthRange) -> SelfSupervisedObjective:
         """Take the depth network's range (the objective converts disparity to depth with it);
@@ -197,55 +278,139 @@ class SelfSupervisedObjective(nn.Module):
             tgt = target[src_scale]
             src = sources[src_scale]
             H, W = tgt.shape[-2:]
-            disp = out.disp
-            if disp.shape[-2:] != (H, W):
-                disp = F.interpolate(disp, [H, W], mode="bilinear", align_corners=False)
-            _, depth = self._range().to_depth(disp)
             if src_scale not in rays_cache:
                 rays_cache[src_scale] = pixel_rays(K[src_scale], H, W)
                 stats_cache[src_scale] = target_statistics(tgt) if self.ssim_weight else None
-            stats = stats_cache[src_scale]
-            warped, grid_nonfinite = synthesize_checked(src, depth, T, K[src_scale], rays_cache[src_scale], self.align_corners,
-                                                         compiled=self.compile)
-            terms[f"grid_nonfinite/{scale}"] = grid_nonfinite
-            reprojection = photometric_error(warped, tgt, self.ssim_weight, stats, compiled=self.compile)
             identity = None
             if self.automask:
                 if src_scale not in identity_cache:
-                    identity_cache[src_scale] = photometric_error(src, tgt, self.ssim_weight, stats, compiled=self.compile)
-                identity = identity_cache[src_scale]
-            loss_map, valid = min_reprojection(reprojection, identity, self.identity_noise, self.avg_reprojection)
-            photometric = loss_map.mean()
-            smooth = edge_aware_smoothness(mean_normalise(out.disp), target[scale])
-            loss = photometric + self.smoothness_weight * smooth / (2**scale)
-            terms[f"photometric/{scale}"] = photometric.detach()
-            terms[f"smoothness/{scale}"] = smooth.detach()
-            parts["photometric"] = parts["photometric"] + loss
-            if out.prob is not None or out.volume is not None:
-                weights = mask_to_weights(valid, out.disp.shape[-2:])
-                kwargs = dict(norm=self.uniformizing_norm, scope=self.uniformizing_scope, delta=self.uniformizing_delta)
-                uniform = uniformizing_loss(out.prob, weights, self.uniformizing_variant, volume=out.volume, **kwargs)
-                if alpha3:
-                    loss = loss + alpha3 * uniform
-                    parts["uniformizing"] = parts["uniformizing"] + alpha3 * uniform
-                terms[f"uniformizing/{scale}"] = uniform.detach()
-                if monitors and self.uniformizing_variant != "i":
-                    with torch.no_grad():
-                        terms[f"uniformizing_argmax/{scale}"] = uniformizing_loss(out.prob, weights, "i", volume=out.volume, **kwargs)
-            terms[f"automask_valid/{scale}"] = valid.float().mean().detach()
+                    identity_cache[src_scale] = photometric_error(src, tgt, self.ssim_weight, stats_cache[src_scale], compiled=self.compile)
+                # the tie-breaking noise, drawn for the whole batch (per-image stages slice it)
+                identity = tie_broken_identity(identity_cache[src_scale], self.identity_noise, self.avg_reprojection)
+            inputs = _ScaleInputs(scale, tgt, src, K[src_scale], rays_cache[src_scale], stats_cache[src_scale], identity, target[scale], T)
+            result = None
+            if out.deferred:
+                if staged and self.stage_images and self.uniformizing_scope == "image" and out.cut[0].dtype != torch.float16:
+                    result = self._per_image(out, inputs, alpha3, monitors)
+                if result is None:  # the whole batch at once (see _per_image for when)
+                    full = out.head(out.cut[0])
+                    out.disp, out.prob, out.bins, out.volume = full.disp, full.prob, full.bins, full.volume
+            if result is None:
+                result = self._scale_loss(out, inputs, alpha3, monitors)
+                loss = result.loss
+                parts["photometric"] = parts["photometric"] + result.photometric_part
+                if result.uniform is not None and alpha3:
+                    parts["uniformizing"] = parts["uniformizing"] + alpha3 * result.uniform
+                if staged and out.cut and not any(t.dtype == torch.float16 for t in out.cut):  # float16: the scaler's backward only
+                    loss = stage(loss, (*out.cut, T), where=f"the loss at scale {scale}")
+                    parts = {k: v.detach() if isinstance(v, Tensor) else v for k, v in parts.items()}
+            else:
+                loss = result.loss
+                parts["photometric"] = parts["photometric"] + result.photometric_part
+                if result.uniform is not None and alpha3:
+                    parts["uniformizing"] = parts["uniformizing"] + alpha3 * result.uniform
+            terms.update(result.terms(scale))
             terms[f"loss/{scale}"] = loss.detach()
-            if staged and out.cut and not any(t.dtype == torch.float16 for t in out.cut):  # float16: the scaler's backward only
-                loss = stage(loss, (*out.cut, T), where=f"the loss at scale {scale}")
-                parts = {k: v.detach() if isinstance(v, Tensor) else v for k, v in parts.items()}
             if self.keep_maps:
-                maps[f"automask/{scale}"] = valid
-                maps[f"warped/{scale}"] = warped.detach()
+                maps[f"automask/{scale}"] = result.valid
+                maps[f"warped/{scale}"] = result.warped.detach()
             total = total + loss
         total = total / len(scales)
         if self.uniformizing_warmup_steps:
             terms["uniformizing_weight"] = torch.tensor(float(alpha3))
         parts = {k: v / len(scales) for k, v in parts.items() if isinstance(v, Tensor)}
         return LossOutput(loss=total, terms=terms, maps=maps, parts=parts)
+
+    def defers_heads(self) -> bool:
+        """Whether the depth net should leave its heads to this objective (``DepthNet(defer=True)``):
+        with the staged backward and per-image stages (``stage_images``), where the loss terms
+        allow them (``uniformizing_scope="image"``)."""
+        return self.staged_backward and bool(self.stage_images) and self.uniformizing_scope == "image"
+
+    def _scale_loss(self, out: HeadOutput, inputs: _ScaleInputs, alpha3: float, monitors: bool) -> _ScaleResult:
+        """One scale's loss (photometric + α₂ smoothness / 2^s + α₃ L_u, Eq. 10) and its terms, for
+        the images of ``inputs`` (the whole batch, or one per-image stage's)."""
+        H, W = inputs.target.shape[-2:]
+        disp = out.disp
+        if disp.shape[-2:] != (H, W):
+            disp = F.interpolate(disp, [H, W], mode="bilinear", align_corners=False)
+        _, depth = self._range().to_depth(disp)
+        warped, grid_nonfinite = synthesize_checked(inputs.sources, depth, inputs.T, inputs.K, inputs.rays, self.align_corners,
+                                                     compiled=self.compile)
+        reprojection = photometric_error(warped, inputs.target, self.ssim_weight, inputs.stats, compiled=self.compile)
+        if inputs.identity is None:
+            loss_map, valid = min_reprojection(reprojection, None, 0.0, self.avg_reprojection)
+        else:
+            loss_map, valid = select_min(reprojection.mean(1, keepdim=True) if self.avg_reprojection else reprojection, inputs.identity)
+        photometric = loss_map.mean()
+        smooth = edge_aware_smoothness(mean_normalise(out.disp), inputs.colour)
+        loss = photometric + self.smoothness_weight * smooth / (2**inputs.scale)
+        result = _ScaleResult(loss=loss, photometric_part=loss, photometric=photometric.detach(), smooth=smooth.detach(),
+                              valid=valid, warped=warped, grid_nonfinite=grid_nonfinite, valid_share=valid.float().mean().detach())
+        if out.prob is not None or out.volume is not None:
+            weights = mask_to_weights(valid, out.disp.shape[-2:])
+            kwargs = dict(norm=self.uniformizing_norm, scope=self.uniformizing_scope, delta=self.uniformizing_delta)
+            uniform = uniformizing_loss(out.prob, weights, self.uniformizing_variant, volume=out.volume, **kwargs)
+            if alpha3:
+                result.loss = loss + alpha3 * uniform
+            result.uniform = uniform
+            result.every_image_valid = bool((weights.sum((1, 2, 3)) > 0).all())
+            if monitors and self.uniformizing_variant != "i":
+                with torch.no_grad():
+                    result.uniform_argmax = uniformizing_loss(out.prob, weights, "i", volume=out.volume, **kwargs)
+        return result
+
+    def _per_image(self, out: HeadOutput, inputs: _ScaleInputs, alpha3: float, monitors: bool) -> _ScaleResult | None:
+        """A deferred head's scale in stages of ``stage_images`` images: each stage runs the head on its
+        images' features, computes their loss and differentiates it down to those features, the
+        head's parameters and their poses, then frees its graph — one stage's volume and loss graph
+        alive at a time (:mod:`depthbins.losses.staged`). The terms are means over pixels or over
+        images, so the batch's loss is the stages' losses weighted by their share of the images: the
+        same value and gradients as the whole batch at once, to float round-off. ``None`` (the caller
+        then takes the whole batch) when some image has no pixel that auto-masking keeps at this
+        scale: L_u is averaged over the images that have one, a count only the whole batch knows."""
+        x, params, T = out.cut[0], out.cut[1:], inputs.T
+        B = x.shape[0]
+        cut = (x, *params, T)
+        grads: list[Tensor | None] = [torch.zeros_like(t) if t.requires_grad else None for t in cut]
+        results: list[tuple[float, _ScaleResult]] = []
+        disp, bins = [], []
+        value = 0.0
+        for start in range(0, B, self.stage_images):
+            sl = slice(start, min(B, start + self.stage_images))
+            share = (sl.stop - sl.start) / B
+            x_b = x[sl].detach().requires_grad_(x.requires_grad)
+            T_b = T[sl].detach().requires_grad_(T.requires_grad)
+            head_out = out.head(x_b)
+            result = self._scale_loss(head_out, inputs.images(sl, T_b), alpha3, monitors)
+            if result.uniform is not None and not result.every_image_valid:
+                return None
+            leaves = [t for t in (x_b, *params, T_b) if t.requires_grad]
+            if leaves and result.loss.requires_grad:
+                if not results:  # every stage's graph has the same shape: one check
+                    check_cut(result.loss, leaves, where=f"the loss at scale {inputs.scale}")
+                stage_grads = iter(torch.autograd.grad(result.loss * share, leaves, allow_unused=True))
+                for k, t in enumerate((x_b, *params, T_b)):
+                    g = next(stage_grads) if t.requires_grad else None
+                    if g is None:
+                        continue
+                    if k == 0:
+                        grads[0][sl] = g
+                    elif k == len(cut) - 1:
+                        grads[k][sl] = g
+                    else:
+                        grads[k] += g
+            value = value + share * result.loss.detach()
+            result.detach_()
+            results.append((share, result))
+            disp.append(head_out.disp.detach())
+            if head_out.bins is not None:
+                bins.append(head_out.bins.detach())
+        out.disp = torch.cat(disp)
+        out.bins = torch.cat(bins) if bins else None
+        combined = _ScaleResult.combine(results)
+        combined.loss = staged_value(value, cut, grads)
+        return combined
 
     @float32_region
     @torch.no_grad()

@@ -80,10 +80,24 @@ def min_reprojection(
     if identity is None:
         loss_map = reprojection.min(1).values if reprojection.shape[1] > 1 else reprojection[:, 0]
         return loss_map, torch.ones_like(loss_map, dtype=torch.bool)
+    return select_min(reprojection, tie_broken_identity(identity, noise, average, generator))
+
+
+def tie_broken_identity(identity: Tensor, noise: float = IDENTITY_NOISE, average: bool = False, generator: torch.Generator | None = None) -> Tensor:
+    """The identity errors as :func:`min_reprojection` compares them: averaged over the sources with
+    ``average`` (``(B, 1, H, W)``), plus the tie-breaking noise (drawn here, once for the batch:
+    the objective's per-image stages slice one draw, so that they use the random stream as one
+    whole-batch call does)."""
     if average:
         identity = identity.mean(1, keepdim=True)
     if noise:
         identity = identity + torch.randn(identity.shape, device=identity.device, dtype=identity.dtype, generator=generator) * noise
+    return identity
+
+
+def select_min(reprojection: Tensor, identity: Tensor) -> tuple[Tensor, Tensor]:
+    """``(loss_map, valid)`` of :func:`min_reprojection` from reprojection errors (already averaged
+    over the sources for ``avg_reprojection``) and :func:`tie_broken_identity`'s identity errors."""
     combined = torch.cat([identity, reprojection], 1)
     loss_map, idx = combined.min(1)
     return loss_map, idx >= identity.shape[1]

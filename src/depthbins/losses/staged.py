@@ -86,3 +86,13 @@ def stage(loss: Tensor, cut: Sequence[Tensor], where: str = "the loss", check: b
         check_cut(loss, cut, where)
     grads = torch.autograd.grad(loss, cut, allow_unused=True)
     return _Staged.apply(loss.detach(), len(cut), *cut, *grads)
+
+
+def staged_value(value: Tensor, cut: Sequence[Tensor], grads: Sequence[Tensor | None]) -> Tensor:
+    """A scalar of ``value``'s value whose backward passes ``grads`` (already computed, e.g. summed
+    over the objective's per-image stages), times its incoming gradient, to ``cut``; the tensors of
+    ``cut`` that need no gradient are dropped with theirs."""
+    pairs = [(t, g) for t, g in zip(cut, grads, strict=True) if t.requires_grad]
+    if not pairs:
+        return value.detach()
+    return _Staged.apply(value.detach(), len(pairs), *(t for t, _ in pairs), *(g for _, g in pairs))

@@ -42,13 +42,19 @@ def disparity_health(disp: Tensor) -> dict[str, float]:
 
 
 @torch.no_grad()
-def volume_health(prob: Tensor | None = None, bins: Tensor | None = None, volume=None) -> dict[str, float]:
-    """Volume statistics of a ``(B, N, H, W)`` probability volume, or of a fused training
-    :class:`~depthbins.discretization.volume.Volume` (computed chunk by chunk)."""
+def volume_health(prob: Tensor | None = None, bins: Tensor | None = None, volume=None, chunks=None) -> dict[str, float]:
+    """Volume statistics of a ``(B, N, H, W)`` probability volume, of a fused training
+    :class:`~depthbins.discretization.volume.Volume` (computed chunk by chunk), or of ``chunks``,
+    an iterable of ``(b, N, H, W)`` volumes of consecutive images."""
     if volume is not None:
-        B, N, H, W = volume.shape
-        parts = [_volume_sums(p) for p in (volume.chunk_prob(sl) for sl in volume.chunks())]
+        chunks = (volume.chunk_prob(sl) for sl in volume.chunks())
+    if chunks is not None:
+        parts, shape = [], None
+        for p in chunks:
+            parts.append(_volume_sums(p))
+            shape = tuple(p.shape)
         sums = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+        B, N, H, W = len(sums["occupancy"]), *shape[1:]
     else:
         B, N, H, W = prob.shape
         sums = _volume_sums(prob.detach().float())
@@ -78,4 +84,8 @@ def head_health(out) -> dict[str, float]:
     stats = disparity_health(out.disp)
     if out.volume is not None or out.prob is not None:
         stats.update(volume_health(out.prob, out.bins, out.volume))
+    elif out.deferred and getattr(out.head, "num_bins", None):  # run by the objective's per-image stages: once more, image by image
+        x = out.cut[0].detach()
+        with torch.no_grad():
+            stats.update(volume_health(bins=out.bins, chunks=(out.head(x[i:i + 1]).prob for i in range(x.shape[0]))))
     return stats

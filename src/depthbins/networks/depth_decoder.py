@@ -53,11 +53,13 @@ class DepthDecoder(nn.Module):
     def head(self, scale: int) -> DiscretizationHead:
         return self.decoder[self._head_index[scale]]
 
-    def forward(self, features: Sequence[Tensor], scales: Sequence[int] | None = None) -> dict[int, HeadOutput]:
+    def forward(self, features: Sequence[Tensor], scales: Sequence[int] | None = None, defer: bool = False) -> dict[int, HeadOutput]:
         """Encoder features → ``{scale: HeadOutput}``; scale s has resolution ``H/2^s × W/2^s``.
 
         ``scales`` (default: all of :attr:`scales`) limits which heads run — evaluation and
-        prediction need scale 0 only.
+        prediction need scale 0 only. ``defer`` (training only, with autograd on): do not run the
+        heads; each output carries its head and its input features instead (``HeadOutput.head``,
+        ``cut``), for the objective's per-image stages (:mod:`depthbins.losses.staged`).
         """
         wanted = self._head_index if scales is None else self._wanted(scales)
         outputs: dict[int, HeadOutput] = {}
@@ -70,8 +72,9 @@ class DepthDecoder(nn.Module):
             x = self.decoder[2 * k + 1](torch.cat(x, 1))
             if i in wanted:
                 head = self.decoder[wanted[i]]
-                outputs[i] = out = head(x)
-                if torch.is_grad_enabled():  # where the scale's loss meets the rest of the graph (losses/staged.py)
+                grad = torch.is_grad_enabled()
+                outputs[i] = out = HeadOutput(disp=None, head=head) if defer and grad else head(x)
+                if grad:  # where the scale's loss meets the rest of the graph (losses/staged.py)
                     out.cut = (x, *(p for p in head.parameters() if p.requires_grad))
         return outputs
 

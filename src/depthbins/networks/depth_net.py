@@ -65,9 +65,10 @@ class DepthNet(nn.Module):
     def scales(self) -> tuple[int, ...]:
         return self.decoder.scales
 
-    def forward(self, image: Tensor, scales: Sequence[int] | None = None) -> dict[int, HeadOutput]:
-        """``scales``: which heads to run (default all; ``(0,)`` for evaluation and prediction)."""
-        return self.decoder(self.encoder(image), scales)
+    def forward(self, image: Tensor, scales: Sequence[int] | None = None, defer: bool = False) -> dict[int, HeadOutput]:
+        """``scales``: which heads to run (default all; ``(0,)`` for evaluation and prediction);
+        ``defer``: leave the heads to the objective (:meth:`DepthDecoder.forward`)."""
+        return self.decoder(self.encoder(image), scales, defer)
 
 
 class PoseNet(nn.Module):
