@@ -21,11 +21,13 @@ runs them (allocator tuned, :mod:`depthbins.app.perf`; channels-last networks, `
 and with the job's fused Adam (``model.optimizer.fused``); ``*-untuned``, ``*+nchw`` and
 ``*-unfused`` rows show what each of the three buys; ``*+compile`` rows run the photometric error
 through ``torch.compile`` (``loss.compile=true``; compiled in the warm-up steps, not timed);
-every row stages the backward by scale (``loss.staged_backward``, :mod:`depthbins.losses.staged`) and
-keeps each probability volume until its scale's stage; ``*-unstaged`` rows run one backward over the
-step instead (and recompute ADDV-128's scale-0 volume, ``CACHE_BYTES``), ``addv-*-recomputed`` rows
-stage but recompute that volume (``loss.keep_volumes=false``); ``addv-*-cached`` rows (unstaged
-only) keep every volume (``discretization.volume.CACHE_BYTES`` unlimited). The
+every row stages the backward by scale and image (``loss.staged_backward``, ``loss.stage_images=auto``,
+per image at this size, :mod:`depthbins.losses.staged`) and keeps each probability volume until its stage; ``*-byscale``
+rows stage by scale only, the whole batch at once (``loss.stage_images=0``); ``*-unstaged`` rows run
+one backward over the step instead (and recompute ADDV-128's scale-0 volume, ``CACHE_BYTES``),
+``addv-*-recomputed`` rows stage but recompute that volume (``loss.keep_volumes=false``);
+``addv-*-cached`` rows (unstaged only) keep every volume (``discretization.volume.CACHE_BYTES``
+unlimited). The
 ``vs cont.`` column divides a row's peak RSS by the continuous row's of the same kind (compiled or
 not).
 
@@ -66,10 +68,13 @@ DEFAULT_CONFIGS = ["md2-real", "continuous", "addv-32", "addv-128", "continuous+
 TARGETS = [("addv-32", "continuous", 1.10), ("addv-128", "continuous", 1.25), ("addv-32+compile", "continuous+compile", 1.10),
            ("addv-128+compile", "continuous+compile", 1.25), ("continuous+compile", "md2-real", 0.60)]
 RSS_TARGET = ("addv-128", "continuous", 1.05)
-#: The ratios printed beside the targets' when their rows ran: the recomputed volume and the unstaged
-#: step (``addv-128-recomputed``: ``loss.keep_volumes=false``; ``*-unstaged``: ``loss.staged_backward=false``).
-STEP_OTHERS = [("addv-128-recomputed", "continuous", 1.25), ("addv-128-unstaged", "continuous-unstaged", 1.25)]
-RSS_OTHERS = [("addv-128-recomputed", "continuous", 1.05), ("addv-128-unstaged", "continuous-unstaged", 1.05)]
+#: The ratios printed beside the targets' when their rows ran: the recomputed volume, the stages by
+#: scale and the unstaged step (``addv-128-recomputed``: ``loss.keep_volumes=false``; ``*-byscale``:
+#: ``loss.stage_images=0``; ``*-unstaged``: ``loss.staged_backward=false``).
+STEP_OTHERS = [("addv-128-recomputed", "continuous", 1.25), ("addv-128-byscale", "continuous-byscale", 1.25),
+               ("addv-128-unstaged", "continuous-unstaged", 1.25)]
+RSS_OTHERS = [("addv-128-recomputed", "continuous", 1.05), ("addv-128-byscale", "continuous-byscale", 1.05),
+              ("addv-128-unstaged", "continuous-unstaged", 1.05)]
 
 
 def _rss_mib() -> float:
@@ -82,9 +87,9 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
     compiled = config.endswith("+compile")
     config = config.removesuffix("+compile")
     cached = config.endswith("-cached")
-    staging = {"-unstaged": "loss.staged_backward=false", "-recomputed": "loss.keep_volumes=false"}
+    staging = {"-unstaged": "loss.staged_backward=false", "-recomputed": "loss.keep_volumes=false", "-byscale": "loss.stage_images=0"}
     extra = [o for suffix, o in staging.items() if config.endswith(suffix)]
-    config = config.removesuffix("-unstaged").removesuffix("-recomputed")
+    config = config.removesuffix("-unstaged").removesuffix("-recomputed").removesuffix("-byscale")
     config = config.removesuffix("-untuned").removesuffix("-unfused").removesuffix("-cached")
     if cached:
         from depthbins.discretization import volume

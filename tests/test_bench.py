@@ -21,13 +21,14 @@ def _one(config: str) -> dict:
 
 def test_the_training_step_benchmark_runs_with_and_without_its_suffixes():
     """The script's one-configuration mode, with the ``-cached``, ``-unstaged`` (one backward over
-    the step) and ``-recomputed`` (``loss.keep_volumes=false``) suffixes parsed off: at B = 1 an
+    the step), ``-recomputed`` (``loss.keep_volumes=false``) and ``-byscale`` (``loss.stage_images=0``)
+    suffixes parsed off: at B = 1 an
     8-bin volume is under ``CACHE_BYTES`` either way, so each is the same step with the same loss (the
     recomputed occupancy's values are ``tests/test_volume.py``'s, the staged gradients
     ``tests/test_staged.py``'s)."""
     plain = _one("addv-8")
     assert plain["median_s"] > 0 and plain["peak_rss_mib"] > 0 and 0 < plain["loss"] < 10
-    for suffix in ("-cached", "-unstaged", "-recomputed"):
+    for suffix in ("-cached", "-unstaged", "-recomputed", "-byscale"):
         other = _one(f"addv-8{suffix}")
         assert other["median_s"] > 0 and other["peak_rss_mib"] > 0
         assert abs(other["loss"] - plain["loss"]) <= 1e-5 * plain["loss"], suffix

@@ -97,7 +97,7 @@ def test_the_staged_step_has_the_gradients_of_one_backward(head, staging, monkey
         torch.manual_seed(0)
         how = STAGINGS[staging] if staged else []
         model = build_model([*HEADS[head], *how, f"loss.staged_backward={str(staged).lower()}", f"data.height={H}", f"data.width={W}"]).double()
-        assert model.objective.defers_heads() == (staged and staging == "images")
+        assert model.objective.defers_heads(B * H * W) == (staged and staging == "images")
         target, sources, K, tgt_aug, src_aug, stereo_T = _batch(torch.float64, stereo)
         if "loss.v1_multiscale=true" in HEADS[head]:
             sources = [torch.nn.functional.interpolate(sources[0].flatten(0, 1), scale_factor=1 / 2**s, mode="area").unflatten(0, (B, -1))
@@ -259,17 +259,45 @@ def test_per_image_stages_keep_one_images_volume_and_fill_in_the_outputs(monkeyp
         assert torch.equal(per_image.losses.maps[k], v) if v.dtype == torch.bool else torch.allclose(per_image.losses.maps[k], v), k
 
 
-@pytest.mark.parametrize("overrides, defers", [(["loss.uniformizing_scope=batch"], False), (["loss.staged_backward=false"], False),
-                                                (["loss.stage_images=0"], False), ([], True)],
-                         ids=["batch_scope", "unstaged", "zero", "default"])
-def test_which_objectives_defer_the_heads(overrides, defers):
+BIG, SMALL = 8 * 128 * 416, 4 * 64 * 192  # pixels a batch: the paper's scale, the main job's
+
+
+@pytest.mark.parametrize("overrides, pixels, defers", [
+    (["loss.uniformizing_scope=batch", "loss.stage_images=1"], BIG, False), (["loss.staged_backward=false"], BIG, False),
+    (["loss.stage_images=0"], BIG, False), (["loss.stage_images=1"], SMALL, True), ([], BIG, True), ([], SMALL, False),
+], ids=["batch_scope", "unstaged", "zero", "one", "auto_big", "auto_small"])
+def test_which_objectives_defer_the_heads(overrides, pixels, defers):
+    """``loss.stage_images``: a count, or ``auto`` (the config's default): per image from
+    ``AUTO_STAGE_PIXELS`` pixels a batch; never for L_u over the batch or without staging."""
     model = build_model(["discretization=addv", "bins=6", *overrides, f"data.height={H}", f"data.width={W}"])
-    assert model.objective.defers_heads() == defers
+    assert model.objective.defers_heads(pixels) == defers
 
 
 def test_stage_images_must_be_a_count():
     from depthbins.losses import SelfSupervisedObjective
 
-    for bad in (-1, 1.5, True):
-        with pytest.raises(ValueError, match=r"loss.stage_images must be an integer >= 0"):
+    for bad in (-1, 1.5, True, "sometimes"):
+        with pytest.raises(ValueError, match=r"loss.stage_images must be an integer >= 0 .* or 'auto'"):
             SelfSupervisedObjective(stage_images=bad)
+    assert SelfSupervisedObjective(stage_images="auto").images_per_stage(2**17) == 1
+
+
+def test_a_head_that_pools_the_batch_is_run_by_the_decoder():
+    """``per_image = False`` (or BatchNorm in training mode inside a head): the decoder runs that head
+    on the whole batch even when the objective stages per image; the other scales stay deferred,
+    and the step's gradients are still one backward's."""
+    target, sources, K, tgt_aug, src_aug, _ = _batch(torch.float64)
+    batch = (target, sources, K, tgt_aug, src_aug)
+    _, _, grads = _step_grads(["discretization=addv", "bins=6", "loss.staged_backward=false"], batch)
+    torch.manual_seed(0)
+    model = build_model(["discretization=addv", "bins=6", "loss.stage_images=1", f"data.height={H}", f"data.width={W}"]).double()
+    model.depth_net.decoder.head(1).per_image = False
+    model.depth_net.decoder.head(2).bn = torch.nn.BatchNorm2d(3).double()  # a (here unused) BatchNorm
+    assert not model.depth_net.decoder.head(2).runs_per_image() and model.depth_net.decoder.head(0).runs_per_image()
+    torch.manual_seed(1)
+    out = model(*batch)
+    assert [out.heads[s].deferred for s in range(4)] == [True, False, False, True]
+    out.losses.loss.backward()
+    for name, p in model.named_parameters():
+        if name in grads:
+            torch.testing.assert_close(p.grad, grads[name], rtol=1e-9, atol=1e-12 * float(grads[name].abs().max()), msg=name)

@@ -36,5 +36,8 @@ staged_backward: true
 keep_volumes: true
 # with staged_backward: stage each scale's loss this many images at a time, the heads run by the
 # objective on those images only (one image's volume and loss graph alive at a time); 0 = the whole
-# batch in one stage per scale. The same gradients to float round-off (tests/test_staged.py).
-stage_images: 1
+# batch in one stage per scale; auto = 1 from 2^17 pixels a batch (416x128, B 8: the step's peak of
+# live tensors 961 MB for continuous, 975 for ADDV-128, against 1136 and 1408 per scale, at 1.01x the
+# time), else 0 (64x192, B 4: per image saves little and costs 1.11x). The same gradients to float
+# round-off (tests/test_staged.py).
+stage_images: auto

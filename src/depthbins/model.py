@@ -108,7 +108,8 @@ class DepthPoseModel(nn.Module):
         """
         if self.channels_last:
             target_aug = target_aug.contiguous(memory_format=torch.channels_last)
-        heads = self.depth_net(target_aug, defer=self.objective.defers_heads())  # defer: the objective's per-image stages
+        pixels = target[0].shape[0] * target[0].shape[-2] * target[0].shape[-1]
+        heads = self.depth_net(target_aug, defer=self.objective.defers_heads(pixels))  # defer: the objective's per-image stages
         T = self.poses(target_aug, sources_aug, stereo_T)
         losses = self.objective(heads, target, sources, T, K, monitors=monitors, step=step)
         return StepOutput(losses=losses, heads=heads, T=T)

@@ -101,6 +101,14 @@ class DiscretizationHead(nn.Module):
 
     #: Number of bins, ``None`` for the continuous head.
     num_bins: int | None = None
+    #: The head treats the images of a batch independently, so the objective's per-image stages may
+    #: run it a few images at a time (``loss.stage_images``, :meth:`runs_per_image`). A head whose
+    #: output for one image depends on the others' (a statistic over the batch) sets it False.
+    per_image: bool = True
+
+    def runs_per_image(self) -> bool:
+        """:attr:`per_image`, and no BatchNorm in training mode inside (its statistics pool the batch)."""
+        return self.per_image and not any(isinstance(m, nn.modules.batchnorm._BatchNorm) and m.training for m in self.modules())
 
     @property
     def is_discrete(self) -> bool:

@@ -36,7 +36,9 @@ With the staged backward (``loss.staged_backward``, :mod:`depthbins.losses.stage
 default) a volume's backward runs within its own scale's loss, before the later scales' forward
 tensors exist, so :class:`~depthbins.discretization.base.ProbabilityEstimator` keeps every volume
 (``keep=True``, ``loss.keep_volumes``) and nothing is recomputed; ``loss.keep_volumes=false`` keeps
-the rule above without the hold (``keep=False``).
+the rule above without the hold (``keep=False``). Staged per image (``loss.stage_images``; the
+default at the paper's sizes) the objective calls the head on one image's features at a time, so a kept volume is one
+image's.
 
 The price of a large volume is one more forward pass of the logits convolution per step (and, with
 the hold off, part of another: the occupancy's pixels); the gain

@@ -37,6 +37,13 @@ from depthbins.losses.uniformizing import NORMS, SCOPES, VARIANTS, mask_to_weigh
 from depthbins.precision import float32_region
 
 
+#: ``loss.stage_images="auto"`` stages per image from this many pixels in a batch (B·H·W at the loss
+#: resolution): at 416×128, B = 8 (426k pixels) per image saves 175 MB (continuous) to 433 MB
+#: (ADDV-128) of the step's peak for 1.009× [1.00, 1.10] and [0.97, 1.06] of its time; at 64×192,
+#: B = 4 (49k pixels, the main job) a few MB for 1.11× [1.03, 1.11] (``bench/README.md``).
+AUTO_STAGE_PIXELS = 2**17
+
+
 @dataclass
 class _ScaleInputs:
     """What one scale's loss reads besides the head's output, for a batch or some of its images:
@@ -161,7 +168,8 @@ class SelfSupervisedObjective(nn.Module):
             scale 0 at 416×128, B = 8: its 218 MB off the step's peak for more than one more logits
             convolution a step, ``bench/README.md``).
         stage_images: with ``staged_backward``, stage each scale's loss this many images at a time
-            (0: the whole batch in one stage). The depth net then leaves its heads to the objective
+            (0: the whole batch in one stage; ``"auto"``, the config's default: one image at a time
+            from :data:`AUTO_STAGE_PIXELS` pixels in a batch at the loss resolution, else 0). The depth net then leaves its heads to the objective
             (:meth:`defers_heads`), which runs each head on a stage's images only, so that one
             stage's volume and loss graph are alive at a time (:meth:`_per_image`): the same values
             and gradients to float round-off. Not with ``uniformizing_scope="batch"`` (whose L_u
@@ -190,7 +198,7 @@ class SelfSupervisedObjective(nn.Module):
         compile: bool = False,
         staged_backward: bool = False,
         keep_volumes: bool = True,
-        stage_images: int = 0,
+        stage_images: int | str = 0,
     ):
         super().__init__()
         if uniformizing_variant not in VARIANTS:
@@ -222,9 +230,9 @@ class SelfSupervisedObjective(nn.Module):
         self.compile = bool(compile)
         self.staged_backward = bool(staged_backward)
         self.keep_volumes = bool(keep_volumes)
-        if isinstance(stage_images, bool) or not isinstance(stage_images, int) or stage_images < 0:
-            raise ValueError(f"loss.stage_images must be an integer >= 0 (0 = the whole batch in one stage), got {stage_images!r}")
-        self.stage_images = int(stage_images)
+        if stage_images != "auto" and (isinstance(stage_images, bool) or not isinstance(stage_images, int) or stage_images < 0):
+            raise ValueError(f"loss.stage_images must be an integer >= 0 (0 = the whole batch in one stage) or 'auto', got {stage_images!r}")
+        self.stage_images = stage_images if stage_images == "auto" else int(stage_images)
 
     def bind_depth_range(self, depth_range: DepthRange) -> SelfSupervisedObjective:
         """Take the depth network's range (the objective converts disparity to depth with it);
@@ -290,8 +298,9 @@ class SelfSupervisedObjective(nn.Module):
             inputs = _ScaleInputs(scale, tgt, src, K[src_scale], rays_cache[src_scale], stats_cache[src_scale], identity, target[scale], T)
             result = None
             if out.deferred:
-                if staged and self.stage_images and self.uniformizing_scope == "image" and out.cut[0].dtype != torch.float16:
-                    result = self._per_image(out, inputs, alpha3, monitors)
+                per_stage = self.images_per_stage(H * W * tgt.shape[0])
+                if staged and per_stage and self.uniformizing_scope == "image" and out.cut[0].dtype != torch.float16:
+                    result = self._per_image(out, inputs, alpha3, monitors, per_stage)
                 if result is None:  # the whole batch at once (see _per_image for when)
                     full = out.head(out.cut[0])
                     out.disp, out.prob, out.bins, out.volume = full.disp, full.prob, full.bins, full.volume
@@ -321,11 +330,19 @@ class SelfSupervisedObjective(nn.Module):
         parts = {k: v / len(scales) for k, v in parts.items() if isinstance(v, Tensor)}
         return LossOutput(loss=total, terms=terms, maps=maps, parts=parts)
 
-    def defers_heads(self) -> bool:
-        """Whether the depth net should leave its heads to this objective (``DepthNet(defer=True)``):
-        with the staged backward and per-image stages (``stage_images``), where the loss terms
-        allow them (``uniformizing_scope="image"``)."""
-        return self.staged_backward and bool(self.stage_images) and self.uniformizing_scope == "image"
+    def images_per_stage(self, pixels: int) -> int:
+        """Images per stage (0: the whole batch) for a batch of ``pixels`` pixels (B·H·W) at the loss
+        resolution: ``stage_images``, or for ``"auto"`` 1 from :data:`AUTO_STAGE_PIXELS` on."""
+        if self.stage_images == "auto":
+            return 1 if pixels >= AUTO_STAGE_PIXELS else 0
+        return self.stage_images
+
+    def defers_heads(self, pixels: int) -> bool:
+        """Whether the depth net should leave its heads to this objective (``DepthNet(defer=True)``)
+        for a batch of ``pixels`` pixels at the loss resolution: with the staged backward and
+        per-image stages (:meth:`images_per_stage`), where the loss terms allow them
+        (``uniformizing_scope="image"``)."""
+        return self.staged_backward and bool(self.images_per_stage(pixels)) and self.uniformizing_scope == "image"
 
     def _scale_loss(self, out: HeadOutput, inputs: _ScaleInputs, alpha3: float, monitors: bool) -> _ScaleResult:
         """One scale's loss (photometric + α₂ smoothness / 2^s + α₃ L_u, Eq. 10) and its terms, for
@@ -360,8 +377,8 @@ class SelfSupervisedObjective(nn.Module):
                     result.uniform_argmax = uniformizing_loss(out.prob, weights, "i", volume=out.volume, **kwargs)
         return result
 
-    def _per_image(self, out: HeadOutput, inputs: _ScaleInputs, alpha3: float, monitors: bool) -> _ScaleResult | None:
-        """A deferred head's scale in stages of ``stage_images`` images: each stage runs the head on its
+    def _per_image(self, out: HeadOutput, inputs: _ScaleInputs, alpha3: float, monitors: bool, per_stage: int) -> _ScaleResult | None:
+        """A deferred head's scale in stages of ``per_stage`` images: each stage runs the head on its
         images' features, computes their loss and differentiates it down to those features, the
         head's parameters and their poses, then frees its graph — one stage's volume and loss graph
         alive at a time (:mod:`depthbins.losses.staged`). The terms are means over pixels or over
@@ -376,8 +393,8 @@ class SelfSupervisedObjective(nn.Module):
         results: list[tuple[float, _ScaleResult]] = []
         disp, bins = [], []
         value = 0.0
-        for start in range(0, B, self.stage_images):
-            sl = slice(start, min(B, start + self.stage_images))
+        for start in range(0, B, per_stage):
+            sl = slice(start, min(B, start + per_stage))
             share = (sl.stop - sl.start) / B
             x_b = x[sl].detach().requires_grad_(x.requires_grad)
             T_b = T[sl].detach().requires_grad_(T.requires_grad)

@@ -21,6 +21,23 @@ values, the gradients of ``X_s`` and ``T`` summed over the scales in another ord
   recomputed (``loss.keep_volumes``; with it off, :data:`~depthbins.discretization.volume.CACHE_BYTES`
   decides as without staging, without the hold for the occupancy).
 
+**Per image** (``loss.stage_images``; ``auto``, the config's default, from
+:data:`~depthbins.losses.objective.AUTO_STAGE_PIXELS` pixels a batch): every term of a scale's loss is a mean over
+equally many pixels per image, or over images, so the loss of a batch is the mean of its images'
+losses, and each image's loss can be staged on its own. The depth net then leaves its heads to the
+objective (``DepthNet(defer=True)``, ``HeadOutput.head``), which runs a head on one image's
+features, computes that image's loss, differentiates it down to those features, the head's
+parameters and that image's poses, and frees its graph before the next image
+(:meth:`~depthbins.losses.objective.SelfSupervisedObjective._per_image`); :func:`staged_value`
+hands the batch's summed gradients to the step's backward. So one image's volume (ADDV-128 at scale
+0 of 416×128: 27 instead of 218 MB) and one image's loss graph are alive at a time. The tie-breaking
+noise is drawn for the whole batch and sliced, so the random stream is that of one whole-batch
+stage. Two cases take the whole batch in one stage instead: ``uniformizing_scope="batch"`` (its L_u
+pools the batch), and a scale where some image has no pixel that auto-masking keeps (L_u is averaged
+over the images that have one, a count no single image knows; the head then runs once more, on the
+whole batch). A head that pools the batch itself (``per_image = False``, or BatchNorm in training
+mode) is run by the decoder as before.
+
 :func:`stage` checks, before it differentiates, that every path from ``L_s`` back to a tensor that
 needs a gradient goes through the tensors it was given; a head that read anything else (a custom head
 sharing a module with another scale's head through something other than its parameters, say) gets

@@ -58,7 +58,8 @@ class DepthDecoder(nn.Module):
 
         ``scales`` (default: all of :attr:`scales`) limits which heads run — evaluation and
         prediction need scale 0 only. ``defer`` (training only, with autograd on): do not run the
-        heads; each output carries its head and its input features instead (``HeadOutput.head``,
+        heads that allow it (:meth:`~depthbins.discretization.base.DiscretizationHead.runs_per_image`);
+        each such output carries its head and its input features instead (``HeadOutput.head``,
         ``cut``), for the objective's per-image stages (:mod:`depthbins.losses.staged`).
         """
         wanted = self._head_index if scales is None else self._wanted(scales)
@@ -73,7 +74,8 @@ class DepthDecoder(nn.Module):
             if i in wanted:
                 head = self.decoder[wanted[i]]
                 grad = torch.is_grad_enabled()
-                outputs[i] = out = HeadOutput(disp=None, head=head) if defer and grad else head(x)
+                deferred = defer and grad and getattr(head, "runs_per_image", lambda: False)()
+                outputs[i] = out = HeadOutput(disp=None, head=head) if deferred else head(x)
                 if grad:  # where the scale's loss meets the rest of the graph (losses/staged.py)
                     out.cut = (x, *(p for p in head.parameters() if p.requires_grad))
         return outputs
