@@ -24,6 +24,7 @@ test-fast: install
 
 bench: install
 	$(BIN)/python bench/train_step.py
+	$(BIN)/python bench/peak_memory.py
 	$(BIN)/python bench/loader.py
 	$(BIN)/python bench/evaluation.py
 	$(BIN)/python bench/eval_e2e.py
