@@ -304,20 +304,17 @@ class SelfSupervisedObjective(nn.Module):
                 if result is None:  # the whole batch at once (see _per_image for when)
                     full = out.head(out.cut[0])
                     out.disp, out.prob, out.bins, out.volume = full.disp, full.prob, full.bins, full.volume
-            if result is None:
+            # float16 features are left to the step's backward: the gradient scaler scales only that one
+            stage_here = result is None and staged and bool(out.cut) and not any(t.dtype == torch.float16 for t in out.cut)
+            if result is None:  # the whole batch in one go (per-image stages return their loss staged)
                 result = self._scale_loss(out, inputs, alpha3, monitors)
-                loss = result.loss
-                parts["photometric"] = parts["photometric"] + result.photometric_part
-                if result.uniform is not None and alpha3:
-                    parts["uniformizing"] = parts["uniformizing"] + alpha3 * result.uniform
-                if staged and out.cut and not any(t.dtype == torch.float16 for t in out.cut):  # float16: the scaler's backward only
-                    loss = stage(loss, (*out.cut, T), where=f"the loss at scale {scale}")
-                    parts = {k: v.detach() if isinstance(v, Tensor) else v for k, v in parts.items()}
-            else:
-                loss = result.loss
-                parts["photometric"] = parts["photometric"] + result.photometric_part
-                if result.uniform is not None and alpha3:
-                    parts["uniformizing"] = parts["uniformizing"] + alpha3 * result.uniform
+            loss = result.loss
+            parts["photometric"] = parts["photometric"] + result.photometric_part
+            if result.uniform is not None and alpha3:
+                parts["uniformizing"] = parts["uniformizing"] + alpha3 * result.uniform
+            if stage_here:
+                loss = stage(loss, (*out.cut, T), where=f"the loss at scale {scale}")
+                parts = {k: v.detach() if isinstance(v, Tensor) else v for k, v in parts.items()}
             terms.update(result.terms(scale))
             terms[f"loss/{scale}"] = loss.detach()
             if self.keep_maps:
