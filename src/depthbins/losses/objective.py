@@ -389,7 +389,6 @@ class SelfSupervisedObjective(nn.Module):
         grads: list[Tensor | None] = [torch.zeros_like(t) if t.requires_grad else None for t in cut]
         results: list[tuple[float, _ScaleResult]] = []
         disp, bins = [], []
-        value = 0.0
         for start in range(0, B, per_stage):
             sl = slice(start, min(B, start + per_stage))
             share = (sl.stop - sl.start) / B
@@ -408,13 +407,10 @@ class SelfSupervisedObjective(nn.Module):
                     g = next(stage_grads) if t.requires_grad else None
                     if g is None:
                         continue
-                    if k == 0:
-                        grads[0][sl] = g
-                    elif k == len(cut) - 1:
+                    if k in (0, len(cut) - 1):  # the features and the poses: this stage's images
                         grads[k][sl] = g
-                    else:
+                    else:  # the head's parameters: summed over the stages
                         grads[k] += g
-            value = value + share * result.loss.detach()
             result.detach_()
             results.append((share, result))
             disp.append(head_out.disp.detach())
@@ -423,7 +419,7 @@ class SelfSupervisedObjective(nn.Module):
         out.disp = torch.cat(disp)
         out.bins = torch.cat(bins) if bins else None
         combined = _ScaleResult.combine(results)
-        combined.loss = staged_value(value, cut, grads)
+        combined.loss = staged_value(combined.loss, cut, grads)
         return combined
 
     @float32_region
