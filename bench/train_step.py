@@ -11,13 +11,23 @@ Two Monodepth2 yardsticks:
   straightforward Monodepth2 losses (per-frame back-projection, per-scale identity loss, five-pool
   SSIM), for machines without a checkout. The table says how far it is from the real one.
 
-Each configuration runs in its own process (its peak RSS is its own), once per round in a rotated
-order, ``--rounds`` (default 5) rounds: this VM's speed drifts by ±10–40 % over minutes, so a ratio
-is taken *within* a round (a row over its yardstick of the same round) and reported as the median
-over rounds with a bootstrap 95 % interval (``bench/timing.py``); a target is met only when the whole
+A round runs every configuration once, its processes in an order rotated between rounds,
+``--rounds`` (default 5) rounds: this VM's speed drifts by ±10–40 % over minutes, so a ratio is
+taken *within* a round (a row over its yardstick of the same round) and reported as the median over
+rounds with a bootstrap 95 % interval (``bench/timing.py``); a target is met only when the whole
 interval is under it, and "not resolved" when the interval straddles it. The load average is printed
-before and after. depthbins rows run as ``depthbins-train``
-runs them (allocator tuned, :mod:`depthbins.app.perf`; channels-last networks, ``model.channels_last``);
+before and after. Within a round the depthbins rows of one kind (eager, or ``+compile``) share one
+process and their steps interleave: every row is built and warmed, then ``--steps`` passes run one
+step of each row, the order rotated from pass to pass. So a step ratio between two heads is taken
+between steps seconds apart, not between processes a minute apart (which let the machine's drift
+into every ratio: 1.25 [1.22, 1.33] for an ADDV-128 that read 1.22 [1.21, 1.24] in one process,
+``records/train_step_5rounds_md2_real_per_image.log``). Monodepth2 runs in its own process, and so
+do rows whose setting is the whole process's (``*-untuned``, ``*-cached``, ``md2-style``). A
+process's peak RSS is every row's in it at once, so the rows a memory ratio needs (continuous,
+ADDV-128, the ``RSS_OTHERS``) also run in a process of their own each round (``--rss-steps`` steps):
+the ``peak MiB`` and ``alone s`` columns.
+
+The depthbins rows run as ``depthbins-train`` runs them (allocator tuned, :mod:`depthbins.app.perf`; channels-last networks, ``model.channels_last``);
 and with the job's fused Adam (``model.optimizer.fused``); ``*-untuned``, ``*+nchw`` and
 ``*-unfused`` rows show what each of the three buys; ``*+compile`` rows run the photometric error
 through ``torch.compile`` (``loss.compile=true``; compiled in the warm-up steps, not timed);
@@ -38,7 +48,7 @@ BatchNorms and activations that the paper's networks cost whatever the loss code
 the real Monodepth2 step is the lowest ratio any loss implementation can reach on this machine.
 Prints figures; asserts nothing.
 
-    python bench/train_step.py [--batch 8] [--rounds 5] [--steps 4] [--configs ...]
+    python bench/train_step.py [--batch 8] [--rounds 5] [--steps 4] [--rss-steps 2] [--configs ...]
     MONODEPTH2_DIR=/tmp/monodepth2 python bench/train_step.py
 """
 
@@ -81,24 +91,47 @@ def _rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
-    tuned = not config.endswith("-untuned")
+#: Suffixes whose setting is the whole process's (the allocator, ``CACHE_BYTES``): such a row, and
+#: ``md2-style`` (Monodepth2's plain allocator), never shares a process with another row.
+SOLO_SUFFIXES = ("-untuned", "-cached")
+
+
+def shares_process(config: str) -> bool:
+    """Whether ``config`` may run in a shared process beside others of its kind (see :func:`groups`)."""
+    name = config.removesuffix("+nchw").removesuffix("+compile")
+    return config != "md2-real" and name != "md2-style" and not name.endswith(SOLO_SUFFIXES)
+
+
+def groups(configs: list[str]) -> list[list[str]]:
+    """The processes a round runs for ``configs``' step times: ``md2-real`` alone; the rows that may
+    share one process, eager and compiled apart (``+compile``); every other row alone. So every
+    step-time ratio between two rows of one kind is taken between steps of one process, seconds apart."""
+    shared = {False: [c for c in configs if shares_process(c) and "+compile" not in c],
+              True: [c for c in configs if shares_process(c) and "+compile" in c]}
+    out, seen = [], set()
+    for c in configs:
+        if shares_process(c):
+            key = "+compile" in c
+            if key not in seen:
+                seen.add(key)
+                out.append(shared[key])
+        else:
+            out.append([c])
+    return out
+
+
+def build_step(config: str, batch: int, channels_last: bool):
+    """``(step, optimiser)``: ``config``'s training step (forward, loss; the caller runs backward and
+    Adam) at ``batch`` x 416x128, built as ``depthbins-train`` builds the job's model. Process-wide
+    settings (``-untuned``, ``-cached``) are :func:`run_one`'s."""
+    config = config.removesuffix("+nchw")
     fused = not config.endswith("-unfused")
     compiled = config.endswith("+compile")
     config = config.removesuffix("+compile")
-    cached = config.endswith("-cached")
     staging = {"-unstaged": "loss.staged_backward=false", "-recomputed": "loss.keep_volumes=false", "-byscale": "loss.stage_images=0"}
     extra = [o for suffix, o in staging.items() if config.endswith(suffix)]
     config = config.removesuffix("-unstaged").removesuffix("-recomputed").removesuffix("-byscale")
     config = config.removesuffix("-untuned").removesuffix("-unfused").removesuffix("-cached")
-    if cached:
-        from depthbins.discretization import volume
-
-        volume.CACHE_BYTES = float("inf")
-    if tuned and config != "md2-style":
-        from depthbins.app.perf import tune_allocator
-
-        tune_allocator()
     import torch
 
     from depthbins.stack import build_model
@@ -139,17 +172,63 @@ def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
         def step():
             return model(target, sources, K, frames[:, 0], frames[:, 1:]).losses.loss
 
-    base_rss = _rss_mib()
-    times = []
-    for i in range(steps + 2):
-        t0 = time.perf_counter()
+    def train_step() -> float:
         opt.zero_grad(set_to_none=True)
         loss = step()
         loss.backward()
         opt.step()
+        return float(loss.detach())
+
+    return train_step
+
+
+def _prepare_process(configs: list[str]) -> None:
+    """The process-wide settings of ``configs`` (all of one process): ``CACHE_BYTES`` unlimited for
+    ``-cached``, the allocator tuned unless ``-untuned`` or ``md2-style``."""
+    names = [c.removesuffix("+nchw").removesuffix("+compile") for c in configs]
+    if any(n.endswith("-cached") for n in names):
+        from depthbins.discretization import volume
+
+        volume.CACHE_BYTES = float("inf")
+    if not any(n.endswith("-untuned") or n == "md2-style" for n in names):
+        from depthbins.app.perf import tune_allocator
+
+        tune_allocator()
+
+
+def run_one(config: str, batch: int, steps: int, channels_last: bool) -> dict:
+    """One row in a process of its own: the median of ``steps`` steps after 2 warm-up, the process's
+    peak RSS (its own: nothing else ran in it) and the last loss."""
+    _prepare_process([config])
+    train_step = build_step(config, batch, channels_last)
+    base_rss = _rss_mib()
+    times = []
+    for i in range(steps + 2):
+        t0 = time.perf_counter()
+        loss = train_step()
         if i >= 2:
             times.append(time.perf_counter() - t0)
-    return {"median_s": statistics.median(times), "peak_rss_mib": _rss_mib(), "peak_over_model_mib": _rss_mib() - base_rss, "loss": float(loss)}
+    return {"median_s": statistics.median(times), "peak_rss_mib": _rss_mib(), "peak_over_model_mib": _rss_mib() - base_rss, "loss": loss}
+
+
+def run_group(configs: list[str], batch: int, steps: int, round_index: int) -> dict[str, dict]:
+    """Rows of one kind in one process, their steps interleaved: every row is built and warmed (2
+    steps each, which compiles the ``+compile`` rows), then ``steps`` passes run one step of each row,
+    in an order rotated from pass to pass (and from round to round by ``round_index``). Returns each row's median step, its steps and its last loss; no peak
+    RSS (the process's is every row's at once: :func:`run_one` measures it)."""
+    _prepare_process(configs)
+    trains = {c: build_step(c, batch, _channels_last(c)) for c in configs}
+    for c in trains:
+        trains[c]()
+        trains[c]()
+    times: dict[str, list[float]] = {c: [] for c in trains}
+    losses: dict[str, float] = {}
+    for i in range(steps):
+        for c in rotated(list(trains), round_index + i):
+            t0 = time.perf_counter()
+            losses[c] = trains[c]()
+            times[c].append(time.perf_counter() - t0)
+    return {c: {"median_s": statistics.median(t), "times": t, "loss": losses[c]} for c, t in times.items()}
 
 
 def run_real_monodepth2(batch: int, steps: int) -> dict | None:
@@ -166,56 +245,102 @@ def run_real_monodepth2(batch: int, steps: int) -> dict | None:
     return {"median_s": r["step_s"]["median"], "peak_rss_mib": r["peak_rss_mib"]}
 
 
+def _subprocess_json(args: list[str]):
+    out = subprocess.run([sys.executable, __file__, *args], capture_output=True, text=True, cwd=ROOT)
+    if out.returncode:
+        print(out.stderr[-2000:], file=sys.stderr)
+        return None
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _channels_last(config: str) -> bool:
+    return not config.endswith("+nchw") and config.removesuffix("+compile") != "md2-style"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=4)
+    ap.add_argument("--steps", type=int, default=4, help="timed steps of every row in a round (after 2 warm-up)")
+    ap.add_argument("--rss-steps", type=int, default=2, help="timed steps of a row's process of its own, for its peak RSS")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--batch", type=int, nargs="+", default=[8])
     ap.add_argument("--configs", nargs="+", default=DEFAULT_CONFIGS)
     ap.add_argument("--one", nargs=3, metavar=("CONFIG", "BATCH", "CL"), help=argparse.SUPPRESS)
+    ap.add_argument("--group", nargs="+", metavar="BATCH ROUND CONFIG", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    if args.one:
+    if args.one or args.group:
         import torch
 
         torch.set_num_threads(int(os.environ.get("BENCH_THREADS", os.cpu_count() or 1)))
+    if args.one:
         print(json.dumps(run_one(args.one[0], int(args.one[1]), args.steps, args.one[2] == "1")))
+        return
+    if args.group:
+        batch, round_index, rows = int(args.group[0]), int(args.group[1]), args.group[2:]
+        print(json.dumps(run_group(rows, batch, args.steps, round_index)))
         return
     configs = list(args.configs)
     if "md2-real" in configs and run_real_monodepth2(args.batch[0], 1) is None:
         print("(no real Monodepth2: set MONODEPTH2_DIR to a checkout, see ../shared/monodepth2-bench/README.md)")
         configs.remove("md2-real")
+    # a row that shares its timing process gets a process of its own for its peak RSS when a memory ratio needs it
+    rss_rows = [c for c in dict.fromkeys(x for t in [RSS_TARGET, *RSS_OTHERS] for x in t[:2]) if c in configs and shares_process(c)]
+    units = [("steps", g) for g in groups(configs)] + [("rss", [c]) for c in rss_rows]
     results: dict[tuple[str, int], list[dict]] = {}
     per_round: dict[tuple[str, int, int], dict] = {}
     print(f"load average before: {load_average()}", flush=True)
+    print("processes a round: " + "; ".join(f"{kind} {' '.join(rows)}" for kind, rows in units), flush=True)
     for batch in args.batch:
         for r in range(args.rounds):
-            for config in rotated(configs, r):
-                if config == "md2-real":
+            for kind, rows in rotated(units, r):
+                if rows == ["md2-real"]:
                     res = run_real_monodepth2(batch, args.steps)
+                    got = {"md2-real": res} if res else {}
+                elif kind == "rss" or len(rows) == 1:
+                    steps = args.rss_steps if kind == "rss" else args.steps
+                    res = _subprocess_json(["--steps", str(steps), "--one", rows[0], str(batch), "1" if _channels_last(rows[0]) else "0"])
+                    got = {rows[0]: res} if res else {}
                 else:
-                    name, cl = config.removesuffix("+nchw"), not config.endswith("+nchw") and config != "md2-style"
-                    out = subprocess.run([sys.executable, __file__, "--steps", str(args.steps), "--one", name, str(batch), "1" if cl else "0"], capture_output=True, text=True, cwd=ROOT)
-                    res = json.loads(out.stdout.strip().splitlines()[-1]) if out.returncode == 0 else None
-                    if res is None:
-                        print(out.stderr[-2000:], file=sys.stderr)
-                if res is not None:
-                    results.setdefault((config, batch), []).append(res)
-                    per_round[config, batch, r] = res
-                    print(f"  round {r + 1}  {config:<20} B={batch}  step {res['median_s']:.3f} s  peak RSS {res['peak_rss_mib']:.0f} MiB", flush=True)
+                    got = _subprocess_json(["--steps", str(args.steps), "--group", str(batch), str(r), *rows]) or {}
+                for config, res in got.items():
+                    entry = per_round.setdefault((config, batch, r), {})
+                    if kind == "rss" and len(rows) == 1 and shares_process(config):
+                        entry["peak_rss_mib"], entry["alone_s"] = res["peak_rss_mib"], res["median_s"]
+                        print(f"  round {r + 1}  {config:<20} B={batch}  alone: step {res['median_s']:.3f} s  peak RSS {res['peak_rss_mib']:.0f} MiB", flush=True)
+                    else:
+                        entry.update(res)
+                        if len(rows) == 1:
+                            entry["alone_s"] = res["median_s"]
+                        where = "alone" if len(rows) == 1 else f"shared by {len(rows)}"
+                        rss_text = f"  peak RSS {res['peak_rss_mib']:.0f} MiB" if "peak_rss_mib" in res else ""
+                        print(f"  round {r + 1}  {config:<20} B={batch}  {where}: step {res['median_s']:.3f} s{rss_text}", flush=True)
+    for (config, batch, r), entry in per_round.items():
+        results.setdefault((config, batch), []).append(entry)
     print(f"\nTraining step, {W}x{H}, frames 0/-1/+1, 4 scales, ResNet-18 from scratch, Adam; median over {args.rounds} rounds "
-          f"(each the median of {args.steps} steps after 2 warm-up); load average now {os.getloadavg()[0]:.2f}")
-    print(f"{'config':<20} {'B':>2} {'step s':>8} {'spread':>13} {'vs md2':>7} {'vs md2-style':>12} {'peak MiB':>9} {'vs cont.':>8}")
-    med = {k: statistics.median(x["median_s"] for x in v) for k, v in results.items()}
-    rss = {k: statistics.median(x["peak_rss_mib"] for x in v) for k, v in results.items()}
+          f"(each the median of {args.steps} steps after 2 warm-up, the rows of one kind interleaved step by step in one process; "
+          f"'alone': the median of {args.rss_steps} steps in a process of the row's own, which gives its peak RSS); "
+          f"load average now {os.getloadavg()[0]:.2f}")
+    print(f"{'config':<20} {'B':>2} {'step s':>8} {'spread':>13} {'vs md2':>7} {'vs md2-style':>12} {'alone s':>8} {'peak MiB':>9} {'vs cont.':>8}")
+
+    def med(key, config, batch):
+        vals = [x[key] for x in results.get((config, batch), []) if key in x]
+        return statistics.median(vals) if vals else None
+
     for (config, batch), runs in results.items():
-        times = [x["median_s"] for x in runs]
-        real, style = med.get(("md2-real", batch)), med.get(("md2-style", batch))
-        cont = rss.get(("continuous+compile" if config.endswith("+compile") else "continuous", batch))
-        vs_real = f"{med[config, batch] / real:.2f}x" if real else "-"
-        vs_style = f"{med[config, batch] / style:.2f}x" if style else "-"
-        vs_cont = f"{rss[config, batch] / cont:.2f}x" if cont else "-"
+        times = [x["median_s"] for x in runs if "median_s" in x]
+        if not times:
+            continue
+        step = med("median_s", config, batch)
+        real, style = med("median_s", "md2-real", batch), med("median_s", "md2-style", batch)
+        own_rss = med("peak_rss_mib", config, batch)
+        cont = med("peak_rss_mib", "continuous+compile" if config.endswith("+compile") else "continuous", batch)
+        alone = med("alone_s", config, batch)
+        vs_real = f"{step / real:.2f}x" if real else "-"
+        vs_style = f"{step / style:.2f}x" if style else "-"
+        vs_cont = f"{own_rss / cont:.2f}x" if cont and own_rss else "-"
         spread = f"{min(times):.2f}-{max(times):.2f}"
-        print(f"{config:<20} {batch:>2} {med[config, batch]:>8.3f} {spread:>13} {vs_real:>7} {vs_style:>12} {rss[config, batch]:>9.0f} {vs_cont:>8}")
+        alone_text = f"{alone:.3f}" if alone else "-"
+        rss_text = f"{own_rss:.0f}" if own_rss else "-"
+        print(f"{config:<20} {batch:>2} {step:>8.3f} {spread:>13} {vs_real:>7} {vs_style:>12} {alone_text:>8} {rss_text:>9} {vs_cont:>8}")
     print(f"load average after: {load_average()}")
     print("\nTargets (per-round ratios: median [bootstrap 95 % interval] over the rounds that ran both rows):")
     for batch in args.batch:
@@ -225,7 +350,7 @@ def main() -> None:
             if not always and (row, batch) not in results:
                 continue
             ratios = [per_round[row, batch, r][key] / per_round[base, batch, r][key] for r in range(args.rounds)
-                      if (row, batch, r) in per_round and (base, batch, r) in per_round]
+                      if key in per_round.get((row, batch, r), {}) and key in per_round.get((base, batch, r), {})]
             what = "peak RSS" if key == "peak_rss_mib" else "step"
             if not ratios:
                 print(f"  {row} {what} / {base} (B={batch}): not measured")

@@ -12,8 +12,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _one(config: str) -> dict:
-    out = subprocess.run([sys.executable, str(ROOT / "bench" / "train_step.py"), "--steps", "1", "--one", config, "1", "1"],
+def _one(config: str, steps: int = 1) -> dict:
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "train_step.py"), "--steps", str(steps), "--one", config, "1", "1"],
                          capture_output=True, text=True, cwd=ROOT, env={**os.environ, "BENCH_THREADS": "1"}, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -32,6 +32,32 @@ def test_the_training_step_benchmark_runs_with_and_without_its_suffixes():
         other = _one(f"addv-8{suffix}")
         assert other["median_s"] > 0 and other["peak_rss_mib"] > 0
         assert abs(other["loss"] - plain["loss"]) <= 1e-5 * plain["loss"], suffix
+
+
+def test_the_training_step_benchmark_shares_a_process_only_between_rows_of_one_kind():
+    """``groups``: the rows whose steps interleave in one process (eager apart from compiled), and
+    the rows that need a process of their own (Monodepth2, a tuned-allocator or ``CACHE_BYTES``
+    setting); ``--group`` runs the shared rows' steps in one process, each row keyed by its own
+    name, with the loss of ``--one``'s process after as many steps (to the random stream they share)."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from train_step import groups
+    finally:
+        sys.path.remove(str(ROOT / "bench"))
+    rows = ["md2-real", "continuous", "addv-32", "continuous+compile", "addv-128-cached", "addv-32+compile", "md2-style",
+            "continuous-untuned", "addv-128+nchw"]
+    assert groups(rows) == [["md2-real"], ["continuous", "addv-32", "addv-128+nchw"], ["continuous+compile", "addv-32+compile"],
+                            ["addv-128-cached"], ["md2-style"], ["continuous-untuned"]]
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "train_step.py"), "--steps", "2", "--group", "1", "1", "addv-8", "continuous+nchw"],
+                         capture_output=True, text=True, cwd=ROOT, env={**os.environ, "BENCH_THREADS": "1"}, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    shared = json.loads(out.stdout.strip().splitlines()[-1])
+    assert set(shared) == {"addv-8", "continuous+nchw"} and all(len(r["times"]) == 2 and r["median_s"] > 0 for r in shared.values())
+    # the rows share the global random stream (the tie-breaking noise), so the losses agree to 1e-3, not
+    # to round-off; a wrong head would be 2 % off (continuous against addv-8 here)
+    alone = _one("addv-8", steps=2)["loss"]
+    assert abs(shared["addv-8"]["loss"] - alone) <= 1e-3 * alone
+    assert abs(shared["continuous+nchw"]["loss"] - alone) > 1e-2 * alone
 
 
 def test_the_uncertainty_evaluation_benchmark_runs_and_prints_its_verdict():
