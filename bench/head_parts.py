@@ -11,7 +11,9 @@ between them — eager: ``softmax``, ``bracket`` (the backward's ``(pixels, k) x
 ``contract bins`` (the soft-argmax and the occupancy term's ``Σₙ Pₙ g_Tₙ``), ``contract pixels``
 (the occupancy and the bins' gradient); with ``loss.compile``, the compiled graphs per chunk
 (``fused forward``, ``fused grad`` of a kept chunk, ``fused recomputed grad`` with its softmax).
-Each figure is the median over ``--rounds`` of the mean of 2 steps, in ms a step. Prints figures;
+The networks' own calls of ``conv3x3_backward`` (``networks/cpu_conv.py``, which shares it and its
+weight gradient) are timed apart, as ``networks' conv backward``, so the head's parts are the
+head's alone. Each figure is the median over ``--rounds`` of the mean of 2 steps, in ms a step. Prints figures;
 asserts nothing.
 
     python bench/head_parts.py [--head addv-128] [--rounds 3] [--compile]
@@ -53,8 +55,27 @@ def main() -> None:
     acc: dict[str, float] = {}
     # inside a compiled graph a timer would break it: with --compile only the graphs' outer calls are timed
     wrapped = {**SHARED_PARTS, **({} if args.compile else EAGER_PARTS)}
+    # the networks' convolutions share conv3x3_backward and its weight gradient
+    # (depthbins.networks.cpu_conv): their calls are timed apart, so the head's parts stay the head's
+    import depthbins.networks.cpu_conv as net_conv
+
+    in_networks = [False]
+    head_backward = V.conv3x3_backward
+
+    def networks_backward(*args, **kwargs):
+        in_networks[0] = True
+        try:
+            return head_backward(*args, **kwargs)
+        finally:
+            in_networks[0] = False
+
+    net_conv.conv3x3_backward = _timed(networks_backward, "networks' conv backward (not the head's)", acc)
     for name, key in wrapped.items():
-        setattr(V, name, _timed(getattr(V, name), key, acc))
+        timed = _timed(getattr(V, name), key, acc)
+        if name == "conv3x3_weight_grad":
+            original = getattr(V, name)
+            timed = (lambda t, o: lambda *a, **k: o(*a, **k) if in_networks[0] else t(*a, **k))(timed, original)
+        setattr(V, name, timed)
     V.Volume.chunk_logits = _timed(V.Volume.chunk_logits, "logits conv", acc)
     compiled_form = V.compiled_form
     names = {"fused_forward_chunk": "fused forward", "fused_logits_grad": "fused grad", "fused_recomputed_grad": "fused recomputed grad"}

@@ -291,6 +291,7 @@ def main() -> None:
     print("processes a round: " + "; ".join(f"{kind} {' '.join(rows)}" for kind, rows in units), flush=True)
     for batch in args.batch:
         for r in range(args.rounds):
+            print(f"round {r + 1} of {args.rounds}, B={batch}, {time.strftime('%H:%M:%S')}, load {load_average()}", flush=True)
             for kind, rows in rotated(units, r):
                 if rows == ["md2-real"]:
                     res = run_real_monodepth2(batch, args.steps)

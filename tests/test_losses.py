@@ -282,6 +282,29 @@ def test_a_failing_compiler_falls_back_to_the_eager_photometric_error(monkeypatc
     assert caplog.text.count("loss.compile: torch.compile of _photometric_kernel failed (RuntimeError: InvalidCxxCompiler") == 1
 
 
+def test_a_compiled_function_stays_compiled_for_more_shapes_than_torch_s_default_limit():
+    """One graph per input shape (static shapes): past dynamo's default limit of 8 a new shape would
+    run eagerly without a word; the objective's compiled functions take a graph per scale and bin
+    count, so CompiledOrEager raises the limit (module docstring)."""
+    import torch._dynamo
+    from torch._dynamo.utils import counters
+
+    from depthbins.compiling import RECOMPILE_LIMIT, CompiledOrEager
+
+    def scaled(x):
+        return x * 2 + 1
+
+    torch._dynamo.reset()
+    counters.clear()
+    form = CompiledOrEager(scaled, backend="eager")
+    assert torch._dynamo.config.recompile_limit >= RECOMPILE_LIMIT > 12
+    for n in range(1, 13):
+        x = torch.randn(n)
+        torch.testing.assert_close(form(x), scaled(x))
+    assert counters["frames"]["ok"] == 12  # each shape compiled, none left to the eager fallback
+    assert not counters["unimplemented"] and form.compiled is not None
+
+
 def test_objective_uniformizing_term_and_gradients():
     colors, _, Ks, _, Ts = _scene()
     N = 8

@@ -6,6 +6,14 @@ inductor fuses each chain into a few loops. :func:`compiled` gives the compiled 
 function, once per process; the first call of each input shape compiles (tens of seconds on a CPU,
 cached on disk by torch afterwards). Where compiling fails — no C++ compiler for inductor's CPU
 code, an unsupported platform — the function runs eagerly, with one warning naming why.
+
+Each function is compiled for static shapes, one graph per input shape: the discrete heads' volume
+functions (``discretization/volume.py``) take one per scale and bin count, so one process with
+ADDV-32 and ADDV-128 (``bench/heads_ab.py``, ``bench/train_step.py``'s compiled rows) already holds
+8 graphs of each, which is torch's default ``recompile_limit``. Past that limit dynamo runs a new
+shape eagerly without failing, and a compiled figure would silently be partly eager; the first
+compiled function raises the limit to :data:`RECOMPILE_LIMIT` (a process-wide dynamo setting, never
+lowered here).
 """
 
 from __future__ import annotations
@@ -19,12 +27,19 @@ import torch
 log = logging.getLogger("depthbins")
 
 
-class CompiledOrEager:
-    """``torch.compile(fn)``, falling back to ``fn`` for good after the first compiler failure."""
+#: Graphs per compiled function (input shapes) before dynamo would run a new shape eagerly.
+RECOMPILE_LIMIT = 64
 
-    def __init__(self, fn: Callable):
+
+class CompiledOrEager:
+    """``torch.compile(fn)``, falling back to ``fn`` for good after the first compiler failure;
+    ``backend``: torch's (inductor unless given; the tests' ``eager`` skips code generation)."""
+
+    def __init__(self, fn: Callable, backend: str = "inductor"):
         self.fn = fn
-        self.compiled: Callable | None = torch.compile(fn, dynamic=False)
+        config = torch._dynamo.config
+        config.recompile_limit = max(config.recompile_limit, RECOMPILE_LIMIT)
+        self.compiled: Callable | None = torch.compile(fn, dynamic=False, backend=backend)
 
     def __call__(self, *args):
         if self.compiled is not None:
