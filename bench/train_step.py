@@ -12,7 +12,8 @@ Two Monodepth2 yardsticks:
   SSIM), for machines without a checkout. The table says how far it is from the real one.
 
 A round runs every configuration once, its processes in an order rotated between rounds,
-``--rounds`` (default 5) rounds: this VM's speed drifts by ±10–40 % over minutes, so a ratio is
+``--rounds`` (default 9, about 40 minutes; with 5 the bootstrap interval of a median reaches the
+slowest round) rounds: this VM's speed drifts by ±10–40 % over minutes, so a ratio is
 taken *within* a round (a row over its yardstick of the same round) and reported as the median over
 rounds with a bootstrap 95 % interval (``bench/timing.py``); a target is met only when the whole
 interval is under it, and "not resolved" when the interval straddles it. The load average is printed
@@ -48,7 +49,7 @@ BatchNorms and activations that the paper's networks cost whatever the loss code
 the real Monodepth2 step is the lowest ratio any loss implementation can reach on this machine.
 Prints figures; asserts nothing.
 
-    python bench/train_step.py [--batch 8] [--rounds 5] [--steps 4] [--rss-steps 2] [--configs ...]
+    python bench/train_step.py [--batch 8] [--rounds 9] [--steps 4] [--rss-steps 2] [--configs ...]
     MONODEPTH2_DIR=/tmp/monodepth2 python bench/train_step.py
 """
 
@@ -261,7 +262,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=4, help="timed steps of every row in a round (after 2 warm-up)")
     ap.add_argument("--rss-steps", type=int, default=2, help="timed steps of a row's process of its own, for its peak RSS")
-    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--rounds", type=int, default=9, help="9: with 5 the bootstrap interval of a median reaches the slowest round")
     ap.add_argument("--batch", type=int, nargs="+", default=[8])
     ap.add_argument("--configs", nargs="+", default=DEFAULT_CONFIGS)
     ap.add_argument("--one", nargs=3, metavar=("CONFIG", "BATCH", "CL"), help=argparse.SUPPRESS)
