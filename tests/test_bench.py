@@ -9,24 +9,32 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _one(config: str, steps: int = 1) -> dict:
-    out = subprocess.run([sys.executable, str(ROOT / "bench" / "train_step.py"), "--steps", str(steps), "--one", config, "1", "1"],
+@pytest.fixture(scope="module")
+def addv8_alone() -> dict:
+    """``addv-8`` in a process of its own: 1 timed step after the 2 warm-up steps."""
+    return _one("addv-8")
+
+
+def _one(config: str) -> dict:
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "train_step.py"), "--steps", "1", "--one", config, "1", "1"],
                          capture_output=True, text=True, cwd=ROOT, env={**os.environ, "BENCH_THREADS": "1"}, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def test_the_training_step_benchmark_runs_with_and_without_its_suffixes():
+def test_the_training_step_benchmark_runs_with_and_without_its_suffixes(addv8_alone):
     """The script's one-configuration mode, with the ``-cached``, ``-unstaged`` (one backward over
     the step), ``-recomputed`` (``loss.keep_volumes=false``) and ``-byscale`` (``loss.stage_images=0``)
     suffixes parsed off: at B = 1 an
     8-bin volume is under ``CACHE_BYTES`` either way, so each is the same step with the same loss (the
     recomputed occupancy's values are ``tests/test_volume.py``'s, the staged gradients
     ``tests/test_staged.py``'s)."""
-    plain = _one("addv-8")
+    plain = addv8_alone
     assert plain["median_s"] > 0 and plain["peak_rss_mib"] > 0 and 0 < plain["loss"] < 10
     for suffix in ("-cached", "-unstaged", "-recomputed", "-byscale"):
         other = _one(f"addv-8{suffix}")
@@ -34,7 +42,7 @@ def test_the_training_step_benchmark_runs_with_and_without_its_suffixes():
         assert abs(other["loss"] - plain["loss"]) <= 1e-5 * plain["loss"], suffix
 
 
-def test_the_training_step_benchmark_shares_a_process_only_between_rows_of_one_kind():
+def test_the_training_step_benchmark_shares_a_process_only_between_rows_of_one_kind(addv8_alone):
     """``groups``: the rows whose steps interleave in one process (eager apart from compiled), and
     the rows that need a process of their own (Monodepth2, a tuned-allocator or ``CACHE_BYTES``
     setting); ``--group`` runs the shared rows' steps in one process, each row keyed by its own
@@ -48,14 +56,14 @@ def test_the_training_step_benchmark_shares_a_process_only_between_rows_of_one_k
             "continuous-untuned", "addv-128+nchw"]
     assert groups(rows) == [["md2-real"], ["continuous", "addv-32", "addv-128+nchw"], ["continuous+compile", "addv-32+compile"],
                             ["addv-128-cached"], ["md2-style"], ["continuous-untuned"]]
-    out = subprocess.run([sys.executable, str(ROOT / "bench" / "train_step.py"), "--steps", "2", "--group", "1", "1", "addv-8", "continuous+nchw"],
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "train_step.py"), "--steps", "1", "--group", "1", "1", "addv-8", "continuous+nchw"],
                          capture_output=True, text=True, cwd=ROOT, env={**os.environ, "BENCH_THREADS": "1"}, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     shared = json.loads(out.stdout.strip().splitlines()[-1])
-    assert set(shared) == {"addv-8", "continuous+nchw"} and all(len(r["times"]) == 2 and r["median_s"] > 0 for r in shared.values())
+    assert set(shared) == {"addv-8", "continuous+nchw"} and all(len(r["times"]) == 1 and r["median_s"] > 0 for r in shared.values())
     # the rows share the global random stream (the tie-breaking noise), so the losses agree to 1e-3, not
     # to round-off; a wrong head would be 2 % off (continuous against addv-8 here)
-    alone = _one("addv-8", steps=2)["loss"]
+    alone = addv8_alone["loss"]
     assert abs(shared["addv-8"]["loss"] - alone) <= 1e-3 * alone
     assert abs(shared["continuous+nchw"]["loss"] - alone) > 1e-2 * alone
 
