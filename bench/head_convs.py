@@ -1,7 +1,7 @@
 """The discrete head's logits convolution, one image at each scale of 416x128 (the per-image stages'
 shapes: C = 16, 32, 64, 128 decoder channels, N = 32 and 128 bins, channels-last, reflection-padded
 input, no padding), its three passes each timed several ways in isolation (allocator tuned, 2
-threads, the median of 15 calls after 2):
+threads, the median of 15 calls after one, ``timing.median_call_time``):
 
 - forward: oneDNN's convolution against the im2col copy and one matrix product (whose output is
   the channels-last logits);
@@ -21,9 +21,6 @@ same values.
 
 from __future__ import annotations
 
-import statistics
-import time
-
 from depthbins.app.perf import tune_allocator
 
 tune_allocator()
@@ -31,20 +28,14 @@ import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 
 from depthbins.discretization.volume import conv3x3_weight_grad, im2col_view  # noqa: E402
+from timing import median_call_time  # noqa: E402  (bench/, beside this file)
 
 H, W = 128, 416
 CHANNELS = {0: 16, 1: 32, 2: 64, 3: 128}
 
 
 def ms(fn, calls: int = 15) -> float:
-    fn()
-    fn()
-    times = []
-    for _ in range(calls):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
+    return 1e3 * median_call_time(fn, calls)
 
 
 def main() -> None:
