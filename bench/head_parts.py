@@ -70,12 +70,12 @@ def main() -> None:
             in_networks[0] = False
 
     net_conv.conv3x3_backward = _timed(networks_backward, "networks' conv backward (not the head's)", acc)
+    def head_only(fn, key):  # timed when the head calls it, not when the networks' backward does
+        timed = _timed(fn, key, acc)
+        return lambda *a, **k: fn(*a, **k) if in_networks[0] else timed(*a, **k)
+
     for name, key in wrapped.items():
-        timed = _timed(getattr(V, name), key, acc)
-        if name == "conv3x3_weight_grad":
-            original = getattr(V, name)
-            timed = (lambda t, o: lambda *a, **k: o(*a, **k) if in_networks[0] else t(*a, **k))(timed, original)
-        setattr(V, name, timed)
+        setattr(V, name, head_only(getattr(V, name), key))
     V.Volume.chunk_logits = _timed(V.Volume.chunk_logits, "logits conv", acc)
     compiled_form = V.compiled_form
     names = {"fused_forward_chunk": "fused forward", "fused_logits_grad": "fused grad", "fused_recomputed_grad": "fused recomputed grad"}

@@ -107,24 +107,16 @@ def groups(configs: list[str]) -> list[list[str]]:
     """The processes a round runs for ``configs``' step times: ``md2-real`` alone; the rows that may
     share one process, eager and compiled apart (``+compile``); every other row alone. So every
     step-time ratio between two rows of one kind is taken between steps of one process, seconds apart."""
-    shared = {False: [c for c in configs if shares_process(c) and "+compile" not in c],
-              True: [c for c in configs if shares_process(c) and "+compile" in c]}
-    out, seen = [], set()
+    processes: dict = {}  # a shared process keyed by its kind (compiled or not), every other row by its name
     for c in configs:
-        if shares_process(c):
-            key = "+compile" in c
-            if key not in seen:
-                seen.add(key)
-                out.append(shared[key])
-        else:
-            out.append([c])
-    return out
+        processes.setdefault(("+compile" in c) if shares_process(c) else c, []).append(c)
+    return list(processes.values())
 
 
 def build_step(config: str, batch: int, channels_last: bool):
-    """``(step, optimiser)``: ``config``'s training step (forward, loss; the caller runs backward and
-    Adam) at ``batch`` x 416x128, built as ``depthbins-train`` builds the job's model. Process-wide
-    settings (``-untuned``, ``-cached``) are :func:`run_one`'s."""
+    """``config``'s training step at ``batch`` x 416x128 (zero the gradients, forward, loss, backward,
+    Adam; it returns the loss), the model built as ``depthbins-train`` builds the job's. Process-wide
+    settings (``-untuned``, ``-cached``) are :func:`_prepare_process`'s."""
     config = config.removesuffix("+nchw")
     fused = not config.endswith("-unfused")
     compiled = config.endswith("+compile")
@@ -305,7 +297,7 @@ def main() -> None:
                     got = _subprocess_json(["--steps", str(args.steps), "--group", str(batch), str(r), *rows]) or {}
                 for config, res in got.items():
                     entry = per_round.setdefault((config, batch, r), {})
-                    if kind == "rss" and len(rows) == 1 and shares_process(config):
+                    if kind == "rss":
                         entry["peak_rss_mib"], entry["alone_s"] = res["peak_rss_mib"], res["median_s"]
                         print(f"  round {r + 1}  {config:<20} B={batch}  alone: step {res['median_s']:.3f} s  peak RSS {res['peak_rss_mib']:.0f} MiB", flush=True)
                     else:
