@@ -51,6 +51,7 @@ Prints figures; asserts nothing.
 
     python bench/train_step.py [--batch 8] [--rounds 9] [--steps 4] [--rss-steps 2] [--configs ...]
     MONODEPTH2_DIR=/tmp/monodepth2 python bench/train_step.py
+    python bench/train_step.py --pool records/RUN1.log records/RUN2.log   # the targets over both runs' rounds
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import resource
 import statistics
 import subprocess
@@ -259,7 +261,11 @@ def main() -> None:
     ap.add_argument("--configs", nargs="+", default=DEFAULT_CONFIGS)
     ap.add_argument("--one", nargs=3, metavar=("CONFIG", "BATCH", "CL"), help=argparse.SUPPRESS)
     ap.add_argument("--group", nargs="+", metavar="BATCH ROUND CONFIG", help=argparse.SUPPRESS)
+    ap.add_argument("--pool", nargs="+", metavar="LOG", help="print the targets over the rounds of these logs of earlier runs, pooled; run nothing")
     args = ap.parse_args()
+    if args.pool:
+        pool_logs(args.pool)
+        return
     if args.one or args.group:
         import torch
 
@@ -336,14 +342,23 @@ def main() -> None:
         rss_text = f"{own_rss:.0f}" if own_rss else "-"
         print(f"{config:<20} {batch:>2} {step:>8.3f} {spread:>13} {vs_real:>7} {vs_style:>12} {alone_text:>8} {rss_text:>9} {vs_cont:>8}")
     print(f"load average after: {load_average()}")
+    report_targets(per_round, args.batch, range(args.rounds), results)
+
+def report_targets(per_round: dict, batches: list[int], rounds, present: dict | None = None) -> None:
+    """Print every target's per-round ratio: median [bootstrap 95 % interval] and verdict.
+    ``per_round[(config, batch, round)]``: that round's ``median_s`` (its step time in its timing
+    process), ``alone_s`` and ``peak_rss_mib`` (its process of its own); ``rounds``: the round keys;
+    the ``STEP_OTHERS`` and ``RSS_OTHERS`` are printed when their row is in ``present``
+    (``(config, batch)`` keys) or, without it, has rounds in ``per_round``."""
+    present = present if present is not None else {(c, b) for c, b, _ in per_round}
     print("\nTargets (per-round ratios: median [bootstrap 95 % interval] over the rounds that ran both rows):")
-    for batch in args.batch:
+    for batch in batches:
         targets = [(*t, "median_s", True) for t in TARGETS] + [(*RSS_TARGET, "peak_rss_mib", True)]
         others = [(*t, "median_s", False) for t in STEP_OTHERS] + [(*t, "peak_rss_mib", False) for t in RSS_OTHERS]
         for row, base, target, key, always in targets + others:
-            if not always and (row, batch) not in results:
+            if not always and (row, batch) not in present:
                 continue
-            ratios = [per_round[row, batch, r][key] / per_round[base, batch, r][key] for r in range(args.rounds)
+            ratios = [per_round[row, batch, r][key] / per_round[base, batch, r][key] for r in rounds
                       if key in per_round.get((row, batch, r), {}) and key in per_round.get((base, batch, r), {})]
             what = "peak RSS" if key == "peak_rss_mib" else "step"
             if not ratios:
@@ -352,6 +367,47 @@ def main() -> None:
             m, lo, hi = ratio_interval(ratios)
             print(f"  {row:<18} {what:<8} / {base:<18} B={batch}: {m:.3f}x [{lo:.3f}, {hi:.3f}] over {len(ratios)} rounds; "
                   f"target <= {target}x: {verdict(lo, hi, target)}")
+
+
+_ROUND_LINE = re.compile(r"^  round (\d+)  (\S+)\s+B=(\d+)  (alone|shared by \d+): step ([0-9.]+) s(?:  peak RSS ([0-9.]+) MiB)?$")
+
+
+def parse_rounds(log: str, tag: int = 0) -> dict[tuple[str, int, tuple[int, int]], dict]:
+    """The per-round entries of :func:`report_targets` from a log of this bench's default run (the
+    ``round R  CONFIG  B=…`` lines), the rounds keyed ``(tag, R)`` so that several logs pool. An
+    ``alone`` line is the step of a row that never shares a process (:func:`shares_process`), else
+    the memory run of a row that does."""
+    per_round: dict = {}
+    for line in log.splitlines():
+        m = _ROUND_LINE.match(line)
+        if not m:
+            continue
+        r, config, batch, where, step, rss = m.groups()
+        entry = per_round.setdefault((config, int(batch), (tag, int(r))), {})
+        if where != "alone":
+            entry["median_s"] = float(step)
+            continue
+        entry["alone_s"] = float(step)
+        if not shares_process(config):
+            entry["median_s"] = float(step)
+        if rss is not None:
+            entry["peak_rss_mib"] = float(rss)
+    return per_round
+
+
+def pool_logs(paths: list[str]) -> None:
+    """``--pool LOG…``: the targets over the rounds of several runs' logs at once (runs of the same
+    code: each round's ratio is still taken within the round, and the bootstrap resamples rounds)."""
+    per_round: dict = {}
+    for tag, path in enumerate(paths):
+        found = parse_rounds(Path(path).read_text(), tag)
+        if not found:
+            raise SystemExit(f"{path}: no 'round R  CONFIG  B=...' lines (not a log of bench/train_step.py)")
+        rounds = {r for _, _, r in found}
+        print(f"{path}: {len(rounds)} rounds, rows {' '.join(sorted({c for c, _, _ in found}))}")
+        per_round.update(found)
+    batches = sorted({b for _, b, _ in per_round})
+    report_targets(per_round, batches, sorted({r for _, _, r in per_round}))
 
 
 if __name__ == "__main__":

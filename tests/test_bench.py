@@ -94,6 +94,38 @@ def test_the_benchmarks_ratio_statistics():
     assert (verdict(0.9, 1.05, 1.1), verdict(1.12, 1.3, 1.1), verdict(1.0, 1.2, 1.1)) == ("met", "missed", "not resolved")
 
 
+def test_the_training_step_benchmark_pools_the_rounds_of_earlier_logs():
+    """``--pool``: a committed run's log, parsed, gives back the targets that run printed (the same
+    per-round ratios and bootstrap, to the log's rounding of the step times to 1 ms), and two logs
+    pool their rounds rather than overwrite them."""
+    import re
+
+    def targets(text: str) -> list[tuple]:
+        found = re.findall(r"^  (\S+) +(step|peak RSS) +/ (\S+) +B=8: ([0-9.]+)x \[([0-9.]+), ([0-9.]+)\] over (\d+) rounds; target <= [0-9.]+x: (.+)$",
+                           text, re.M)
+        return [(row, what, base, rounds, verdict, tuple(float(v) for v in figures)) for row, what, base, *figures, rounds, verdict in found]
+
+    record = ROOT / "bench" / "records" / "train_step_9rounds_shared_process.log"
+    printed = targets(record.read_text())
+    assert len(printed) == 6
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "train_step.py"), "--pool", str(record)],
+                         capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    pooled = targets(out.stdout)
+    assert [t[:5] for t in pooled] == [t[:5] for t in printed]
+    for (*_, got), (*_, want) in zip(pooled, printed):
+        assert got == pytest.approx(want, abs=2e-3)
+    assert f"{record}: 9 rounds, rows addv-128 addv-128+compile addv-32 addv-32+compile continuous continuous+compile md2-real" in out.stdout
+    twice = subprocess.run([sys.executable, str(ROOT / "bench" / "train_step.py"), "--pool", str(record), str(record)],
+                           capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert twice.returncode == 0, twice.stderr[-2000:]
+    doubled = targets(twice.stdout)  # every round twice: the same medians, over 18 rounds
+    assert [t[3] for t in doubled] == ["18"] * 6 and [t[5][0] for t in doubled] == [t[5][0] for t in pooled]
+    not_a_log = subprocess.run([sys.executable, str(ROOT / "bench" / "train_step.py"), "--pool", str(ROOT / "README.md")],
+                               capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert not_a_log.returncode != 0 and "README.md: no 'round R  CONFIG  B=...' lines" in not_a_log.stderr
+
+
 def test_the_weight_gradient_benchmark_prints_every_scale_and_its_route():
     out = subprocess.run([sys.executable, str(ROOT / "bench" / "conv_backward.py"), "--rounds", "1", "--bins", "8", "64"],
                          capture_output=True, text=True, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=600)

@@ -244,3 +244,29 @@ def test_a_bad_video_stops_the_job_before_any_is_converted(kitti_tree, tmp_path)
         warnings.simplefilter("ignore")
         with pytest.raises(ValueError, match="either as fx, fy, cx, cy .* or as hfov"):
             prepare_video(videos / "a_good.avi", tmp_path / "out")
+
+
+def test_each_video_is_decoded_once_to_convert_it_and_once_more_to_check_a_folder_first(kitti_tree, tmp_path, monkeypatch):
+    import depthbins.data.folder.video as video_module
+
+    videos = tmp_path / "videos"
+    videos.mkdir()
+    _write_video(videos / "a.avi", _sized(_moving(kitti_tree))[:6], 10)
+    _write_video(videos / "b.avi", _sized(_moving(kitti_tree))[6:12], 10)
+    opened: list[str] = []
+    real_capture = cv2.VideoCapture
+
+    def counting_capture(path, *args):
+        opened.append(Path(path).name)
+        return real_capture(path, *args)
+
+    monkeypatch.setattr(video_module.cv2, "VideoCapture", counting_capture, raising=True)
+    with pytest.warns(UserWarning, match="hfov=80") as caught:
+        one = prepare_video(videos / "a.avi", tmp_path / "one", fps=10, hfov=80, static_threshold=0)
+    assert opened == ["a.avi"] and (one.read, one.kept) == (6, 6) and one.source_fps == pytest.approx(10)
+    assert Path(caught[0].filename).name == Path(__file__).name  # the warning names the caller's line
+    opened.clear()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        both = prepare_videos(videos, tmp_path / "both", fps=10, hfov=80, static_threshold=0)
+    assert opened == ["a.avi", "b.avi", "a.avi", "b.avi"] and [s.kept for s in both] == [6, 6]

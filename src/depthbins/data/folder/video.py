@@ -67,31 +67,47 @@ def videos_in(path: str | Path) -> list[Path]:
     raise DataError(f"input={str(path)!r} does not exist")
 
 
-def _frames(path: Path) -> Iterator[tuple[int, np.ndarray]]:
-    cap = cv2.VideoCapture(str(path))
-    try:
-        if not cap.isOpened():
-            raise DataError(f"{path}: cannot open the video (not a video, or a codec OpenCV cannot decode)")
-        index = 0
-        while True:
-            ok, frame = cap.read()
+class _OpenVideo:
+    """One video opened once: its first frame decoded on opening (so a file OpenCV cannot read
+    fails here, naming itself), its ``size`` (rows, columns) and frame rate ``fps`` (0 when the
+    container gives none), then :meth:`frames` from the first one on. A context manager."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._cap = cv2.VideoCapture(str(path))
+        try:
+            if not self._cap.isOpened():
+                raise DataError(f"{path}: cannot open the video (not a video, or a codec OpenCV cannot decode)")
+            ok, first = self._cap.read()
             if not ok:
-                break
+                raise DataError(f"{path}: no frame could be decoded (an empty or corrupt video)")
+        except BaseException:
+            self._cap.release()
+            raise
+        self._first: np.ndarray | None = first
+        self.size: tuple[int, int] = first.shape[:2]
+        fps = self._cap.get(cv2.CAP_PROP_FPS)
+        self.fps = float(fps) if fps and math.isfinite(fps) and fps > 0 else 0.0
+
+    def frames(self) -> Iterator[tuple[int, np.ndarray]]:
+        """``(index, BGR frame)`` in decoding order, once."""
+        if self._first is None:
+            raise RuntimeError(f"{self.path}: frames() was already read")
+        first, self._first = self._first, None
+        yield 0, first
+        index = 1
+        while True:
+            ok, frame = self._cap.read()
+            if not ok:
+                return
             yield index, frame
             index += 1
-        if index == 0:
-            raise DataError(f"{path}: no frame could be decoded (an empty or corrupt video)")
-    finally:
-        cap.release()
 
+    def __enter__(self) -> _OpenVideo:
+        return self
 
-def source_fps(path: Path) -> float:
-    cap = cv2.VideoCapture(str(path))
-    try:
-        fps = cap.get(cv2.CAP_PROP_FPS) if cap.isOpened() else 0.0
-    finally:
-        cap.release()
-    return float(fps) if fps and math.isfinite(fps) and fps > 0 else 0.0
+    def __exit__(self, *exc) -> None:
+        self._cap.release()
 
 
 def motion(a: np.ndarray, b: np.ndarray) -> float:
@@ -124,12 +140,19 @@ def prepare_video(video: str | Path, output: str | Path, fps: float = 10.0, K: n
     sequence = output / video.stem
     if sequence.exists() and any(sequence.iterdir()) and not force:
         raise FileExistsError(f"{sequence} exists and is not empty; pass force=true to replace it")
-    native_h, native_w = _native_size(video)
+    with _OpenVideo(video) as opened:
+        return _convert(opened, sequence, fps, K, hfov, width, static_threshold, ext)
+
+
+def _convert(opened: _OpenVideo, sequence: Path, fps: float, K: np.ndarray | None, hfov: float | None, width: int | None,
+             static_threshold: float, ext: str) -> VideoSummary:
+    video = opened.path
+    native_h, native_w = opened.size
     size = (int(round(native_h * width / native_w)), int(width)) if width and width != native_w else (native_h, native_w)
     if K is None:
         K = hfov_K(native_w, native_h, float(hfov))
         warnings.warn(f"{video.name}: intrinsics from hfov={hfov}° (square pixels, centred principal point): the depths' geometry depends on "
-                      "this guess; give fx, fy, cx, cy from a calibration where you have one", stacklevel=2)
+                      "this guess; give fx, fy, cx, cy from a calibration where you have one", stacklevel=3)
     K = np.array(K, dtype=np.float64).reshape(3, 3).copy()
     if not (K[0, 0] > 0 and K[1, 1] > 0) or not 0 < K[0, 2] < native_w or not 0 < K[1, 2] < native_h:
         raise DataError(f"{video}: the intrinsics (fx={K[0, 0]:g}, fy={K[1, 1]:g}, cx={K[0, 2]:g}, cy={K[1, 2]:g}) do not fit its "
@@ -138,13 +161,13 @@ def prepare_video(video: str | Path, output: str | Path, fps: float = 10.0, K: n
     K[1] *= size[0] / native_h
     if sequence.exists():
         shutil.rmtree(sequence)  # force=true (checked above)
-    summary = VideoSummary(video, sequence, source_fps=source_fps(video), size=size)
+    summary = VideoSummary(video, sequence, source_fps=opened.fps, size=size)
     rate = summary.source_fps or fps  # a video without a frame rate: every frame
     last_slot, last = -1, None
     params = [cv2.IMWRITE_JPEG_QUALITY, 95] if ext == "jpg" else []
     sequence.mkdir(parents=True, exist_ok=True)
     try:
-        for index, frame in _frames(video):
+        for index, frame in opened.frames():
             summary.read += 1
             slot = math.floor(index / rate * fps + 1e-6)  # the first frame at or after each 1/fps tick
             if slot <= last_slot:
@@ -171,24 +194,20 @@ def prepare_video(video: str | Path, output: str | Path, fps: float = 10.0, K: n
         raise
     if summary.kept < 3:
         warnings.warn(f"{video.name}: only {summary.kept} frame(s) kept; training needs at least the span of data.frame_offsets in a sequence "
-                      "(lower static_threshold, or raise fps)", stacklevel=2)
+                      "(lower static_threshold, or raise fps)", stacklevel=3)
     return summary
-
-
-def _native_size(video: Path) -> tuple[int, int]:
-    for _, frame in _frames(video):
-        return frame.shape[:2]
-    raise DataError(f"{video}: no frame could be decoded")
 
 
 def prepare_videos(input: str | Path, output: str | Path, **options) -> list[VideoSummary]:
     """:func:`prepare_video` for a video or every video of a folder, one sequence each. Every
     video is opened (and its first frame decoded) before any is converted, and two videos with
-    the same stem are refused, so a bad file stops the job before hours of work."""
+    the same stem are refused, so a bad file stops the job before hours of work; each is then
+    opened once more to convert it."""
     videos = videos_in(input)
     stems: dict[str, Path] = {}
     for video in videos:
-        _native_size(video)
+        with _OpenVideo(video):
+            pass
         if video.stem in stems:
             raise DataError(f"{video} and {stems[video.stem]} would both become the sequence {video.stem!r}; rename one")
         stems[video.stem] = video
