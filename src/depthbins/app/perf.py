@@ -10,8 +10,11 @@ trim threshold to 1 GiB, so freed memory is kept for reuse. Peak memory is uncha
 is reused, not added); the resident set stays at its peak between steps instead of shrinking.
 ``DEPTHBINS_TUNE_MALLOC=0`` turns it off. Elsewhere (macOS, musl, Windows) it does nothing.
 
-For more, ``GLIBC_TUNABLES=glibc.malloc.hugetlb=1`` (transparent huge pages for the heap) can be set
-in the environment before Python starts.
+Transparent huge pages are left to the user. Neither torch's ``THP_MEM_ALLOC_ENABLE=1`` nor glibc's
+``GLIBC_TUNABLES=glibc.malloc.hugetlb=1`` changed the training step here: on over off, 0.984
+[0.883, 1.089] for the continuous step over 12 alternated process pairs, with the discrete heads'
+ratios within ±0.05 (``bench/README.md``). Either can be set in the environment before Python
+starts.
 """
 
 from __future__ import annotations
