@@ -305,14 +305,13 @@ def main() -> None:
                     entry = per_round.setdefault((config, batch, r), {})
                     if kind == "rss":
                         entry["peak_rss_mib"], entry["alone_s"] = res["peak_rss_mib"], res["median_s"]
-                        print(f"  round {r + 1}  {config:<20} B={batch}  alone: step {res['median_s']:.3f} s  peak RSS {res['peak_rss_mib']:.0f} MiB", flush=True)
+                        print(round_line(r + 1, config, batch, "alone", res["median_s"], res["peak_rss_mib"]), flush=True)
                     else:
                         entry.update(res)
                         if len(rows) == 1:
                             entry["alone_s"] = res["median_s"]
                         where = "alone" if len(rows) == 1 else f"shared by {len(rows)}"
-                        rss_text = f"  peak RSS {res['peak_rss_mib']:.0f} MiB" if "peak_rss_mib" in res else ""
-                        print(f"  round {r + 1}  {config:<20} B={batch}  {where}: step {res['median_s']:.3f} s{rss_text}", flush=True)
+                        print(round_line(r + 1, config, batch, where, res["median_s"], res.get("peak_rss_mib")), flush=True)
     for (config, batch, r), entry in per_round.items():
         results.setdefault((config, batch), []).append(entry)
     print(f"\nTraining step, {W}x{H}, frames 0/-1/+1, 4 scales, ResNet-18 from scratch, Adam; median over {args.rounds} rounds "
@@ -369,12 +368,19 @@ def report_targets(per_round: dict, batches: list[int], rounds, present: dict | 
                   f"target <= {target}x: {verdict(lo, hi, target)}")
 
 
+def round_line(r: int, config: str, batch: int, where: str, step_s: float, rss_mib: float | None = None) -> str:
+    """One row's line of round ``r`` in the log (``where``: ``alone`` or ``shared by K``), the form
+    :func:`parse_rounds` reads back."""
+    rss = f"  peak RSS {rss_mib:.0f} MiB" if rss_mib is not None else ""
+    return f"  round {r}  {config:<20} B={batch}  {where}: step {step_s:.3f} s{rss}"
+
+
 _ROUND_LINE = re.compile(r"^  round (\d+)  (\S+)\s+B=(\d+)  (alone|shared by \d+): step ([0-9.]+) s(?:  peak RSS ([0-9.]+) MiB)?$")
 
 
 def parse_rounds(log: str, tag: int = 0) -> dict[tuple[str, int, tuple[int, int]], dict]:
     """The per-round entries of :func:`report_targets` from a log of this bench's default run (the
-    ``round R  CONFIG  B=…`` lines), the rounds keyed ``(tag, R)`` so that several logs pool. An
+    ``round R  CONFIG  B=…`` lines of :func:`round_line`), the rounds keyed ``(tag, R)`` so that several logs pool. An
     ``alone`` line is the step of a row that never shares a process (:func:`shares_process`), else
     the memory run of a row that does."""
     per_round: dict = {}

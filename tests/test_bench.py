@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -98,8 +99,6 @@ def test_the_training_step_benchmark_pools_the_rounds_of_earlier_logs():
     """``--pool``: a committed run's log, parsed, gives back the targets that run printed (the same
     per-round ratios and bootstrap, to the log's rounding of the step times to 1 ms), and two logs
     pool their rounds rather than overwrite them."""
-    import re
-
     def targets(text: str) -> list[tuple]:
         found = re.findall(r"^  (\S+) +(step|peak RSS) +/ (\S+) +B=8: ([0-9.]+)x \[([0-9.]+), ([0-9.]+)\] over (\d+) rounds; target <= [0-9.]+x: (.+)$",
                            text, re.M)
