@@ -117,3 +117,83 @@ def test_load_module_and_the_notebooks_loader_refuse_the_gadget(tmp_path, marker
             eval_datamodule(cfg)
         with pytest.raises(ConfigError, match=r"data\.root\._target_"):
             _datamodule(OmegaConf.to_container(cfg), "test")
+
+
+def pickle_file(tmp_path: Path, marker: Path) -> Path:
+    """A pickle whose load runs ``touch marker`` (what ``numpy.load(allow_pickle=True)`` would open)."""
+    path = tmp_path / "payload.pkl"
+    path.write_bytes(pickle.dumps(_Payload(marker)))
+    return path
+
+
+def escaped_gadget(tmp_path: Path, marker: Path) -> str:
+    """The outside probe's gadget: an escaped interpolation that one resolution turns into a live
+    ``oc.create`` of a ``numpy.load`` of a pickle (issue 35 §1)."""
+    return r"\${oc.create:{_target_: numpy.load, file: '" + str(pickle_file(tmp_path, marker)) + "', allow_pickle: true}}"
+
+
+def open_gadget(target: Path) -> str:
+    """The probe's second gadget: ``builtins.open(mode=w)`` of a file outside the run."""
+    return r"\${oc.create:{_target_: builtins.open, file: '" + str(target) + "', mode: w}}"
+
+
+def test_the_escaped_gadget_runs_code_without_the_check(tmp_path):
+    """The control: resolved once and handed to Hydra as before, the escaped interpolation runs the pickle."""
+    import hydra
+    from omegaconf import OmegaConf
+
+    ran = tmp_path / "ran"
+    cfg = {"_target_": "builtins.dict", "evil": escaped_gadget(tmp_path, ran)}
+    hydra.utils.instantiate(OmegaConf.create(OmegaConf.to_container(OmegaConf.create(cfg), resolve=True)))
+    assert ran.exists()
+
+
+@pytest.mark.parametrize("interpolations", [True, False])
+def test_an_escaped_interpolation_is_refused_naming_its_key(tmp_path, marker, interpolations):
+    cfg = {"model": {"_target_": "depthbins.networks.DepthNet", "depth_net": {"evil": escaped_gadget(tmp_path, marker)}}}
+    with pytest.raises(ConfigError, match=r"ckpt: refused to build from this config: model\.depth_net\.evil=") as err:
+        checked(cfg, "ckpt", interpolations=interpolations)
+    assert ("stored resolved" if not interpolations else "never resolves twice") in str(err.value)
+
+
+def test_a_checkpoint_config_refuses_any_interpolation_a_run_folder_resolves_its_own():
+    cfg = {"bins": 8, "model": {"bins": "${bins}"}, "data": {"root": "${oc.env:HOME}/kitti"}}
+    with pytest.raises(ConfigError, match=r"model\.bins='\$\{bins\}'; data\.root="):
+        checked(cfg, "ckpt", interpolations=False)
+    assert checked(cfg, "run").model.bins == 8
+
+
+def test_open_gadget_writes_nothing(tmp_path):
+    target = tmp_path / "written_outside"
+    with pytest.raises(ConfigError, match=r"model\.x="):
+        checked({"model": {"x": open_gadget(target)}}, "ckpt")
+    assert not target.exists()
+
+
+def test_for_evaluation_keeps_what_a_rebuild_needs_and_no_folder_to_write():
+    from depthbins.safe_config import for_evaluation
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.create({"bins": 8, "seed": 3, "model": {"a": 1}, "discretization": {"_target_": "x"},
+                            "data": {"root": "/data", "cache_dir": "/home/me", "synth": {"drives": 2}},
+                            "callbacks": {"c": {"dirpath": "/x"}}, "logger": {"csv": {"save_dir": "/y"}}, "paths": {"log_dir": "/z"},
+                            "trainer": {"default_root_dir": "/w"}})
+    out = OmegaConf.to_container(for_evaluation(cfg))
+    assert out == {"bins": 8, "seed": 3, "model": {"a": 1}, "discretization": {"_target_": "x"},
+                   "data": {"root": "/data", "cache_dir": None, "synth": None}}
+
+
+def test_write_problems_name_every_folder_outside_the_run(tmp_path):
+    from depthbins.safe_config import confine_writes, write_problems
+    from omegaconf import OmegaConf
+
+    run = tmp_path / "run"
+    cfg = OmegaConf.create({"callbacks": {"ok": {"dirpath": str(run / "checkpoints")}, "bad": {"dirpath": str(tmp_path / "elsewhere")},
+                                          "climb": {"dirpath": str(run / ".." / "up")}},
+                            "logger": {"csv": {"save_dir": str(run), "name": "../../out"}, "tb": {"save_dir": "/tmp/tb"}},
+                            "trainer": {"default_root_dir": str(run)}, "data": {"cache_dir": "/not/checked/here"}})
+    assert [p.split("=")[0] for p in write_problems(cfg, run)] == ["callbacks.bad.dirpath", "callbacks.climb.dirpath", "logger.csv.name",
+                                                                  "logger.tb.save_dir"]
+    with pytest.raises(ConfigError, match=r"resume=run: refused: callbacks\.bad\.dirpath=.* would write outside the run directory"):
+        confine_writes(cfg, run, "resume=run")
+    confine_writes(OmegaConf.create({"callbacks": {"ok": {"dirpath": str(run / "checkpoints")}}}), run, "resume=run")

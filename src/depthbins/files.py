@@ -8,6 +8,8 @@ disk reported as a full disk.
 - :func:`atomic_write_text` / :func:`atomic_write_bytes` write a temporary file in the same folder,
   flush it to disk and ``os.replace`` it over the target, so a reader sees the old or the new
   contents, never half a file, and a failed write (full disk, killed process) leaves the old file.
+- :func:`check_writable_folder` refuses an output folder that cannot take a file before the work
+  that would fill it starts.
 - :func:`describe_write_failure` turns a failed write into a message that says how much space was
   left where, instead of ``[enforce fail at inline_container.cc:672]``.
 """
@@ -21,7 +23,7 @@ import shutil
 import tempfile
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from depthbins.errors import DataError
 
@@ -78,8 +80,12 @@ def _unsafe_detail(message: str) -> str:
     return f" ({match.group(1)})" if match else ""
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, rename)."""
+def atomic_write_bytes(path: str | Path, data: bytes, verify: Callable[[Path], None] | None = None) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, rename).
+
+    ``verify(temporary path)``, when given, runs on the complete temporary file before the rename;
+    whatever it raises leaves ``path`` as it was (absent, or the earlier file) and no temporary behind.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -89,6 +95,8 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        if verify is not None:
+            verify(Path(tmp))
         os.replace(tmp, path)
     except BaseException as err:
         with _suppress():
@@ -102,6 +110,22 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def check_writable_folder(folder: str | Path, what: str) -> None:
+    """Refuse, before any work, a folder that cannot take a new file (created if missing).
+
+    Raises:
+        WriteError: naming ``what`` and the folder (permission, read-only filesystem, not a folder).
+    """
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".depthbins-probe.", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise WriteError(err.errno, describe_write_failure(folder / what, err)) from None
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:

@@ -22,7 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from depthbins.config import ConfigError
 from depthbins.errors import DataError
 from depthbins.files import load_torch_file
-from depthbins.safe_config import checked
+from depthbins.safe_config import checked, for_evaluation
 
 
 def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_process: bool = False, fast_inference: bool = True,
@@ -57,7 +57,8 @@ def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_proces
         raise ConfigError(str(err)) from None
     if "depthbins_config" not in checkpoint:
         raise ConfigError(f"{ckpt_path} was not written by depthbins-train (no 'depthbins_config' inside)")
-    cfg = checked(checkpoint["depthbins_config"], str(ckpt_path))  # data: it never chooses the code that runs
+    # data all the way down: no interpolation, no untrusted class, only the keys a rebuild needs, no folder to write
+    cfg = for_evaluation(checked(checkpoint["depthbins_config"], str(ckpt_path), interpolations=False))
     OmegaConf.update(cfg, "model.depth_net.pretrained", False)  # the weights come from the checkpoint
     options: dict[str, Any] = {"post_process": bool(post_process), "fast_inference": bool(fast_inference)}
     if median_scaling is not None:

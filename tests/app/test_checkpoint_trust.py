@@ -1,6 +1,7 @@
 """Every entry point that rebuilds from a file refuses a config gadget, naming the key, and runs nothing:
-depthbins-eval, -predict, -eval-pose, fine-tuning from ``ckpt_path=`` and ``resume=`` of a run folder
-from elsewhere (the notebooks' loader is in ``tests/test_safe_config.py``)."""
+depthbins-eval, -predict, -eval-pose, -export, fine-tuning from ``ckpt_path=`` and ``resume=`` of a run
+folder from elsewhere (the notebooks' loader is in ``tests/test_safe_config.py``) — a hidden
+``_target_`` and an escaped interpolation alike; and a folder a file names is never written."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import yaml
 
 from tests.app import warm
 from tests.app.helpers import BIN, data_args, env, train
-from tests.test_safe_config import gadget
+from tests.test_safe_config import escaped_gadget, gadget
 
 pytestmark = pytest.mark.slow
 
@@ -48,18 +49,53 @@ def _run(cmd, *args):
     return warm.run([str(BIN / cmd), *args], env=env(), timeout=300)
 
 
-@pytest.mark.parametrize("cmd", ["depthbins-eval", "depthbins-predict", "depthbins-eval-pose"])
-def test_eval_predict_and_eval_pose_refuse_the_gadget(cmd, evil_ckpt, tmp_path):
+@pytest.fixture
+def escaped_ckpt(trained, tmp_path, marker):
+    """The outside probe's checkpoint: an escaped ``oc.create`` of ``numpy.load`` of a pickle."""
+    ckpt = torch.load(trained / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+    ckpt["depthbins_config"]["model"]["depth_net"]["evil"] = escaped_gadget(tmp_path, marker)
+    path = tmp_path / "escaped.ckpt"
+    torch.save(ckpt, path)
+    return path
+
+
+ENTRY_POINTS = ["depthbins-eval", "depthbins-predict", "depthbins-eval-pose", "depthbins-export"]
+
+
+def _entry_point_args(cmd, tmp_path):
     image = tmp_path / "frame.png"
     import cv2
 
     cv2.imwrite(str(image), np.zeros((64, 192, 3), np.uint8))
-    extra = {"depthbins-eval": [], "depthbins-predict": [f"input={image}"],
-             "depthbins-eval-pose": [f"data.root={tmp_path}", f"data.split_dir={tmp_path}"]}[cmd]
-    out = _run(cmd, f"ckpt_path={evil_ckpt}", *extra)
+    return {"depthbins-eval": [], "depthbins-predict": [f"input={image}"], "depthbins-export": [f"output={tmp_path / 'm.pt'}", "format=torchscript"],
+            "depthbins-eval-pose": [f"data.root={tmp_path}", f"data.split_dir={tmp_path}"]}[cmd]
+
+
+@pytest.mark.parametrize("cmd", ENTRY_POINTS)
+def test_eval_predict_eval_pose_and_export_refuse_the_gadget(cmd, evil_ckpt, tmp_path):
+    out = _run(cmd, f"ckpt_path={evil_ckpt}", *_entry_point_args(cmd, tmp_path))
     assert out.returncode != 0
     assert KEY in out.stderr and "never chooses the code that runs" in out.stderr, out.stderr[-2000:]
-    assert not (tmp_path / "frame_depth").exists()
+    assert not (tmp_path / "frame_depth").exists() and not (tmp_path / "m.pt").exists()
+
+
+@pytest.mark.parametrize("cmd", ENTRY_POINTS)
+def test_every_entry_point_refuses_an_escaped_interpolation(cmd, escaped_ckpt, tmp_path):
+    out = _run(cmd, f"ckpt_path={escaped_ckpt}", *_entry_point_args(cmd, tmp_path))
+    assert out.returncode != 0
+    assert "model.depth_net.evil=" in out.stderr and "holds an interpolation" in out.stderr, out.stderr[-2000:]
+    assert not (tmp_path / "frame_depth").exists() and not (tmp_path / "m.pt").exists()
+
+
+def test_eval_never_writes_the_cache_folder_a_checkpoint_names(trained, kitti_tree, tmp_path):
+    ckpt = torch.load(trained / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+    outside = tmp_path / "outside_cache"
+    ckpt["depthbins_config"]["data"]["cache_dir"] = str(outside)
+    path = tmp_path / "cache.ckpt"
+    torch.save(ckpt, path)
+    out = _run("depthbins-eval", f"ckpt_path={path}", "uncertainty=none")
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert not outside.exists()
 
 
 def test_fine_tuning_from_a_shared_checkpoint_takes_only_its_weights(evil_ckpt, kitti_tree, tmp_path):
@@ -81,3 +117,44 @@ def test_resume_of_a_run_folder_from_elsewhere_refuses_the_gadget(trained, tmp_p
     out = train(f"resume={copy}")
     assert out.returncode != 0 and KEY in out.stderr, out.stderr[-2000:]
     assert (copy / "status.json").read_text() == before
+
+
+def _copied_run(trained, tmp_path):
+    copy = tmp_path / "copied_run"
+    shutil.copytree(trained, copy, ignore=shutil.ignore_patterns(".depthbins.lock"))
+    return copy
+
+
+def test_resume_of_a_run_folder_refuses_an_escaped_interpolation(trained, tmp_path, marker):
+    copy = _copied_run(trained, tmp_path)
+    saved = copy / ".hydra" / "config.yaml"
+    cfg = yaml.safe_load(saved.read_text())
+    cfg["model"]["depth_net"]["evil"] = escaped_gadget(tmp_path, marker)
+    saved.write_text(yaml.safe_dump(cfg))
+    before = (copy / "status.json").read_text()
+    out = train(f"resume={copy}")
+    assert out.returncode != 0 and "model.depth_net.evil=" in out.stderr and "never resolves twice" in out.stderr, out.stderr[-2000:]
+    assert (copy / "status.json").read_text() == before
+
+
+def test_resume_refuses_an_escaped_interpolation_in_a_checkpoints_override_record(trained, tmp_path, marker):
+    copy = _copied_run(trained, tmp_path)
+    last = copy / "checkpoints" / "last.ckpt"
+    ckpt = torch.load(last, map_location="cpu", weights_only=True)
+    ckpt["depthbins_resume_overrides"] = [{"key": "model.depth_net.evil", "value": escaped_gadget(tmp_path, marker)}]
+    torch.save(ckpt, last)
+    out = train(f"resume={copy}")
+    assert out.returncode != 0 and "model.depth_net.evil=" in out.stderr, out.stderr[-2000:]
+
+
+def test_resume_refuses_checkpoint_and_logger_folders_outside_the_run(trained, tmp_path):
+    copy = _copied_run(trained, tmp_path)
+    saved = copy / ".hydra" / "config.yaml"
+    cfg = yaml.safe_load(saved.read_text())
+    cfg["callbacks"]["last_checkpoint"]["dirpath"] = str(tmp_path / "outside_ckpt")
+    cfg["logger"]["csv"]["save_dir"] = str(tmp_path / "outside_logs")
+    saved.write_text(yaml.safe_dump(cfg))
+    out = train(f"resume={copy}", "trainer.max_steps=5")
+    assert out.returncode != 0, out.stderr[-2000:]
+    assert "callbacks.last_checkpoint.dirpath=" in out.stderr and "logger.csv.save_dir=" in out.stderr and "would write outside" in out.stderr
+    assert not (tmp_path / "outside_ckpt").exists() and not (tmp_path / "outside_logs").exists()

@@ -96,7 +96,8 @@ def test_onnx_outputs_equal_the_eager_models_within_1e_4(strategy, tmp_path):
     from depthbins.stack import build_model
 
     net = build_model([f"discretization={strategy}", "bins=32", "data.height=64", "data.width=192"]).depth_net.eval()
-    path = export_onnx(net, tmp_path / "model.onnx", 64, 192, metadata={"depthbins.height": "64"})
+    path, checked = export_onnx(net, tmp_path / "model.onnx", 64, 192, metadata={"depthbins.height": "64"})
+    assert list(checked) == (["disp"] if strategy == "continuous" else ["disp", "prob", "bins", "entropy", "std"])  # verified before the rename
     errors = check_onnx(net, path, 64, 192, batch=3, atol=1e-4)  # another batch size than the export's: the batch axis is dynamic
     names = ["disp"] if strategy == "continuous" else ["disp", "prob", "bins", "entropy", "std"]
     assert list(errors) == names and max(errors.values()) <= 1e-4

@@ -16,6 +16,8 @@ batch axis, and a check with onnxruntime against the eager module when onnxrunti
 
 from __future__ import annotations
 
+import importlib.util
+import io
 import json
 import warnings
 from pathlib import Path
@@ -24,6 +26,7 @@ import torch
 import torch.nn as nn
 from torch import Tensor
 
+from depthbins.files import atomic_write_bytes
 from depthbins.networks.depth_net import DepthNet
 
 #: ONNX opset: onnxruntime has run it since 1.14 (2023); the exporter's own default
@@ -60,19 +63,53 @@ class ExportableDepthNet(nn.Module):
 
 def export_torchscript(depth_net: DepthNet, path: str | Path, height: int, width: int) -> Path:
     """Trace the depth net at ``height × width`` and save it; returns the path. Its outputs are
-    ``disp`` and, for discrete heads, ``prob`` and ``bins``."""
+    ``disp`` and, for discrete heads, ``prob`` and ``bins``.
+
+    The file appears under ``path`` only complete and verified (written to a temporary name in the
+    same folder, loaded back and run against the eager module, then renamed): a full disk or a
+    failed check leaves no file, or the earlier one, behind.
+
+    Raises:
+        WriteError: the file could not be written (its message names it and says why).
+        AssertionError: the saved file does not reproduce the eager module.
+    """
     module = ExportableDepthNet(depth_net, uncertainty=False).eval()
     example = torch.rand(1, 3, height, width)
     with torch.no_grad():
         traced = torch.jit.trace(module, example, check_trace=False)
+        want = module(example)
+    buffer = io.BytesIO()
+    torch.jit.save(traced, buffer)
+
+    def verify(tmp: Path) -> None:
+        with torch.no_grad():
+            got = torch.jit.load(str(tmp))(example)
+        for name, g, w in zip(module.output_names(), got, want):
+            if not torch.allclose(g, w, atol=1e-5):
+                raise AssertionError(f"{path}: the saved TorchScript's {name} differs from the eager model's")
+
     path = Path(path)
-    traced.save(str(path))
+    atomic_write_bytes(path, buffer.getvalue(), verify)
     return path
 
 
-def export_onnx(depth_net: DepthNet, path: str | Path, height: int, width: int, opset: int = ONNX_OPSET, metadata: dict | None = None) -> Path:
+def export_onnx(depth_net: DepthNet, path: str | Path, height: int, width: int, opset: int = ONNX_OPSET, metadata: dict | None = None,
+                check: bool = True) -> tuple[Path, dict[str, float] | None]:
     """Export to ONNX at ``height × width`` with a dynamic batch; ``metadata`` (strings) goes into the
-    model's ``metadata_props`` (the depth range, the head, the resolution). Returns the path."""
+    model's ``metadata_props`` (the depth range, the head, the resolution).
+
+    The file appears under ``path`` only complete and verified: written to a temporary name in the
+    same folder, checked with ``onnx.checker`` and, with ``check`` and onnxruntime installed, run
+    against the eager module (:func:`check_onnx`), then renamed.
+
+    Returns:
+        ``(path, {output: max |difference|})``; ``None`` instead of the differences when they were
+        not measured (``check=False`` or no onnxruntime).
+
+    Raises:
+        WriteError: the file could not be written (its message names it and says why).
+        AssertionError: onnxruntime's outputs differ from the eager module's.
+    """
     module = ExportableDepthNet(depth_net, uncertainty=True).eval()
     names = module.output_names()
     batch = torch.export.Dim("batch", min=1, max=1024)
@@ -87,8 +124,16 @@ def export_onnx(depth_net: DepthNet, path: str | Path, height: int, width: int, 
         entry.key, entry.value = str(key), value if isinstance(value, str) else json.dumps(value)
     import onnx
 
-    onnx.save(model, str(path))
-    return path
+    errors: dict[str, float] | None = None
+
+    def verify(tmp: Path) -> None:
+        nonlocal errors
+        onnx.checker.check_model(str(tmp))
+        if check and importlib.util.find_spec("onnxruntime") is not None:
+            errors = check_onnx(depth_net, tmp, height, width)
+
+    atomic_write_bytes(path, model.SerializeToString(), verify)
+    return path, errors
 
 
 def check_onnx(depth_net: DepthNet, path: str | Path, height: int, width: int, batch: int = 2, atol: float = 1e-4, seed: int = 0) -> dict[str, float]:

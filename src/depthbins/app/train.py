@@ -37,7 +37,7 @@ from depthbins.lightning import preemption
 from depthbins.lightning.health import HealthError
 from depthbins.lightning.checkpointing import AtomicCheckpointIO, remove_stale_temporaries
 from depthbins.metrics.depth_errors import METRIC_NAMES
-from depthbins.safe_config import checked
+from depthbins.safe_config import checked, confine_writes
 
 log = logging.getLogger("depthbins")
 
@@ -261,6 +261,28 @@ def follow_rank_zero(cfg: DictConfig, run_dir: Path) -> DictConfig:
     return cfg
 
 
+def command_line_data_writes(cfg: DictConfig, composed: DictConfig) -> DictConfig:
+    """A resumed run's config with the data's write locations from this invocation's command line,
+    never from the run's saved file: ``data.cache_dir`` as composed now (``data.cache_dir=…`` on the
+    resume command line, else the config group's default), and the synthetic-data generator only
+    where the data root is the one this invocation composed."""
+    data = OmegaConf.select(cfg, "data")
+    if not isinstance(data, DictConfig):
+        return cfg
+    cfg = cfg.copy()
+    with open_dict(cfg):
+        if "cache_dir" in data:
+            cache = OmegaConf.select(composed, "data.cache_dir", default=None)
+            if cache != data.get("cache_dir"):
+                log.warning("resume: data.cache_dir=%s from the command line, not the run's saved %s (a folder a file names is never "
+                            "written; pass data.cache_dir=… to choose it)", cache, data.get("cache_dir"))
+            cfg.data.cache_dir = cache
+        if data.get("synth") is not None:
+            same_root = str(OmegaConf.select(composed, "data.root", default=None)) == str(data.get("root"))
+            cfg.data.synth = OmegaConf.select(composed, "data.synth", default=None) if same_root else None
+    return cfg
+
+
 def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, flag, earlier_status: dict | None = None) -> float | None:
     resuming = bool(cfg.get("resume"))
     restored: dict = {}
@@ -272,8 +294,12 @@ def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, fl
             raise ConfigError(f"resume={resume_dir} continues that run in its own directory, but this job's directory is {run_dir}; "
                               "drop hydra.run.dir (a resumed run keeps its directory, checkpoints and records)")
         ckpt_path, notes = find_resume_checkpoint(run_dir)
+        composed = cfg  # this invocation's: the trusted conf/ and the command line
         cfg, restored, record = resume_config(cfg, resume_dir, overrides, resume_record(ckpt_path))
-        cfg = checked(cfg, f"resume={resume_dir} ({resume_dir / '.hydra' / 'config.yaml'})")  # a run folder from outside chooses no code
+        source = f"resume={resume_dir} ({resume_dir / '.hydra' / 'config.yaml'})"
+        cfg = checked(cfg, source)  # a run folder from outside chooses no code
+        confine_writes(cfg, run_dir, source)  # and writes nowhere but its own directory
+        cfg = command_line_data_writes(cfg, composed)
         validate(cfg)
     from hydra.core.hydra_config import HydraConfig
 

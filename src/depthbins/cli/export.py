@@ -18,8 +18,9 @@ from depthbins.cli._hydra import hydra_app
 
 @hydra_app("export")
 def main(cfg: DictConfig) -> None:
-    from depthbins.app.export import FORMATS, check_onnx, export_onnx, export_torchscript
+    from depthbins.app.export import FORMATS, export_onnx, export_torchscript
     from depthbins.config import ConfigError
+    from depthbins.files import WriteError, check_writable_folder
     from depthbins.stack import load_module
 
     if cfg.format not in FORMATS:
@@ -29,8 +30,9 @@ def main(cfg: DictConfig) -> None:
     if output.exists() and not cfg.force:
         sys.exit(f"depthbins-export: {output} exists; pass force=true to replace it")
     try:
+        check_writable_folder(output.parent, output.name)  # before the work, not after it
         module, train_cfg = load_module(ckpt, fast_inference=False, uncertainty="none")
-    except ConfigError as err:
+    except (ConfigError, WriteError) as err:
         sys.exit(f"depthbins-export: {err}")
     height, width = int(cfg.height or train_cfg.data.height), int(cfg.width or train_cfg.data.width)
     if height % 32 or width % 32:
@@ -38,29 +40,24 @@ def main(cfg: DictConfig) -> None:
     net = module.depth_net.eval()
     t0 = time.perf_counter()
     try:
-        output.parent.mkdir(parents=True, exist_ok=True)
         if cfg.format == "torchscript":
             export_torchscript(net, output, height, width)
-            print(f"wrote {output} ({height}x{width}, {time.perf_counter() - t0:.1f} s)")
+            print(f"wrote {output} ({height}x{width}, loaded back and checked; {time.perf_counter() - t0:.1f} s)")
             return
         head = train_cfg.discretization._target_.rsplit(".", 1)[-1]
         rng = net.depth_range
         metadata = {"depthbins.head": head, "depthbins.min_depth": str(rng.min_depth), "depthbins.max_depth": str(rng.max_depth),
                     "depthbins.height": str(height), "depthbins.width": str(width), "depthbins.checkpoint": ckpt.name}
-        export_onnx(net, output, height, width, int(cfg.opset), metadata)
-    except (OSError, RuntimeError) as err:
-        sys.exit(f"depthbins-export: {err}")
+        _, errors = export_onnx(net, output, height, width, int(cfg.opset), metadata, check=bool(cfg.check))
+    except WriteError as err:
+        sys.exit(f"depthbins-export: {err}; {'the earlier ' + output.name + ' is kept' if output.exists() else 'no file was left'}")
+    except (OSError, RuntimeError, AssertionError) as err:
+        sys.exit(f"depthbins-export: {output} was not written: {err}")
     print(f"wrote {output} ({height}x{width}, opset {cfg.opset}, dynamic batch; {time.perf_counter() - t0:.1f} s)")
-    if cfg.check:
-        try:
-            errors = check_onnx(net, output, height, width)
-        except ImportError:
-            print("not checked: onnxruntime is not installed (pip install 'depthbins[export]')")
-            return
-        except AssertionError as err:
-            sys.exit(f"depthbins-export: {err}")
+    if errors is not None:
         print("onnxruntime agrees with the eager model: " + ", ".join(f"{k} {v:.1e}" for k, v in errors.items()))
-
+    elif cfg.check:
+        print("not checked: onnxruntime is not installed (pip install 'depthbins[export]')")
 
 if __name__ == "__main__":
     main()
