@@ -10,10 +10,12 @@ TEST_ENV := WANDB_MODE=offline WANDB_SILENT=true CUDA_VISIBLE_DEVICES= OMP_NUM_T
 
 install: $(BIN)/depthbins-train
 
-$(BIN)/depthbins-train: pyproject.toml
+# editable_mode=compat puts src/ on the path, so that Hydra finds depthbins' launchers in its plugin namespace
+# (hydra_plugins.depthbins_launcher); the default editable mode hides namespace packages from its scan
+$(BIN)/depthbins-train: pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -e '.[dev]' --config-settings editable_mode=compat
 	@touch $@
 
 test: install

@@ -1,6 +1,7 @@
 """Sweeps through submitit (hydra/launcher=local, the SLURM path on this machine): a time limit
-shorter than the run warns each job, which saves, is requeued into its own run and finishes as an
-uninterrupted run would; and what is refused before anything is submitted."""
+shorter than the run, enforced by the executor, warns each job, which saves, is requeued into its own
+run as often as it takes and finishes as an uninterrupted run would; a killed job leaves none of the
+others running without the sweep; and what is refused before anything is submitted."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import os
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import pytest
 import torch
@@ -26,43 +28,37 @@ def _ckpt(run_dir):
     return torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
 
 
-def test_a_local_executor_sweep_is_warned_saves_requeues_into_its_run_and_ends_as_an_uninterrupted_run(kitti_tree, tmp_path):
-    """The scheduler's warning is submitit's SIGUSR2. submitit's local executor sends it 30 s before a
-    time limit of whole minutes, and on two busy cores a process can take longer than that to start.
-    So the test sends the same signal to each job process a few seconds into its run; from there on
-    the path is the time limit's (save, hand over to submitit, requeue, resume)."""
+def test_a_local_executor_sweep_reaches_its_limit_requeues_into_its_run_and_a_killed_job_orphans_none(kitti_tree, tmp_path):
+    """The executor enforces the limit itself: a 1-minute limit with its SIGUSR2 warning 40 s before
+    it (``signal_delay_s``, so an attempt trains ~20 s), more steps than one attempt makes. Job 1 is
+    warned, saves, is requeued into its run as often as it takes and ends as an uninterrupted run
+    would; job 0 is SIGKILLed (a node failure the local executor does not requeue): the sweep waits
+    for job 1 before it reports job 0 by name."""
     sweep = tmp_path / "sweep"
-    cmd = [str(BIN / "depthbins-train"), "-m", *data_args(kitti_tree), *COMMON, "seed=0,1", "hydra/launcher=local", "hydra.launcher.timeout_min=10",
-           "hydra.launcher.max_num_timeout=3", f"hydra.sweep.dir={sweep}"]
+    cmd = [str(BIN / "depthbins-train"), "-m", *data_args(kitti_tree), *COMMON, "seed=0,1", "hydra/launcher=local", "hydra.launcher.timeout_min=1",
+           "hydra.launcher.signal_delay_s=40", "hydra.launcher.max_num_timeout=12", f"hydra.sweep.dir={sweep}"]
     sweep_process = subprocess.Popen(cmd, env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    warned: set[str] = set()
-    seen: dict[str, float] = {}
-    deadline = time.time() + 600
+    killed = None
+    deadline = time.time() + 900
     while sweep_process.poll() is None and time.time() < deadline:
-        for job in ("0", "1"):
-            record = sweep / job / "status.json"
-            if job in warned or not record.is_file():
-                continue
-            seen.setdefault(job, time.time())
-            if time.time() - seen[job] >= 4:  # into its training (each attempt trains at least one step after a warning, whenever it comes)
-                os.kill(json.loads(record.read_text())["pid"], signal.SIGUSR2)
-                warned.add(job)
+        record = sweep / "0" / "status.json"
+        if killed is None and record.is_file():
+            killed = json.loads(record.read_text())["pid"]
+            os.kill(killed, signal.SIGKILL)
         time.sleep(0.2)
     output = sweep_process.communicate(timeout=60)[0]
-    assert sweep_process.returncode == 0, output[-3000:]
-    jobs = sorted(p for p in sweep.iterdir() if p.name.isdigit())
-    assert [p.name for p in jobs] == ["0", "1"] and warned == {"0", "1"}
-    for job in jobs:
-        record = status(job)
-        assert record["status"] == "completed" and record["resumed"], record
-        assert len(record["requeues"]) == 1 and record["requeues"][0]["signal"] == "SIGUSR2", record
-        assert 1 <= record["requeues"][0]["step"] < 16 and record["resumed_at_step"] == record["requeues"][0]["step"], record
-        assert _ckpt(job)["global_step"] == 16
+    assert sweep_process.returncode != 0 and killed is not None, output[-3000:]
+    assert "1 of 2 jobs of the sweep" in output and "ended without a result (the others finished): job" in output and "seed=0" in output, output[-3000:]
+    done = status(sweep / "1")
+    assert done["status"] == "completed" and done["resumed"] and _ckpt(sweep / "1")["global_step"] == 16, done
+    steps = [r["step"] for r in done["requeues"]]
+    assert steps and all(r["signal"] == "SIGUSR2" for r in done["requeues"]) and steps == sorted(steps) and 1 <= steps[0] and steps[-1] < 16, done
+    assert done["resumed_at_step"] == steps[-1], done
     # the same job uninterrupted: the same weights and optimiser state
     reference = tmp_path / "reference"
     ref = train(*data_args(kitti_tree), *COMMON, "seed=1", f"hydra.run.dir={reference}")
     assert ref.returncode == 0, ref.stderr[-3000:]
-    a, b = _ckpt(reference), _ckpt(jobs[1])
+    a, b = _ckpt(reference), _ckpt(sweep / "1")
     for key, value in a["state_dict"].items():
         assert torch.equal(value, b["state_dict"][key]), key
     for s_a, s_b in zip(a["optimizer_states"][0]["state"].values(), b["optimizer_states"][0]["state"].values()):
@@ -71,9 +67,45 @@ def test_a_local_executor_sweep_is_warned_saves_requeues_into_its_run_and_ends_a
     assert report.returncode == 0, report.stderr[-2000:]
     text = (sweep / "report.md").read_text()
     assert "Requeued at a time limit or pre-emption (each resumed its run):" in text
-    for job in jobs:  # test=false: completed without test metrics ("no metrics"), with its requeue
-        step = status(job)["requeues"][0]["step"]
-        assert f"- {job.name} (seed={job.name}): no metrics, requeued 1x (at step {step})" in text
+    assert f"- 1 (seed=1): no metrics, requeued {len(steps)}x (at step {', '.join(map(str, steps))})" in text, text
+
+
+def test_the_local_controller_honours_max_num_timeout_and_shares_the_cores(monkeypatch):
+    """submitit's own local controller stops after 6 attempts whatever max_num_timeout says; depthbins'
+    takes max_num_timeout + 1, warns signal_delay_s before the limit and gives each job its share of the cores."""
+    from depthbins.app.launchers import ATTEMPTS_ENV, _start_local_controller
+
+    seen = {}
+    monkeypatch.setattr(subprocess, "Popen", lambda cmd, **kw: seen.update(cmd=cmd, env=kw["env"]) or "process")
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    assert _start_local_controller(21, 1, 45)(Path("/sweep/.submitit/1"), "python -m job", timeout_min=1) == "process"
+    assert seen["cmd"][1:] == ["-m", "depthbins.app.launchers", "/sweep/.submitit/1"]
+    env_ = seen["env"]
+    assert env_[ATTEMPTS_ENV] == "21" and env_["OMP_NUM_THREADS"] == "1" and env_["SUBMITIT_LOCAL_TIMEOUT_S"] == "60"
+    assert env_["SUBMITIT_LOCAL_SIGNAL_DELAY_S"] == "45" and env_["SUBMITIT_EXECUTOR"] == "local" and env_["SUBMITIT_LOCAL_COMMAND"] == "python -m job"
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")  # the user's choice stands
+    _start_local_controller(21, 1)(Path("/f"), "cmd")
+    assert seen["env"]["OMP_NUM_THREADS"] == "3" and seen["env"]["SUBMITIT_LOCAL_SIGNAL_DELAY_S"] == "30"
+
+
+def test_a_sweep_names_every_job_without_a_result_after_all_have_ended(tmp_path):
+    from depthbins.app.launchers import SweepIncomplete, collect_results
+
+    class Job:
+        def __init__(self, job_id, result=None, error=None):
+            self.job_id, self.result, self.error, self.asked = job_id, result, error, False
+
+        def results(self):
+            self.asked = True
+            if self.error:
+                raise RuntimeError(self.error)
+            return [self.result]
+
+    jobs = [Job("7", error="Job 7 has not produced any output (state: FINISHED)\nmore"), Job("8", "ok"), Job("9", error="killed")]
+    with pytest.raises(SweepIncomplete, match=r"2 of 3 jobs .* job 7 \(seed=0\): Job 7 has not produced any output .*; job 9 \(seed=2\): killed"):
+        collect_results(jobs, [["seed=0"], ["seed=1"], ["seed=2"]], tmp_path)
+    assert all(j.asked for j in jobs)  # every job waited for, the failed first one included
+    assert collect_results([Job("8", "ok")], [["seed=1"]], tmp_path) == ["ok"]
 
 
 def test_a_requeued_job_killed_without_warning_resumes_from_its_newest_intact_checkpoint(kitti_tree, tmp_path):
@@ -104,6 +136,10 @@ def test_what_the_cluster_would_refuse_is_refused_before_anything_is_submitted(k
                      f"hydra.sweep.dir={tmp_path / 'a'}", multirun=True)
     assert no_limit.returncode != 0 and "asks for requeues at the time limit, but hydra.launcher.timeout_min=None sets none" in no_limit.stderr
     assert not (tmp_path / "a" / ".submitit").exists()
+    late = train(*data_args(kitti_tree), "debug=fast", "hydra/launcher=local", "hydra.launcher.timeout_min=1", "hydra.launcher.signal_delay_s=60",
+                 "seed=0,1", f"hydra.sweep.dir={tmp_path / 'c'}", multirun=True)
+    assert late.returncode != 0 and "hydra.launcher.signal_delay_s=60 must be positive and shorter than the time limit (60 s)" in late.stderr
+    assert not (tmp_path / "c" / ".submitit").exists()
     multinode = train(*data_args(kitti_tree), "hydra/launcher=local", "trainer=multinode", "seed=0,1",
                       f"hydra.sweep.dir={tmp_path / 'b'}", multirun=True)
     assert multinode.returncode != 0 and "trainer=multinode takes its nodes and devices from SLURM" in multinode.stderr

@@ -47,7 +47,7 @@ def reference(kitti_tree, tmp_path_factory):
     return _ckpt(run_dir)
 
 
-@pytest.mark.parametrize("sig, code", [("SIGKILL", -signal.SIGKILL), ("SIGTERM", 143), ("SIGINT", 130), ("SIGUSR1", 138)])
+@pytest.mark.parametrize("sig, code", [("SIGKILL", -signal.SIGKILL), ("SIGTERM", 143), ("SIGINT", 130), ("SIGUSR1", 138), ("SIGUSR2", 140)])
 def test_signal_then_resume_equals_uninterrupted(sig, code, reference, kitti_tree, tmp_path):
     broken = tmp_path / "broken"
     kill = ["+callbacks.kill._target_=depthbins.lightning.callbacks.SignalAtStep", "+callbacks.kill.step=3", f"+callbacks.kill.signal={sig}"]

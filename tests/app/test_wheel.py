@@ -60,6 +60,13 @@ def test_the_wheel_composes_train_eval_and_predict_configs(tmp_path):
     assert where.returncode == 0, where.stderr[-2000:]
     module_file, config_dir = where.stdout.split()
     assert module_file.startswith(site) and config_dir == str(Path(site) / "depthbins" / "conf")
+    # depthbins' launchers ship in Hydra's plugin namespace, where Hydra finds them
+    found = subprocess.run([str(python), "-c", "from hydra.core.plugins import Plugins; import hydra_plugins.depthbins_launcher as m; "
+                            "print(m.__file__); print(sorted(c for c in Plugins.instance().class_name_to_class if 'depthbins' in c))"],
+                           capture_output=True, text=True, env=env, cwd=elsewhere, timeout=300)
+    assert found.returncode == 0, found.stderr[-2000:]
+    assert found.stdout.split("\n")[0].startswith(site)
+    assert "'hydra_plugins.depthbins_launcher.LocalLauncher', 'hydra_plugins.depthbins_launcher.SlurmLauncher'" in found.stdout, found.stdout
     for app, args, expect in (("train", [], "_target_: depthbins.lightning.module.DepthModule"),
                               ("eval", ["ckpt_path=x.ckpt"], "ckpt_path: x.ckpt"),
                               ("predict", ["ckpt_path=x.ckpt", "input=a.png"], "input: a.png")):

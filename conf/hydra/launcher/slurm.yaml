@@ -1,7 +1,7 @@
 # Sweeps on a SLURM cluster through submitit (src/depthbins/app/launchers.py): one array job per
 # sweep, each row requeued into its own run at the time limit until it finishes.
 #   depthbins-train -m hydra/launcher=slurm experiment=t1_addv32,t1_ud32,... seed=0,1,2 hydra.launcher.partition=gpu
-_target_: hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher   # Hydra's own; options without its schema (app/launchers.py)
+_target_: hydra_plugins.depthbins_launcher.SlurmLauncher   # Hydra's, waiting for every job (app/launchers.py); options without its schema
 submitit_folder: ${hydra.sweep.dir}/.submitit/%j
 timeout_min: 240              # the partition's time limit for one attempt (minutes)
 signal_delay_s: 300           # SIGUSR2 this long before the limit: the job saves and requeues itself

@@ -184,7 +184,14 @@ def task_wrapper(status: Status | None):
                 log.error("%s", err)
         close_loggers(code)
         if requeue is not None:
-            requeue()  # submitit checkpoints the submission, requeues it and exits
+            try:
+                requeue()  # submitit checkpoints the submission, requeues it and exits
+            except Exception as err:  # it does not: out of requeues (max_num_timeout)
+                if status is not None:
+                    status.update(status="interrupted", error=f"not requeued: {err}")
+                log.error("job not requeued (%s); the full state is saved: continue it with resume=%s", err,
+                          status.path.parent if status else "<run dir>")
+                raise
 
 
 # ---------------------------------------------------------------------------- the job

@@ -1,5 +1,5 @@
-"""Pre-emption: SIGTERM, SIGINT and SIGUSR1 end a run with a checkpoint, never with lost work;
-in a submitit job, its SIGUSR2 saves and requeues the run (:mod:`depthbins.app.launchers`).
+"""Pre-emption: SIGTERM, SIGINT, SIGUSR1 and SIGUSR2 end a run with a checkpoint, never with lost
+work; in a submitit job, its SIGUSR2 saves and requeues the run (:mod:`depthbins.app.launchers`).
 
 Schedulers stop jobs with a signal: SLURM and cloud preemption send SIGTERM (SLURM's
 ``--signal=USR1@90`` sends SIGUSR1 first), a terminal sends SIGINT (Ctrl-C). On any of them
@@ -12,7 +12,7 @@ depthbins
    resumed run does not repeat it), or of the current test batch — saves the full state to
    ``last.ckpt`` (:class:`~depthbins.lightning.checkpointing.LastCheckpoint`);
 3. raises :class:`Preempted`, which records ``status: "interrupted"`` in ``status.json`` and exits
-   with ``128 + signal`` (143 for SIGTERM, 130 for SIGINT, 138 for SIGUSR1), the status shells
+   with ``128 + signal`` (143 for SIGTERM, 130 for SIGINT, 138 for SIGUSR1, 140 for SIGUSR2), the status shells
    and schedulers expect from a process that a signal ended.
 
 ``resume=<run dir>`` then continues exactly where it stopped. A second Ctrl-C aborts at once without a
@@ -35,7 +35,9 @@ import lightning as L
 
 log = logging.getLogger("depthbins")
 
-SIGNALS = tuple(s for s in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGINT", None), getattr(signal, "SIGUSR1", None)) if s is not None)
+#: Signals that save and stop a run; SIGUSR2 is submitit's warning in a submitit job (it requeues the
+#: job, :func:`requeue_signal`) and a stop like SIGTERM anywhere else.
+SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGINT", "SIGUSR1", "SIGUSR2") if hasattr(signal, name))
 
 
 def requeue_signal() -> int | None:
@@ -89,14 +91,13 @@ class SignalFlag:
     def install(self) -> None:
         if threading.current_thread() is not threading.main_thread():
             return  # signal handlers can only be set from the main thread
-        for s in SIGNALS:
-            signal.signal(s, self)
         requeue = requeue_signal()
-        if requeue is not None:
+        if requeue is not None:  # submitit's handler, kept before ours replaces it
             previous = signal.getsignal(requeue)
             if previous is not self and callable(previous):
                 self.submitit_handler = previous
-            signal.signal(requeue, self)
+        for s in {*SIGNALS, *([requeue] if requeue is not None else [])}:
+            signal.signal(s, self)
 
 
 #: The process's flag (shared by :func:`install`, the callback and the job's status record).
