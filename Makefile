@@ -28,6 +28,7 @@ bench: install
 	$(BIN)/python bench/train_step.py
 	$(BIN)/python bench/peak_memory.py
 	$(BIN)/python bench/loader.py
+	$(BIN)/python bench/folder_step.py
 	$(BIN)/python bench/evaluation.py
 	$(BIN)/python bench/eval_e2e.py
 	$(BIN)/python bench/uncertainty_eval.py

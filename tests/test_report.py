@@ -89,6 +89,21 @@ def test_killed_stale_unreadable_and_never_started_jobs_are_listed(tmp_path):
     assert jobs["4"].status == jobs["5"].status == "never started"
     md = render(list(jobs.values()), "markdown")
     assert "- 4 (" in md and "never started" in md and "- 1 (" in md and "killed" in md
+    # a job folder the job never wrote its config into, and a completed job's unreadable metrics.json
+    (tmp_path / "4").mkdir()
+    (tmp_path / "0" / "metrics.json").write_text('{"metrics": {"test/abs')
+    jobs = {j.path.name: j for j in collect(tmp_path)}
+    assert jobs["4"].status == "empty" and "holds no .hydra/overrides.yaml" in jobs["4"].error and jobs["4"].overrides == {"bins": "16", "seed": "1"}
+    assert jobs["0"].status == "unreadable metrics" and str(tmp_path / "0" / "metrics.json") in jobs["0"].error
+    md = render(list(jobs.values()), "markdown")
+    assert "- 4 (" in md and ": empty: " in md and "unreadable metrics" in md
+
+
+def test_a_sweep_without_multirun_yaml_lists_an_empty_job_folder(tmp_path):
+    _job(tmp_path, 0, ["bins=8", "seed=0"], M)
+    (tmp_path / "1").mkdir()
+    jobs = {j.path.name: j for j in collect(tmp_path)}
+    assert sorted(jobs) == ["0", "1"] and jobs["1"].status == "empty"
 
 
 def _seed_job(root, n, overrides, per_image, metric_shift=0.0):

@@ -70,9 +70,37 @@ def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_proces
         module.set_uncertainty(OmegaConf.to_container(uncertainty) if OmegaConf.is_config(uncertainty) else uncertainty)
     except ValueError as err:
         raise ConfigError(f"{err} ({ckpt_path})") from None
-    module.load_state_dict(checkpoint["state_dict"])
+    load_weights(module, checkpoint, ckpt_path)
     module.hydra_config = OmegaConf.to_container(cfg)
     return module.eval(), cfg
+
+
+def load_weights(module, checkpoint: Any, source: str | Path) -> None:
+    """``module.load_state_dict(checkpoint["state_dict"])`` with an error that names the file and says
+    what does not fit (missing, unexpected or differently shaped weights, a few of each named).
+
+    Raises:
+        ConfigError: no ``state_dict`` in the checkpoint, or weights that do not fit the module.
+    """
+    state = checkpoint.get("state_dict") if isinstance(checkpoint, dict) else None
+    if not isinstance(state, dict):
+        raise ConfigError(f"{source} holds no 'state_dict' (the weights): not a depthbins-train checkpoint, or a damaged one")
+
+    def few(keys) -> str:
+        keys = list(keys)
+        return ", ".join(keys[:3]) + (f" and {len(keys) - 3} more" if len(keys) > 3 else "")
+
+    own = module.state_dict()
+    missing = [k for k in own if k not in state]
+    unexpected = [k for k in state if k not in own]
+    shaped = [f"{k} {tuple(state[k].shape)} (the model's: {tuple(own[k].shape)})" for k in own
+              if k in state and hasattr(state[k], "shape") and tuple(state[k].shape) != tuple(own[k].shape)]
+    problems = [f"{len(missing)} missing ({few(missing)})" if missing else "", f"{len(unexpected)} unexpected ({few(unexpected)})" if unexpected else "",
+                f"{len(shaped)} of another shape ({few(shaped)})" if shaped else ""]
+    if any(problems):
+        raise ConfigError(f"{source}: its weights do not fit the model its config builds: " + "; ".join(p for p in problems if p)
+                          + ". Was it written by another version of depthbins, or edited?")
+    module.load_state_dict(state)
 
 
 def resolve_device(name: str):

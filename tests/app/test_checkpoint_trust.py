@@ -5,6 +5,7 @@ folder from elsewhere (the notebooks' loader is in ``tests/test_safe_config.py``
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import numpy as np
@@ -158,3 +159,59 @@ def test_resume_refuses_checkpoint_and_logger_folders_outside_the_run(trained, t
     assert out.returncode != 0, out.stderr[-2000:]
     assert "callbacks.last_checkpoint.dirpath=" in out.stderr and "logger.csv.save_dir=" in out.stderr and "would write outside" in out.stderr
     assert not (tmp_path / "outside_ckpt").exists() and not (tmp_path / "outside_logs").exists()
+
+
+@pytest.fixture
+def missing_weights_ckpt(trained, tmp_path):
+    ckpt = torch.load(trained / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+    gone = [k for k in ckpt["state_dict"] if "decoder" in k][:5]
+    for key in gone:
+        del ckpt["state_dict"][key]
+    path = tmp_path / "partial.ckpt"
+    torch.save(ckpt, path)
+    return path
+
+
+@pytest.mark.parametrize("cmd", ["depthbins-eval", "depthbins-predict"])
+def test_weights_that_do_not_fit_are_named_without_a_traceback(cmd, missing_weights_ckpt, tmp_path):
+    out = _run(cmd, f"ckpt_path={missing_weights_ckpt}", *_entry_point_args(cmd, tmp_path))
+    assert out.returncode == 1 and "partial.ckpt: its weights do not fit the model its config builds: 5 missing (" in out.stderr, out.stderr[-2000:]
+    assert "Traceback" not in out.stderr
+
+
+def test_fine_tuning_from_weights_that_do_not_fit_is_refused_naming_them(missing_weights_ckpt, kitti_tree, tmp_path):
+    out = train(*data_args(kitti_tree), "debug=fast", "bins=8", "test=false", f"ckpt_path={missing_weights_ckpt}", f"hydra.run.dir={tmp_path / 'tuned'}")
+    assert out.returncode == 1 and "its weights do not fit the model its config builds: 5 missing" in out.stderr, out.stderr[-2000:]
+    assert "Traceback" not in out.stderr
+
+
+def test_eval_pose_names_a_bad_sequence_and_a_missing_data_root(trained, tmp_path):
+    ckpt = trained / "checkpoints" / "last.ckpt"
+    out = _run("depthbins-eval-pose", f"ckpt_path={ckpt}", f"data.root={tmp_path}", f"data.split_dir={tmp_path}", "sequence=foo")
+    assert out.returncode == 1 and "sequence='foo' must be a KITTI odometry sequence number" in out.stderr and "Traceback" not in out.stderr
+    out = _run("depthbins-eval-pose", f"ckpt_path={ckpt}")
+    assert out.returncode == 1 and "data.root is required" in out.stderr and "Traceback" not in out.stderr, out.stderr[-2000:]
+
+
+def test_a_start_that_failed_before_training_leaves_the_folder_to_the_corrected_command(kitti_tree, tmp_path):
+    run_dir = tmp_path / "run"
+    bad = train(*data_args(kitti_tree), "debug=fast", "bins=8", "test=false", f"ckpt_path={tmp_path / 'absent.ckpt'}", f"hydra.run.dir={run_dir}")
+    assert bad.returncode == 1 and (run_dir / "status.json").is_file(), bad.stderr[-2000:]
+    good = train(*data_args(kitti_tree), "debug=fast", "bins=8", "test=false", f"hydra.run.dir={run_dir}")
+    assert good.returncode == 0, good.stderr[-2000:]
+    assert json.loads((run_dir / "status.json").read_text())["status"] == "completed"
+    again = train(*data_args(kitti_tree), "debug=fast", "bins=8", "test=false", f"hydra.run.dir={run_dir}")  # a run that trained is kept
+    assert again.returncode == 1 and "already holds a run" in again.stderr
+
+
+def test_resume_refuses_to_start_over_when_its_only_checkpoints_are_damaged(trained, tmp_path):
+    copy = _copied_run(trained, tmp_path)
+    for extra in (copy / "checkpoints").glob("*.ckpt"):
+        if extra.name != "last.ckpt":
+            extra.unlink()
+    last = copy / "checkpoints" / "last.ckpt"
+    last.write_bytes(last.read_bytes()[: last.stat().st_size // 3])
+    before = last.read_bytes()
+    out = train(f"resume={copy}")
+    assert out.returncode == 1 and "none of its checkpoints can continue the run (skipped last.ckpt" in out.stderr, out.stderr[-2000:]
+    assert last.read_bytes() == before

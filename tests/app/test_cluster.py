@@ -35,7 +35,8 @@ def test_a_local_executor_sweep_reaches_its_limit_requeues_into_its_run_and_a_ki
     would; job 0 is SIGKILLed (a node failure the local executor does not requeue): the sweep waits
     for job 1 before it reports job 0 by name."""
     sweep = tmp_path / "sweep"
-    cmd = [str(BIN / "depthbins-train"), "-m", *data_args(kitti_tree), *COMMON, "seed=0,1", "hydra/launcher=local", "hydra.launcher.timeout_min=1",
+    steps = ["trainer.max_steps=30"]  # more than an attempt of ~20 s trains on an idle machine (~0.6 s a step)
+    cmd = [str(BIN / "depthbins-train"), "-m", *data_args(kitti_tree), *COMMON, *steps, "seed=0,1", "hydra/launcher=local", "hydra.launcher.timeout_min=1",
            "hydra.launcher.signal_delay_s=40", "hydra.launcher.max_num_timeout=12", f"hydra.sweep.dir={sweep}"]
     sweep_process = subprocess.Popen(cmd, env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     killed = None
@@ -50,13 +51,13 @@ def test_a_local_executor_sweep_reaches_its_limit_requeues_into_its_run_and_a_ki
     assert sweep_process.returncode != 0 and killed is not None, output[-3000:]
     assert "1 of 2 jobs of the sweep" in output and "ended without a result (the others finished): job" in output and "seed=0" in output, output[-3000:]
     done = status(sweep / "1")
-    assert done["status"] == "completed" and done["resumed"] and _ckpt(sweep / "1")["global_step"] == 16, done
-    steps = [r["step"] for r in done["requeues"]]
-    assert steps and all(r["signal"] == "SIGUSR2" for r in done["requeues"]) and steps == sorted(steps) and 1 <= steps[0] and steps[-1] < 16, done
-    assert done["resumed_at_step"] == steps[-1], done
+    assert done["status"] == "completed" and done["resumed"] and _ckpt(sweep / "1")["global_step"] == 30, done
+    at = [r["step"] for r in done["requeues"]]
+    assert at and all(r["signal"] == "SIGUSR2" for r in done["requeues"]) and at == sorted(at) and 1 <= at[0] and at[-1] < 30, done
+    assert done["resumed_at_step"] == at[-1], done
     # the same job uninterrupted: the same weights and optimiser state
     reference = tmp_path / "reference"
-    ref = train(*data_args(kitti_tree), *COMMON, "seed=1", f"hydra.run.dir={reference}")
+    ref = train(*data_args(kitti_tree), *COMMON, *steps, "seed=1", f"hydra.run.dir={reference}")
     assert ref.returncode == 0, ref.stderr[-3000:]
     a, b = _ckpt(reference), _ckpt(sweep / "1")
     for key, value in a["state_dict"].items():
@@ -67,7 +68,7 @@ def test_a_local_executor_sweep_reaches_its_limit_requeues_into_its_run_and_a_ki
     assert report.returncode == 0, report.stderr[-2000:]
     text = (sweep / "report.md").read_text()
     assert "Requeued at a time limit or pre-emption (each resumed its run):" in text
-    assert f"- 1 (seed=1): no metrics, requeued {len(steps)}x (at step {', '.join(map(str, steps))})" in text, text
+    assert f"- 1 (seed=1): no metrics, requeued {len(at)}x (at step{'s' if len(at) > 1 else ''} {', '.join(map(str, at))})" in text, text
 
 
 def test_the_local_controller_honours_max_num_timeout_and_shares_the_cores(monkeypatch):

@@ -270,3 +270,42 @@ def test_each_video_is_decoded_once_to_convert_it_and_once_more_to_check_a_folde
         warnings.simplefilter("ignore")
         both = prepare_videos(videos, tmp_path / "both", fps=10, hfov=80, static_threshold=0)
     assert opened == ["a.avi", "b.avi", "a.avi", "b.avi"] and [s.kept for s in both] == [6, 6]
+
+
+def test_the_same_frames_give_the_same_tensors_through_data_folder_and_data_kitti(kitti_tree, tmp_path):
+    """A KITTI drive seen as a folder of frames with its P_rect_02 as cam.txt: the folder samples equal
+    KITTI's (per-drive intrinsics, the same resampler, seed and order), pixel for pixel — the two
+    paths differ only in how they find the files and the camera (issue 35 §5)."""
+    from depthbins.data.datamodule import KittiDataModule
+    from depthbins.data.kitti.calibration import load_calibration
+
+    root, split_dir = kitti_tree
+    drive = sorted(root.glob("*/*_sync"))[0]
+    folder = tmp_path / "mine"
+    (folder / drive.name).mkdir(parents=True)
+    for f in _frames(kitti_tree):
+        (folder / drive.name / f.name).symlink_to(f)
+    cam_to_cam, _ = load_calibration(str(drive.parent))
+    write_cam_txt(folder / drive.name / "cam.txt", np.asarray(cam_to_cam["P_rect_02"]).reshape(3, 4)[:, :3])
+    lines = [line for line in (split_dir / "train_files.txt").read_text().splitlines() if line.split()[0] == f"{drive.parent.name}/{drive.name}" and line.split()[2] == "l"]
+    assert len(lines) >= 2
+    kitti_split, folder_split = tmp_path / "kitti_split", tmp_path / "folder_split"
+    kitti_split.mkdir(), folder_split.mkdir()
+    (kitti_split / "train_files.txt").write_text("\n".join(lines) + "\n")
+    (kitti_split / "val_files.txt").write_text(lines[0] + "\n")
+    as_folder = [f"{drive.name} {int(line.split()[1])} l" for line in lines]
+    (folder_split / "train_files.txt").write_text("\n".join(as_folder) + "\n")
+    (folder_split / "val_files.txt").write_text(as_folder[0] + "\n")
+    common = dict(height=H, width=W, batch_size=2, num_workers=0, resampler="fast", seed=3)
+    kitti = KittiDataModule(root=str(root), split_dir=str(kitti_split), intrinsics="per_drive", val_depth_gt=False, **common)
+    mine = FolderDataModule(root=str(folder), split_dir=str(folder_split), **common)
+    kitti.setup("fit"), mine.setup("fit")
+    assert len(kitti.train_set) == len(mine.train_set) == len(lines)
+    for i in range(len(lines)):
+        a, b = kitti.train_set[i], mine.train_set[i]
+        assert bool(a["flip"]) == bool(b["flip"])
+        for s in range(4):
+            torch.testing.assert_close(a["target"][s], b["target"][s], rtol=0, atol=0)
+        torch.testing.assert_close(a["sources"][0], b["sources"][0], rtol=0, atol=0)
+        torch.testing.assert_close(a["K"], b["K"], rtol=1e-6, atol=1e-6)
+        torch.testing.assert_close(a["inv_K"], b["inv_K"], rtol=1e-5, atol=1e-5)

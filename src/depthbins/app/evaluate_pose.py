@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from depthbins.app.results import output_dir, write_metrics
 from depthbins.config import ConfigError
@@ -33,10 +33,17 @@ def evaluate_pose(cfg: DictConfig) -> dict[str, float]:
     from depthbins.metrics.pose import snippet_ates
 
     single_log()
+    for key in ("root", "split_dir"):
+        if OmegaConf.is_missing(cfg.data, key) or not cfg.data.get(key):
+            raise ConfigError(f"data.{key} is required: " + ("the KITTI odometry folder (sequences/<nn>/image_2, poses/<nn>.txt)" if key == "root"
+                                                             else "the folder of Monodepth2's test_files_<nn>.txt") + f", e.g. data.{key}=/data/kitti_odom")
+    try:
+        sequence = int(cfg.sequence)
+    except (TypeError, ValueError):
+        raise ConfigError(f"sequence={cfg.sequence!r} must be a KITTI odometry sequence number (Monodepth2 reports 9 and 10)") from None
     module, train_cfg = load_module(cfg.ckpt_path)
     if train_cfg.get("data", {}).get("frame_offsets") == [0]:
         raise ConfigError(f"{cfg.ckpt_path} was trained stereo-only (data.frame_offsets=[0]): its pose network never learned")
-    sequence = int(cfg.sequence)
     root, split_dir = Path(cfg.data.root), Path(cfg.data.split_dir)
     split_file = split_dir / odom_test_file(sequence)
     entries = read_split_file(split_file)

@@ -226,13 +226,27 @@ def run_member(folder: Path) -> bool:
 
 
 def holds_a_run(folder: Path) -> str | None:
-    """What in ``folder`` shows that a depthbins run already lives there (``None`` if nothing)."""
-    for marker in (".hydra/config.yaml", "status.json", "metrics.json"):
-        if (folder / marker).is_file():
-            return marker
+    """What in ``folder`` shows that a depthbins run already lives there (``None`` if nothing).
+
+    A start that failed before its first step (a bad ``ckpt_path=``, an empty data root, a missing
+    calibration file: ``status.json`` says ``failed`` at no step, with no checkpoint and no metrics)
+    left only depthbins' own records of that failure: it is no run, and the corrected command may
+    take the folder."""
     checkpoints = folder / "checkpoints"
     if checkpoints.is_dir() and any(checkpoints.glob("*.ckpt")):
         return "checkpoints/"
+    if (folder / "metrics.json").is_file():
+        return "metrics.json"
+    if (folder / "status.json").is_file():
+        try:
+            record = json.loads((folder / "status.json").read_text())
+        except (OSError, ValueError):
+            return "status.json"
+        if not (isinstance(record, dict) and record.get("status") == "failed" and not record.get("global_step")):
+            return "status.json"
+        return None
+    if (folder / ".hydra/config.yaml").is_file():
+        return ".hydra/config.yaml"
     return None
 
 

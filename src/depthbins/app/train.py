@@ -301,6 +301,9 @@ def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, fl
             raise ConfigError(f"resume={resume_dir} continues that run in its own directory, but this job's directory is {run_dir}; "
                               "drop hydra.run.dir (a resumed run keeps its directory, checkpoints and records)")
         ckpt_path, notes = find_resume_checkpoint(run_dir)
+        if ckpt_path is None and notes:  # checkpoints there, none usable: starting over would overwrite them
+            raise ConfigError(f"resume={resume_dir}: none of its checkpoints can continue the run ({'; '.join(notes)}); nothing was changed. "
+                              f"Restore an intact one, or move the damaged ones out of {run_dir / 'checkpoints'} to start the run again from step 0")
         composed = cfg  # this invocation's: the trusted conf/ and the command line
         cfg, restored, record = resume_config(cfg, resume_dir, overrides, resume_record(ckpt_path))
         source = f"resume={resume_dir} ({resume_dir / '.hydra' / 'config.yaml'})"
@@ -358,7 +361,9 @@ def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, fl
         if status is not None:
             status.step_source = lambda: trainer.global_step
         if cfg.get("ckpt_path") and not ckpt_path:
-            model.load_state_dict(load_torch_file(cfg.ckpt_path, "checkpoint")["state_dict"])
+            from depthbins.stack import load_weights
+
+            load_weights(model, load_torch_file(cfg.ckpt_path, "checkpoint"), f"ckpt_path={cfg.ckpt_path}")
         if cfg.get("train", True):
             trainer.fit(model, datamodule=datamodule, ckpt_path=str(ckpt_path) if ckpt_path else None)
         trained = start_step is None or trainer.global_step > start_step

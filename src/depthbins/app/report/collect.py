@@ -1,5 +1,6 @@
 """Collecting a sweep: every job directory (and, for a basic sweep, every job its ``multirun.yaml``
-names that never started) with its overrides, state (completed, failed, killed, stale, …) and test
+names that never started) with its overrides, state (completed, failed, killed, stale, empty, unreadable
+metrics, …) and test
 metrics; what a table cannot show is kept in :attr:`Job.notes`."""
 
 from __future__ import annotations
@@ -89,18 +90,29 @@ def planned_jobs(sweep_dir: Path) -> list[dict[str, str]] | None:
     return [dict(o.split("=", 1) for o in job if "=" in o) for batch in batches for job in batch]
 
 
+def _is_job_dir(path: Path) -> bool:
+    """A job's folder: it holds the job's config, or it is named by a job number (``0``, ``1``, …)."""
+    return path.is_dir() and ((path / ".hydra" / "overrides.yaml").is_file() or path.name.isdigit())
+
+
 def collect(sweep_dir: str | Path) -> list[Job]:
     """Every job of a sweep: the directories on disk and, for a basic sweep, the jobs its
     ``multirun.yaml`` names that never started."""
     sweep_dir = Path(sweep_dir)
+    planned = planned_jobs(sweep_dir)
     jobs = []
-    for d in sorted((p for p in sweep_dir.iterdir() if (p / ".hydra" / "overrides.yaml").is_file()), key=lambda p: (len(p.name), p.name)):
+    for d in sorted((p for p in sweep_dir.iterdir() if _is_job_dir(p)), key=lambda p: (len(p.name), p.name)):
+        if not (d / ".hydra" / "overrides.yaml").is_file():  # a job folder the job never wrote its config into
+            overrides = planned[int(d.name)] if planned and d.name.isdigit() and int(d.name) < len(planned) else {}
+            jobs.append(Job(d, overrides, "empty", {}, f"{d} holds no .hydra/overrides.yaml: the job never got as far as its config "
+                                                       "(killed at its start, or still starting)"))
+            continue
         try:
             overrides = dict(o.split("=", 1) for o in yaml.safe_load((d / ".hydra" / "overrides.yaml").read_text()) or [] if "=" in o)
         except yaml.YAMLError:
             overrides = {}
         state, detail = job_state(d)
-        data, _ = read_json(d / "metrics.json")
+        data, why = read_json(d / "metrics.json")
         found = {k[5:]: v for k, v in (data or {}).get("metrics", {}).items() if k.startswith("test/")}
         metrics = {k: float(v) for k, v in found.items() if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)}
         notes = []
@@ -108,13 +120,16 @@ def collect(sweep_dir: str | Path) -> list[Job]:
             notes.append("left out of the table, not finite: " + ", ".join(f"{k}={found[k]}" for k in found if k not in metrics))
         if state == "unreadable":
             notes.append(str(detail))  # "unreadable status.json (…)"
+        if data is None and why != "missing":
+            notes.append(f"{d / 'metrics.json'}: {why}")
+            if state == "completed":
+                state, detail = "unreadable metrics", notes[-1]
         if state == "completed" and not metrics:
             state = "no metrics" if not found else "non-finite metrics"
             detail = notes[0] if found else detail
         record, _ = read_json(d / "status.json")
         requeues = [r.get("step") for r in (record or {}).get("requeues") or [] if isinstance(r, dict)]
         jobs.append(Job(d, overrides, state, metrics, detail, notes, requeues))
-    planned = planned_jobs(sweep_dir)
     if planned:
         present = {j.path.name for j in jobs}
         for n, overrides in enumerate(planned):
