@@ -29,15 +29,17 @@ def _ckpt(run_dir):
 
 
 def test_a_local_executor_sweep_reaches_its_limit_requeues_into_its_run_and_a_killed_job_orphans_none(kitti_tree, tmp_path):
-    """The executor enforces the limit itself: a 1-minute limit with its SIGUSR2 warning 40 s before
-    it (``signal_delay_s``, so an attempt trains ~20 s), more steps than one attempt makes. Job 1 is
-    warned, saves, is requeued into its run as often as it takes and ends as an uninterrupted run
-    would; job 0 is SIGKILLed (a node failure the local executor does not requeue): the sweep waits
-    for job 1 before it reports job 0 by name."""
+    """The executor enforces the limit itself: a 1-minute limit with its SIGUSR2 warning 20 s before
+    it (``signal_delay_s``), steps of at least a second (``SlowSteps``, so that how many steps an
+    attempt trains hardly depends on the machine's load) and more of them than one attempt makes.
+    Job 1 is warned, saves, is requeued into its run as often as it takes and ends as an
+    uninterrupted run would; job 0 is SIGKILLed (a node failure the local executor does not
+    requeue): the sweep waits for job 1 before it reports job 0 by name."""
     sweep = tmp_path / "sweep"
-    steps = ["trainer.max_steps=30"]  # more than an attempt of ~20 s trains on an idle machine (~0.6 s a step)
-    cmd = [str(BIN / "depthbins-train"), "-m", *data_args(kitti_tree), *COMMON, *steps, "seed=0,1", "hydra/launcher=local", "hydra.launcher.timeout_min=1",
-           "hydra.launcher.signal_delay_s=40", "hydra.launcher.max_num_timeout=12", f"hydra.sweep.dir={sweep}"]
+    steps = ["trainer.max_steps=16"]  # an attempt trains ~12 of them idle, ~8 on a loaded machine
+    slow = ["+callbacks.slow._target_=depthbins.lightning.callbacks.SlowSteps", "+callbacks.slow.seconds=2.0"]
+    cmd = [str(BIN / "depthbins-train"), "-m", *data_args(kitti_tree), *COMMON, *steps, *slow, "seed=0,1", "hydra/launcher=local",
+           "hydra.launcher.timeout_min=1", "hydra.launcher.signal_delay_s=20", "hydra.launcher.max_num_timeout=12", f"hydra.sweep.dir={sweep}"]
     sweep_process = subprocess.Popen(cmd, env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     killed = None
     deadline = time.time() + 900
@@ -51,9 +53,9 @@ def test_a_local_executor_sweep_reaches_its_limit_requeues_into_its_run_and_a_ki
     assert sweep_process.returncode != 0 and killed is not None, output[-3000:]
     assert "1 of 2 jobs of the sweep" in output and "ended without a result (the others finished): job" in output and "seed=0" in output, output[-3000:]
     done = status(sweep / "1")
-    assert done["status"] == "completed" and done["resumed"] and _ckpt(sweep / "1")["global_step"] == 30, done
+    assert done["status"] == "completed" and done["resumed"] and _ckpt(sweep / "1")["global_step"] == 16, done
     at = [r["step"] for r in done["requeues"]]
-    assert at and all(r["signal"] == "SIGUSR2" for r in done["requeues"]) and at == sorted(at) and 1 <= at[0] and at[-1] < 30, done
+    assert at and all(r["signal"] == "SIGUSR2" for r in done["requeues"]) and at == sorted(at) and 1 <= at[0] and at[-1] < 16, done
     assert done["resumed_at_step"] == at[-1], done
     # the same job uninterrupted: the same weights and optimiser state
     reference = tmp_path / "reference"

@@ -233,21 +233,22 @@ def holds_a_run(folder: Path) -> str | None:
     left only depthbins' own records of that failure: it is no run, and the corrected command may
     take the folder."""
     checkpoints = folder / "checkpoints"
-    if checkpoints.is_dir() and any(checkpoints.glob("*.ckpt")):
-        return "checkpoints/"
-    if (folder / "metrics.json").is_file():
-        return "metrics.json"
-    if (folder / "status.json").is_file():
-        try:
-            record = json.loads((folder / "status.json").read_text())
-        except (OSError, ValueError):
-            return "status.json"
-        if not (isinstance(record, dict) and record.get("status") == "failed" and not record.get("global_step")):
-            return "status.json"
+    has_checkpoints = checkpoints.is_dir() and any(checkpoints.glob("*.ckpt"))
+    if not has_checkpoints and not (folder / "metrics.json").is_file() and _failed_before_training(folder / "status.json"):
         return None
-    if (folder / ".hydra/config.yaml").is_file():
-        return ".hydra/config.yaml"
-    return None
+    for marker in (".hydra/config.yaml", "status.json", "metrics.json"):
+        if (folder / marker).is_file():
+            return marker
+    return "checkpoints/" if has_checkpoints else None
+
+
+def _failed_before_training(status: Path) -> bool:
+    """``status.json`` records a start that failed before its first step."""
+    try:
+        record = json.loads(status.read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(record, dict) and record.get("status") == "failed" and not record.get("global_step")
 
 
 def _fail(message: str) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal as signal_module
+import time
 from pathlib import Path
 
 import lightning as L
@@ -96,12 +97,13 @@ class DepthVisualizer(L.Callback):
             images["histogram/disparity"] = figure_to_array(plot_disparity_histograms(hist))
         if head.bins is not None:
             N = head.bins.shape[1]
+            bins = head.bins.flatten(2).mean(2) if head.bins.dim() == 4 else head.bins  # per-pixel bins: their mean over the image
             fig, ax = plt.subplots(figsize=(5, 3))
             n = np.arange(1, N + 1)
             ax.plot(n, ud_bins(N).numpy(), color="green", label="UD")
             ax.plot(n, sid_bins(N, pl_module.depth_net.depth_range).numpy(), color="red", label="SID")
             for i in range(len(disp)):
-                ax.plot(n, head.bins[i].cpu().numpy(), label=f"model, frame {i}")
+                ax.plot(n, bins[i].cpu().numpy(), label=f"model, frame {i}")
             ax.set_xlabel("bin n")
             ax.set_ylabel("representative value (normalised disparity)")
             ax.legend(fontsize=6)
@@ -156,3 +158,14 @@ class KillAtStep(SignalAtStep):
 
     def __init__(self, step: int):
         super().__init__(step, "SIGKILL")
+
+
+class SlowSteps(L.Callback):
+    """Sleeps ``seconds`` after every training step: a run whose steps take a known minimum time
+    whatever the machine's load (the tests of time limits that the executor itself enforces)."""
+
+    def __init__(self, seconds: float):
+        self.seconds = float(seconds)
+
+    def on_train_batch_end(self, *args) -> None:
+        time.sleep(self.seconds)
