@@ -8,6 +8,7 @@ defaults:
   - discretization: addv
   - loss: default
   - model: default
+  - accel: default          # how the step executes (compile, memory layout, fused Adam): conf/accel/
   - trainer: default
   - logger: wandb
   - callbacks: default

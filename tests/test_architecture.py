@@ -14,7 +14,7 @@ LAYERS = [
     {"discretization"},
     {"config", "safe_config"},
     {"losses", "networks", "metrics", "data"},
-    {"model", "plots"},
+    {"model", "staging", "plots"},
     {"lightning"},
     {"stack", "notebook_utils"},
     {"app"},

@@ -40,7 +40,7 @@ def test_shapes_at_all_scales(strategy, num_bins):
         if strategy == "continuous":
             assert o.prob is None and o.bins is None
         else:
-            prob = o.probabilities()
+            prob = o.prob
             assert prob.shape == (2, num_bins, h, w)
             assert o.bins.shape == (2, num_bins)
             torch.testing.assert_close(prob.sum(1), torch.ones(2, h, w))
@@ -77,7 +77,7 @@ def test_smaller_temperature_gives_lower_entropy():
         head = AdaptiveBinsHead(16, num_bins=32, temperature=tau)
         torch.manual_seed(1)
         head.prob.logits.conv.reset_parameters()
-        entropies.append(_entropy(head(feats).probabilities()).item())
+        entropies.append(_entropy(head(feats).prob).item())
     assert entropies[0] > entropies[1] > entropies[2]
 
 
@@ -85,7 +85,7 @@ def test_temperature_is_softmax_of_scaled_logits():
     head = AdaptiveBinsHead(8, num_bins=16, temperature=0.3)
     x = torch.randn(1, 8, 6, 6)
     logits = head.prob.logits(x)
-    torch.testing.assert_close(head(x).probabilities(), torch.softmax(logits / 0.3, 1), atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(head(x).prob, torch.softmax(logits / 0.3, 1), atol=1e-6, rtol=1e-5)
 
 
 def test_gradients_reach_both_addv_components():
@@ -236,3 +236,37 @@ def test_uncertainty_zero_for_one_hot_and_maximal_for_uniform():
     random = torch.softmax(torch.randn(2, N, 4, 5), 1)
     assert (entropy(random) < math.log(N)).all() and (entropy(random) > 0).all()
     torch.testing.assert_close(bin_std(uniform, bins), torch.full((2, 1, 4, 5), bins[0].std(unbiased=False).item()))
+
+
+@pytest.mark.parametrize("placement", ["edges", "centers"])
+def test_per_pixel_bins_are_increasing_in_0_1_at_every_pixel_and_the_disparity_is_their_soft_argmax(placement):
+    from depthbins.discretization import PerPixelBinsHead
+
+    torch.manual_seed(0)
+    head = PerPixelBinsHead(16, num_bins=8, placement=placement)
+    x = torch.randn(2, 16, 6, 10)
+    out = head(x)
+    assert out.bins.shape == out.prob.shape == (2, 8, 6, 10) and out.disp.shape == (2, 1, 6, 10)
+    assert (out.bins.diff(dim=1) > 0).all() and (out.bins > 0).all() and (out.bins <= 1).all()
+    if placement == "edges":
+        torch.testing.assert_close(out.bins[:, -1], torch.ones(2, 6, 10))
+    torch.testing.assert_close(out.disp, (out.prob * out.bins).sum(1, keepdim=True))  # Eq. 6, pixel by pixel
+    widths = torch.sigmoid(head.widths(x))  # the bins follow the pixel's own widths
+    edges = widths.cumsum(1)
+    torch.testing.assert_close(out.bins, ((edges - 0.5 * widths) if placement == "centers" else edges) / edges[:, -1:])
+    with pytest.raises(ValueError, match="placement must be one of"):
+        PerPixelBinsHead(16, 8, placement="middle")
+
+
+def test_gradcheck_per_pixel_head_and_its_uncertainty_equals_the_two_pass_form():
+    from depthbins.discretization import PerPixelBinsHead
+    from depthbins.discretization.uncertainty import bin_std
+
+    torch.manual_seed(0)
+    head = PerPixelBinsHead(4, num_bins=5).double()
+    x = torch.randn(1, 4, 3, 4, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda f: head(f).disp, (x,))
+    with torch.no_grad():
+        out = head(x)
+    two_pass = (out.prob * (out.bins - out.disp).square()).sum(1, keepdim=True).sqrt()
+    torch.testing.assert_close(bin_std(out.prob, out.bins), two_pass, rtol=1e-10, atol=1e-12)

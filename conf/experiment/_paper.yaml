@@ -14,4 +14,5 @@ model:
 epochs: 20                   # read by the trainer groups (trainer/default.yaml): trainer=smoke still means 2 steps
 loss:
   uniformizing_norm: abs     # the literal reading of ||.|| on a scalar (see losses/uniformizing.py)
-  compile: true              # the photometric error and sampling grid through torch.compile (same numbers, faster step)
+accel:
+  compile: true              # hours-long runs: the photometric error and sampling grid through torch.compile (same numbers)

@@ -20,10 +20,7 @@ optimizer:
   _target_: torch.optim.Adam
   _partial_: true
   lr: 1.0e-4
-  # One fused kernel over all parameters (CPU and CUDA) instead of Adam's per-tensor loop, the
-  # default off CUDA: the same update to float32 round-off, ~0.5 s less per step on a 2-core CPU
-  # (28 M parameters). false gives torch's default implementation.
-  fused: true
+  fused: ${accel.fused_adam}   # an execution choice (conf/accel/)
 scheduler:
   _target_: torch.optim.lr_scheduler.MultiStepLR
   _partial_: true
@@ -42,13 +39,8 @@ stereo: ${data.stereo}
 seed: ${seed}
 monitor_every_n_steps: ${trainer.log_every_n_steps}
 guard: ${guard}
-# channels-last weights and activations: the same function, 10-20 % faster convolutions on this
-# project's CPU (bench/train_step.py) and the layout tensor cores want under mixed precision
-channels_last: true
-# with channels_last, the networks' stride-1 3x3 convolutions take their weight gradient on the CPU as
-# one im2col product instead of oneDNN's (src/depthbins/networks/cpu_conv.py, bench/net_weight_grad.py);
-# the same values to float32 round-off; GPUs keep aten's backward
-product_weight_grad: true
+channels_last: ${accel.channels_last}   # execution choices (conf/accel/)
+staging: ${accel.staging}
 # the uncertainty sources the test at the end of training scores (AUSE/AURG): auto = the volume's
 # for a discrete head, none for the continuous one; all = every source the head has (post included,
 # a second forward pass); none; or names (src/depthbins/discretization/uncertainty.py)

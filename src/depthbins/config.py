@@ -22,6 +22,26 @@ _KNOWN_TARGETS = {f"{cls.__module__}.{cls.__name__}" for cls in STRATEGIES.value
 }
 
 
+#: Keys that configs of earlier versions carry and that choose nothing any more (how the step once
+#: executed; conf/accel/ holds what is left of it): dropped when a checkpoint's or a run folder's config
+#: is read back, so that their models rebuild.
+RETIRED_KEYS = ("model.product_weight_grad", "model.objective.staged_backward", "model.objective.keep_volumes",
+                "model.objective.stage_images", "loss.staged_backward", "loss.keep_volumes", "loss.stage_images")
+
+
+def drop_retired(cfg: DictConfig) -> DictConfig:
+    """``cfg`` without :data:`RETIRED_KEYS` (in place; returned)."""
+    from omegaconf import open_dict
+
+    for key in RETIRED_KEYS:
+        node, _, leaf = key.rpartition(".")
+        parent = OmegaConf.select(cfg, node, default=None)
+        if isinstance(parent, DictConfig) and leaf in parent:
+            with open_dict(parent):
+                parent.pop(leaf)
+    return cfg
+
+
 def frame_offsets_problem(offsets, stereo: bool = False, sources_needed: bool = True) -> str | None:
     """The one rule for ``data.frame_offsets`` (Monodepth2's ``frame_ids``): distinct integers, 0
     (the target) first, and — for training (``sources_needed``) — at least one source frame unless

@@ -15,16 +15,19 @@ from torch import Tensor
 
 from depthbins.discretization.base import HeadOutput
 from depthbins.losses.objective import LossOutput, SelfSupervisedObjective
+from depthbins.metrics.health import head_health
 from depthbins.networks.depth_net import DepthNet, PoseNet
 
 
 @dataclass
 class StepOutput:
-    """``losses``: the objective's output; ``heads``: ``{scale: HeadOutput}``; ``T``: ``(B, S, 4, 4)``."""
+    """``losses``: the objective's output; ``heads``: ``{scale: HeadOutput}``; ``T``: ``(B, S, 4, 4)``;
+    ``health``: at monitor steps, the finest scale's :func:`~depthbins.metrics.health.head_health`."""
 
     losses: LossOutput
     heads: dict[int, HeadOutput]
     T: Tensor
+    health: dict[str, float] | None = None
 
 
 class DepthPoseModel(nn.Module):
@@ -35,18 +38,16 @@ class DepthPoseModel(nn.Module):
         frame_offsets: frame ids, the first must be 0 (the target), e.g. ``(0, -1, 1)``.
         channels_last: run both networks on channels-last tensors (weights and activations). The
             same function to float round-off, and faster convolutions on CPUs (oneDNN) and on GPUs
-            with tensor cores; the objective still sees ordinary tensors.
-        product_weight_grad: with ``channels_last``, the networks' stride-1 3×3 convolutions take their
-            weight gradient on the CPU as one im2col product instead of oneDNN's
-            (:mod:`depthbins.networks.cpu_conv`; the same values to float32 round-off, aten's
-            backward on GPUs).
+            with tensor cores; the objective still sees ordinary tensors (``accel.channels_last``).
+        staging: how the training step's backward is scheduled (``accel.staging``; :mod:`depthbins.staging`):
+            ``auto``, ``images``, ``scales`` or ``off`` (one backward over the whole step).
         stereo: the last source is the other camera's frame, warped with the batch's fixed
             ``stereo_T`` instead of a pose (Monodepth2's ``"s"``). With ``frame_offsets=(0,)`` the
             pose net is not used (stereo-only) and frozen.
     """
 
     def __init__(self, depth_net: DepthNet, pose_net: PoseNet, objective: SelfSupervisedObjective, frame_offsets: Sequence[int] = (0, -1, 1),
-                 channels_last: bool = False, stereo: bool = False, product_weight_grad: bool = True):
+                 channels_last: bool = False, stereo: bool = False, staging: str = "off"):
         super().__init__()
         from depthbins.config import frame_offsets_problem
 
@@ -55,18 +56,14 @@ class DepthPoseModel(nn.Module):
         if problem:
             raise ValueError(f"data.frame_offsets={list(frame_offsets)!r}: {problem}")
         self.stereo = bool(stereo)
+        from depthbins.staging import images_per_stage
+
+        images_per_stage(staging, 1, 1)  # validates
+        self.staging = staging
         self.depth_net = depth_net
         self.pose_net = pose_net
         self.objective = objective
         objective.bind_depth_range(depth_net.depth_range)  # one range, the network's; a disagreeing copy is refused
-        from depthbins.discretization.base import ProbabilityEstimator
-
-        for module in depth_net.modules():
-            if isinstance(module, ProbabilityEstimator):
-                # loss.compile: the discrete heads' volume arithmetic is compiled too; loss.staged_backward:
-                # each volume's backward follows its scale's loss, so it is kept rather than recomputed
-                module.compiled = module.compiled or objective.compile
-                module.keep_volume = objective.keep_volumes if objective.staged_backward else None
         self.source_offsets = offsets[1:]
         if not self.source_offsets:  # stereo-only: no pose to predict (DDP must not wait for its gradients)
             self.pose_net.requires_grad_(False)
@@ -74,11 +71,6 @@ class DepthPoseModel(nn.Module):
         if self.channels_last:
             self.depth_net.to(memory_format=torch.channels_last)
             self.pose_net.to(memory_format=torch.channels_last)
-            if product_weight_grad:
-                from depthbins.networks.cpu_conv import use_product_weight_grad
-
-                use_product_weight_grad(self.depth_net)
-                use_product_weight_grad(self.pose_net)
 
     def poses(self, target_aug: Tensor, sources_aug: Tensor, stereo_T: Tensor | None = None) -> Tensor:
         """``(B, S, 4, 4)`` target → source transforms from the augmented images (and, with stereo,
@@ -108,8 +100,11 @@ class DepthPoseModel(nn.Module):
         """
         if self.channels_last:
             target_aug = target_aug.contiguous(memory_format=torch.channels_last)
-        pixels = target[0].shape[0] * target[0].shape[-2] * target[0].shape[-1]
-        heads = self.depth_net(target_aug, defer=self.objective.defers_heads(pixels))  # defer: the objective's per-image stages
+        if self.staging != "off" and torch.is_grad_enabled():
+            from depthbins.staging import staged_step
+
+            return staged_step(self, target, sources, K, target_aug, sources_aug, monitors, step, stereo_T)
+        heads = self.depth_net(target_aug)
         T = self.poses(target_aug, sources_aug, stereo_T)
         losses = self.objective(heads, target, sources, T, K, monitors=monitors, step=step)
-        return StepOutput(losses=losses, heads=heads, T=T)
+        return StepOutput(losses=losses, heads=heads, T=T, health=head_health(heads[min(heads)]) if monitors else None)

@@ -19,7 +19,7 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from depthbins.config import ConfigError
+from depthbins.config import ConfigError, drop_retired
 from depthbins.errors import DataError
 from depthbins.files import load_torch_file
 from depthbins.safe_config import checked, for_evaluation
@@ -58,7 +58,7 @@ def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_proces
     if "depthbins_config" not in checkpoint:
         raise ConfigError(f"{ckpt_path} was not written by depthbins-train (no 'depthbins_config' inside)")
     # data all the way down: no interpolation, no untrusted class, only the keys a rebuild needs, no folder to write
-    cfg = for_evaluation(checked(checkpoint["depthbins_config"], str(ckpt_path), interpolations=False))
+    cfg = drop_retired(for_evaluation(checked(checkpoint["depthbins_config"], str(ckpt_path), interpolations=False)))
     OmegaConf.update(cfg, "model.depth_net.pretrained", False)  # the weights come from the checkpoint
     options: dict[str, Any] = {"post_process": bool(post_process), "fast_inference": bool(fast_inference)}
     if median_scaling is not None:

@@ -44,35 +44,20 @@ def test_volume_statistics_of_uniform_and_one_hot_volumes(dtype):
     assert stats["max_prob"] == pytest.approx(1.0) and stats["occupancy_dev"] == pytest.approx(0.5 * (4 * abs(2 / 12 - 1 / 8) + 4 * abs(1 / 12 - 1 / 8)))
 
 
-def test_the_fused_training_volume_gives_the_dense_volumes_numbers():
-    torch.manual_seed(0)
-    head = AdaptiveBinsHead(16, num_bins=8, temperature=0.5)
-    head.train()
-    out = head(torch.randn(2, 16, 12, 20, requires_grad=True))  # features with a backward: the fused path
-    assert out.volume is not None and out.prob is None
-    fused = head_health(out)
-    dense = volume_health(out.volume.prob(), out.bins)
-    assert set(fused) == {"disp_spread", "pinned", "max_prob", "entropy", "occupancy_dev", "top_bin_share", "bins_range"}
-    for key, value in dense.items():
-        assert fused[key] == pytest.approx(value, rel=1e-5, abs=1e-7), key
-    assert 1 / 8 < fused["max_prob"] < 1 and 0 < fused["entropy"] < 1
-
-
-def test_a_head_left_to_the_objective_gives_the_whole_volumes_numbers():
-    """A deferred output (the objective's per-image stages ran the head; ``disp`` and ``bins`` filled
-    in, no volume kept): the health recomputes the volume image by image, with the same numbers."""
-    from depthbins.discretization.base import HeadOutput
+def test_the_health_of_a_volume_in_chunks_equals_the_whole_volumes():
+    """The staged step sums each stage's volume (:func:`volume_sums`): the same figures as the whole volume."""
+    from depthbins.metrics.health import volume_sums
 
     torch.manual_seed(0)
     head = AdaptiveBinsHead(16, num_bins=8, temperature=0.5)
-    x = torch.randn(3, 16, 12, 20, requires_grad=True)
     with torch.no_grad():
-        whole = head(x)
-    deferred = HeadOutput(disp=whole.disp, bins=whole.bins, cut=(x,), head=head)
-    got, want = head_health(deferred), head_health(whole)
-    assert set(got) == set(want) and "entropy" in got
-    for key, value in want.items():
-        assert got[key] == pytest.approx(value, rel=1e-5, abs=1e-7), key
+        out = head(torch.randn(3, 16, 12, 20))
+    whole = head_health(out)
+    chunks = volume_health(bins=out.bins, sums=[volume_sums(out.prob[i : i + 1]) for i in range(3)])
+    assert set(whole) == {"disp_spread", "pinned", "max_prob", "entropy", "occupancy_dev", "top_bin_share", "bins_range"}
+    for key, value in chunks.items():
+        assert whole[key] == pytest.approx(value, rel=1e-6, abs=1e-9), key
+    assert 1 / 8 < whole["max_prob"] < 1 and 0 < whole["entropy"] < 1
 
 
 HEALTHY = {"disp_spread": 0.5, "pinned": 0.0, "max_prob": 0.4, "top_bin_share": 0.1, "num_bins": 32}

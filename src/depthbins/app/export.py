@@ -4,7 +4,7 @@
 
 - ``disp`` ``(B, 1, H, W)``: normalised disparity in [0, 1] (``depthbins.geometry.disp_to_depth``
   with the run's depth range turns it into depth; :data:`METADATA` records the range);
-- for discrete heads also ``prob`` ``(B, N, H, W)``, ``bins`` ``(B, N)`` and the volume's
+- for discrete heads also ``prob`` ``(B, N, H, W)``, ``bins`` ``(B, N)`` (``(B, N, H, W)`` for a per-pixel head) and the volume's
   uncertainty: ``entropy`` ``(B, 1, H, W)`` (nats) and ``std`` ``(B, 1, H, W)`` (the bins' standard
   deviation around the soft-argmax, in normalised disparity) — the ``entropy`` and ``std`` sources
   of :mod:`depthbins.discretization.uncertainty`, written with operators every runtime has.
@@ -56,7 +56,7 @@ class ExportableDepthNet(nn.Module):
         if bins.dim() == 1:
             bins = bins[None].expand(prob.shape[0], -1)
         entropy = -(prob * torch.log(prob.clamp_min(1e-30))).sum(1, keepdim=True)
-        spread = bins[:, :, None, None] - out.disp
+        spread = (bins if bins.dim() == 4 else bins[:, :, None, None]) - out.disp  # per-pixel or per-image bins
         std = (prob * spread * spread).sum(1, keepdim=True).clamp_min(0).sqrt()
         return out.disp, prob, bins, entropy, std
 

@@ -30,7 +30,7 @@ from depthbins.app.results import (METRICS_FILE, Status, format_table, format_un
                                    write_sparsification_plot)
 from depthbins.app.resume import ApplyResumeOverrides, find_resume_checkpoint, resume_config, resume_record
 from depthbins.app.rundir import RunLocked, lock_job_dir, run_member
-from depthbins.config import ConfigError, validate
+from depthbins.config import ConfigError, drop_retired, validate
 from depthbins.errors import DataError
 from depthbins.files import load_torch_file
 from depthbins.lightning import preemption
@@ -307,7 +307,7 @@ def _train(cfg: DictConfig, run_dir: Path, overrides: list[str], child: bool, fl
         composed = cfg  # this invocation's: the trusted conf/ and the command line
         cfg, restored, record = resume_config(cfg, resume_dir, overrides, resume_record(ckpt_path))
         source = f"resume={resume_dir} ({resume_dir / '.hydra' / 'config.yaml'})"
-        cfg = checked(cfg, source)  # a run folder from outside chooses no code
+        cfg = drop_retired(checked(cfg, source))  # a run folder from outside chooses no code
         confine_writes(cfg, run_dir, source)  # and writes nowhere but its own directory
         cfg = command_line_data_writes(cfg, composed)
         validate(cfg)

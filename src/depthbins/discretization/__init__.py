@@ -7,6 +7,7 @@ strategy           module                                          paper
 ``ud``             :mod:`~depthbins.discretization.uniform`        UD (Table 1)
 ``sid``            :mod:`~depthbins.discretization.spacing_increasing`  SID (Table 1)
 ``addv``           :mod:`~depthbins.discretization.adaptive`       ADDV, Sec. 3.2, Eq. 11
+``per_pixel``      :mod:`~depthbins.discretization.per_pixel`      bins placed per pixel
 =================  ==============================================  =====================
 
 All heads map decoder features ``(B, C, H, W)`` to a :class:`HeadOutput` whose ``disp`` is the
@@ -16,6 +17,7 @@ normalised disparity in ``[0, 1]`` (fed to :func:`~depthbins.geometry.disp_to_de
 from depthbins.discretization.adaptive import AdaptiveBinsHead
 from depthbins.discretization.base import DiscretizationHead, FixedBinsHead, HeadOutput, VolumeHead, soft_argmax
 from depthbins.discretization.continuous import ContinuousHead
+from depthbins.discretization.per_pixel import PerPixelBinsHead
 from depthbins.discretization.spacing_increasing import SpacingIncreasingHead, sid_bins
 from depthbins.discretization.uniform import UniformHead, ud_bins
 
@@ -25,6 +27,7 @@ STRATEGIES = {
     "ud": UniformHead,
     "sid": SpacingIncreasingHead,
     "addv": AdaptiveBinsHead,
+    "per_pixel": PerPixelBinsHead,
 }
 
 __all__ = [
@@ -33,6 +36,7 @@ __all__ = [
     "DiscretizationHead",
     "FixedBinsHead",
     "HeadOutput",
+    "PerPixelBinsHead",
     "SpacingIncreasingHead",
     "STRATEGIES",
     "UniformHead",

@@ -4,18 +4,21 @@ Bins live in **normalised disparity** ``[0, 1]``, the space of Monodepth2's sigm
 soft-argmax ``disp = Σₙ bₙ Pₙ`` therefore goes through the same
 :func:`~depthbins.geometry.disp_to_depth` as the continuous head, and every strategy is evaluated
 through one code path.
+
+A head is plain differentiable operations — logits, softmax (Eqs. 4, 11), soft-argmax (Eq. 6) —
+in training and in evaluation alike; autograd differentiates them. ``torch.compile`` of the whole
+step is the speed option (``accel.compile``, :mod:`depthbins.compiling`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 from torch import Tensor
 
-from depthbins.discretization.volume import Volume, volume_head
 from depthbins.geometry.disparity import DepthRange
 from depthbins.layers import Conv3x3
 from depthbins.precision import float32_region
@@ -28,68 +31,39 @@ class HeadOutput:
     Attributes:
         disp: ``(B, 1, H, W)`` normalised disparity in ``[0, 1]``.
         prob: ``(B, N, H, W)`` probability volume over the bins (discrete heads), else ``None``.
-        bins: ``(B, N)`` representative values in normalised disparity (discrete heads), else ``None``.
-        volume: in training, the fused :class:`~depthbins.discretization.volume.Volume`, which the
-            uniformizing loss takes its occupancy from; ``prob`` is then ``None`` (the volume is
-            never stored whole in training; ``volume.prob()`` computes it for monitors).
-        cut: the tensors through which this scale's loss reaches the rest of the graph — the head's
-            input features and its trainable parameters (the decoder fills it in; the objective's
-            :func:`~depthbins.losses.staged.stage` differentiates the scale's loss down to them).
-        head: set when the decoder *deferred* the head (``defer=True``, the objective's per-image
-            stages, ``loss.stage_images``): the head module, which the objective runs on the
-            features ``cut[0]`` a few images at a time; ``disp`` is ``None`` until the objective has
-            done so, then the detached disparity of the whole batch (and ``bins`` the detached bins).
+        bins: the bins' values in normalised disparity (discrete heads), else ``None``: ``(B, N)``
+            per image (ADDV, UD, SID) or ``(B, N, H, W)`` per pixel (:mod:`~depthbins.discretization.per_pixel`).
     """
 
-    disp: Tensor | None
+    disp: Tensor
     prob: Tensor | None = None
     bins: Tensor | None = None
-    volume: Volume | None = None
-    cut: tuple[Tensor, ...] = ()
-    head: DiscretizationHead | None = field(default=None, repr=False)
-
-    @property
-    def deferred(self) -> bool:
-        """The decoder left the head for the objective to run (see ``head``)."""
-        return self.head is not None
-
-    def probabilities(self) -> Tensor | None:
-        """``prob``, or in training the fused volume's values (computed now, without gradient)."""
-        if self.prob is None and self.volume is not None:
-            return self.volume.prob()
-        return self.prob
 
 
 def soft_argmax(prob: Tensor, bins: Tensor) -> Tensor:
     """Soft-argmax ``d(u,v) = Σₙ bₙ · Pⁿ(u,v)`` (paper Eq. 6).
 
-    The paper describes it as an element-wise product of the broadcast bins with the volume, summed
-    over N; this computes the same sum as one batched contraction, without materialising the
-    ``(B, N, H, W)`` product.
-
     Args:
         prob: ``(B, N, H, W)`` probabilities (sum to 1 over N).
-        bins: ``(B, N)`` per-image bins, or ``(N,)`` bins shared by the batch.
+        bins: ``(B, N)`` per-image bins, ``(N,)`` bins shared by the batch, or ``(B, N, H, W)`` per-pixel bins.
 
     Returns:
         ``(B, 1, H, W)`` expected value.
     """
     if prob.dim() != 4:
         raise ValueError(f"prob must be (B, N, H, W), got {tuple(prob.shape)}")
-    if bins.dim() == 1:
-        bins = bins.expand(prob.shape[0], -1)
+    if bins.dim() == 4:
+        if bins.shape != prob.shape:
+            raise ValueError(f"per-pixel bins {tuple(bins.shape)} do not match prob {tuple(prob.shape)}")
+        return (prob * bins).sum(1, keepdim=True)
+    bins = bins.expand(prob.shape[0], -1) if bins.dim() == 1 else bins
     if bins.shape != prob.shape[:2]:
         raise ValueError(f"bins {tuple(bins.shape)} do not match prob {tuple(prob.shape)}")
-    return torch.einsum("bnhw,bn->bhw", prob, bins).unsqueeze(1)
+    return torch.einsum("bnhw,bn->bhw", prob, bins).unsqueeze(1)  # Σₙ without materialising the (B, N, H, W) product
 
 
-def use_fused_volume(features: Tensor) -> bool:
-    """Training (autograd on): the fused volume of :mod:`depthbins.discretization.volume`.
-    Evaluation takes the plain path (there is no backward to save for)."""
-    return torch.is_grad_enabled() and features.requires_grad
-
-
-def _check_bins_and_temperature(num_bins: int, temperature: float) -> None:
+def check_bins_and_temperature(num_bins: int, temperature: float) -> None:
+    """``ValueError`` for N < 2 (or not an integer) or τ outside (0, 1]."""
     if not isinstance(num_bins, int) or isinstance(num_bins, bool) or num_bins < 2:
         raise ValueError(f"bins must be an integer >= 2, got {num_bins!r}")
     if not (0.0 < float(temperature) <= 1.0):
@@ -97,13 +71,17 @@ def _check_bins_and_temperature(num_bins: int, temperature: float) -> None:
 
 
 class DiscretizationHead(nn.Module):
-    """Base class: ``forward(features (B, C, H, W)) -> HeadOutput``."""
+    """Base class: ``forward(features (B, C, H, W)) -> HeadOutput``.
+
+    A head treats the images of a batch independently (its output for one image does not depend on
+    the others'): the per-image staging of the training step (``accel.stage_images``,
+    :mod:`depthbins.staging`) runs it a few images at a time. A head that pools the batch sets
+    :attr:`per_image` to ``False``.
+    """
 
     #: Number of bins, ``None`` for the continuous head.
     num_bins: int | None = None
-    #: The head treats the images of a batch independently, so the objective's per-image stages may
-    #: run it a few images at a time (``loss.stage_images``, :meth:`runs_per_image`). A head whose
-    #: output for one image depends on the others' (a statistic over the batch) sets it False.
+    #: The head's output for an image depends on that image only (see the class docstring).
     per_image: bool = True
 
     def runs_per_image(self) -> bool:
@@ -127,9 +105,9 @@ class ProbabilityEstimator(nn.Module):
     """Probability estimator (paper Sec. 3.2, Eqs. 4 and 11): conv → N logits → softmax(Y / τ).
 
     The convolution is a reflection-padded 3×3 like Monodepth2's ``dispconv``. The temperature is
-    folded into the convolution (``softmax(conv_{w/τ, b/τ}(X))``), which is the same function and the
-    same gradients as dividing the logits, without a second ``(B, N, H, W)`` tensor; for τ a power of
-    two (the default 0.5) the values are bit-identical too.
+    folded into the convolution (``softmax(conv_{w/τ, b/τ}(X))``): the same function and gradients
+    as dividing the logits, without a second ``(B, N, H, W)`` tensor; for τ a power of two (the
+    default 0.5) the values are bit-identical too.
     """
 
     def __init__(self, in_channels: int, num_bins: int, temperature: float = 1.0, init: str = "default"):
@@ -138,49 +116,30 @@ class ProbabilityEstimator(nn.Module):
             raise ValueError(f"logits_init must be one of {LOGITS_INITS}, got {init!r}")
         self.logits = Conv3x3(in_channels, num_bins)
         self.temperature = float(temperature)
-        #: the fused volume's per-chunk arithmetic through torch.compile (set with ``loss.compile``, see
-        #: :class:`~depthbins.model.DepthPoseModel`); not a parameter, not saved
-        self.compiled = False
-        #: the fused volume's ``keep`` (:func:`~depthbins.discretization.volume.volume_head`): ``None``
-        #: without ``loss.staged_backward``, else ``loss.keep_volumes`` (set by
-        #: :class:`~depthbins.model.DepthPoseModel`; see :mod:`depthbins.losses.staged`)
-        self.keep_volume: bool | None = None
         if init == "zero":  # an exactly uniform volume at the start (see docs/uniformizing.md)
             nn.init.zeros_(self.logits.conv.weight)
             nn.init.zeros_(self.logits.conv.bias)
-
-    def tempered_conv(self) -> tuple[Tensor, Tensor]:
-        """The logits convolution's ``(weight, bias)`` divided by τ (the same tensors for τ = 1)."""
-        conv = self.logits.conv
-        inv_tau = 1.0 / self.temperature
-        if inv_tau == 1.0:
-            return conv.weight, conv.bias
-        return conv.weight * inv_tau, conv.bias * inv_tau
 
     def tempered_logits(self, features: Tensor) -> Tensor:
         """``Y / τ`` ``(B, N, H, W)``: the logits with the temperature folded into the convolution."""
         if self.temperature == 1.0:
             return self.logits(features)
-        return F.conv2d(self.logits.pad(features), *self.tempered_conv())
-
-    def fused(self, features: Tensor, bins: Tensor) -> tuple[Tensor, Volume]:
-        """Training: ``(disp, Volume)`` through :func:`~depthbins.discretization.volume.volume_head`."""
-        return volume_head(self.logits.pad(features), *self.tempered_conv(), bins, compiled=self.compiled, keep=self.keep_volume)
+        conv, inv_tau = self.logits.conv, 1.0 / self.temperature
+        return F.conv2d(self.logits.pad(features), conv.weight * inv_tau, conv.bias * inv_tau)
 
     def forward(self, features: Tensor) -> Tensor:
         """``(B, C, H, W)`` → probabilities ``(B, N, H, W)``."""
         logits = self.tempered_logits(features)
         if logits.is_contiguous(memory_format=torch.channels_last) and not logits.is_contiguous():
-            # channels-last (the inference copy): the bins are the innermost dimension, where a
-            # softmax is 3x faster than over a strided dim 1; same values, a (B, N, H, W) view
+            # channels-last: the bins are the innermost dimension, where a softmax is several times
+            # faster than over a strided dim 1; the same values, as a (B, N, H, W) view
             return torch.softmax(logits.permute(0, 2, 3, 1), dim=-1).permute(0, 3, 1, 2)
         return torch.softmax(logits, dim=1)
 
 
 class VolumeHead(DiscretizationHead):
     """The discrete heads' common part (UD, SID, ADDV): a :class:`ProbabilityEstimator` with the
-    sharpening temperature, bins from :meth:`bins_for`, and the soft-argmax — fused in training
-    (:mod:`depthbins.discretization.volume`), plain in evaluation (which also returns ``prob``).
+    sharpening temperature, bins from :meth:`bins_for`, and the soft-argmax.
 
     Args:
         in_channels: decoder channels C at this scale.
@@ -191,7 +150,7 @@ class VolumeHead(DiscretizationHead):
 
     def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 1.0, logits_init: str = "default"):
         super().__init__()
-        _check_bins_and_temperature(num_bins, temperature)
+        check_bins_and_temperature(num_bins, temperature)
         self.num_bins = int(num_bins)
         self.prob = ProbabilityEstimator(in_channels, num_bins, temperature, logits_init)
 
@@ -208,9 +167,6 @@ class VolumeHead(DiscretizationHead):
     @float32_region
     def forward(self, features: Tensor) -> HeadOutput:
         bins = self.bins_for(features)
-        if use_fused_volume(features):
-            disp, volume = self.prob.fused(features, bins)
-            return HeadOutput(disp=disp, bins=bins, volume=volume)
         prob = self.prob(features)
         return HeadOutput(disp=soft_argmax(prob, bins), prob=prob, bins=bins)
 

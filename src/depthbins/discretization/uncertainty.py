@@ -36,8 +36,8 @@ def entropy(prob: Tensor) -> Tensor:
 
 
 def _per_image_bins(bins: Tensor, batch: int) -> Tensor:
-    """``(B, N)`` from per-image ``(B, N)`` or shared ``(N,)`` bins."""
-    return bins if bins.dim() == 2 else bins[None].expand(batch, -1)
+    """``(B, N)`` from per-image ``(B, N)`` or shared ``(N,)`` bins; per-pixel ``(B, N, H, W)`` bins as they are."""
+    return bins if bins.dim() in (2, 4) else bins[None].expand(batch, -1)
 
 
 def volume_moments(prob: Tensor, values: Tensor) -> Tensor:
@@ -57,8 +57,10 @@ def volume_moments(prob: Tensor, values: Tensor) -> Tensor:
     distribution), each row centred on its bins' mean first; equal to the two-pass form in float64.
     One image at a time keeps its float64 copy of the volume in cache.
     """
+    if values.dim() == 5:  # per-pixel values (B, K, N, H, W): the same moments, pixel by pixel
+        return _pixel_moments(prob, values)
     if prob.dim() != 4 or values.dim() != 3 or values.shape[0] != prob.shape[0] or values.shape[2] != prob.shape[1]:
-        raise ValueError(f"volume_moments takes prob (B, N, H, W) and values (B, K, N), got {tuple(prob.shape)} and {tuple(values.shape)}")
+        raise ValueError(f"volume_moments takes prob (B, N, H, W) and values (B, K, N) or (B, K, N, H, W), got {tuple(prob.shape)} and {tuple(values.shape)}")
     B, N, H, W = prob.shape
     K = values.shape[1]
     v = values.double()
@@ -73,8 +75,22 @@ def volume_moments(prob: Tensor, values: Tensor) -> Tensor:
     return out
 
 
+def _pixel_moments(prob: Tensor, values: Tensor) -> Tensor:
+    """:func:`volume_moments` for per-pixel values ``(B, K, N, H, W)`` (two passes, float64, one image at a time)."""
+    if prob.dim() != 4 or values.shape[0] != prob.shape[0] or values.shape[2:] != prob.shape[1:]:
+        raise ValueError(f"volume_moments takes prob (B, N, H, W) and values (B, K, N, H, W), got {tuple(prob.shape)} and {tuple(values.shape)}")
+    out = prob.new_empty(prob.shape[0], values.shape[1], *prob.shape[2:])
+    for i in range(prob.shape[0]):
+        p, v = prob[i].double(), values[i].double()
+        p = p / p.sum(0)
+        mean = (p * v).sum(1, keepdim=True)
+        out[i] = (p * (v - mean).square()).sum(1).clamp_min_(0).sqrt_()
+    return out
+
+
 def bin_std(prob: Tensor, bins: Tensor) -> Tensor:
-    """``(B, N, H, W)``, bins ``(B, N)`` or ``(N,)`` → ``(B, 1, H, W)``: ``sqrt(Σₙ Pₙ (bₙ − d)²)``, d the soft-argmax."""
+    """``(B, N, H, W)``, bins ``(B, N)``, ``(N,)`` or per pixel ``(B, N, H, W)`` → ``(B, 1, H, W)``:
+    ``sqrt(Σₙ Pₙ (bₙ − d)²)``, d the soft-argmax."""
     return volume_moments(prob, _per_image_bins(bins, prob.shape[0])[:, None])
 
 
@@ -85,7 +101,7 @@ class UncertaintyInputs:
     Attributes:
         scaled: ``(B, 1, H, W)`` scaled disparity of the image's own pass.
         prob: ``(B, N, H, W)`` probability volume (discrete heads), else ``None``.
-        bins: ``(B, N)`` or ``(N,)`` bins in normalised disparity (discrete heads), else ``None``.
+        bins: ``(B, N)``, ``(N,)`` or per-pixel ``(B, N, H, W)`` bins in normalised disparity (discrete heads), else ``None``.
         to_depth: the run's conversion, normalised disparity → ``(scaled disparity, depth)``.
         scaled_flipped: ``(B, 1, H, W)`` scaled disparity of the mirrored image, mirrored back
             (when a source needs it), else ``None``.

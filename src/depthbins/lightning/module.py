@@ -23,7 +23,6 @@ from depthbins.discretization.uncertainty import UncertaintyInputs, compute_sour
 from depthbins.lightning.guard import NonFiniteGuard
 from depthbins.losses.objective import SelfSupervisedObjective
 from depthbins.metrics.depth_errors import batch_post_process_disparity
-from depthbins.metrics.health import head_health
 from depthbins.metrics.eigen_metric import EigenDepthMetric
 from depthbins.model import DepthPoseModel
 from depthbins.networks.depth_net import DepthNet, PoseNet
@@ -46,8 +45,7 @@ class DepthModule(L.LightningModule):
     monitor_every_n_steps: how often the gradient-free monitors (L_u^(i)) are computed.
     guard: the non-finite guard (:mod:`depthbins.lightning.guard`); ``None`` checks nothing.
     channels_last: train both networks on channels-last tensors (see :class:`~depthbins.model.DepthPoseModel`).
-    product_weight_grad: with ``channels_last``, the CPU weight gradient of the networks' 3×3
-        convolutions as one product (:mod:`depthbins.networks.cpu_conv`).
+    staging: how the training step's backward is scheduled (:mod:`depthbins.staging`, ``accel.staging``).
     stereo: the batches carry the other camera's frame as the last source (``data.stereo``).
     eval_median_scaling, eval_scale_factor: the Eigen protocol's scaling of val/test predictions.
     post_process: Monodepth2's flip post-processing in ``test_step`` (``depthbins-eval post_process=true``).
@@ -76,7 +74,7 @@ class DepthModule(L.LightningModule):
         eval_scale_factor: float = 1.0,
         guard: NonFiniteGuard | None = None,
         channels_last: bool = False,
-        product_weight_grad: bool = True,
+        staging: str = "off",
         stereo: bool = False,
         post_process: bool = False,
         fast_inference: bool = True,
@@ -86,8 +84,7 @@ class DepthModule(L.LightningModule):
         super().__init__()
         # plain Python values only: checkpoints must load with torch.load(weights_only=True)
         frame_offsets = [int(f) for f in frame_offsets]
-        self.model = DepthPoseModel(depth_net, pose_net, objective, frame_offsets, channels_last=channels_last, stereo=stereo,
-                                    product_weight_grad=product_weight_grad)
+        self.model = DepthPoseModel(depth_net, pose_net, objective, frame_offsets, channels_last=channels_last, stereo=stereo, staging=staging)
         self.augment = augment
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
@@ -201,7 +198,7 @@ class DepthModule(L.LightningModule):
         if self.temperature is not None:
             self.log("train/temperature", float(self.temperature), batch_size=B)
         if monitors:  # volume and disparity health (depthbins.metrics.health), read by the HealthMonitor
-            stats = head_health(out.heads[min(out.heads)])
+            stats = out.health
             self.last_health = {"step": self.global_step, "num_bins": getattr(self.depth_net.decoder.head(0), "num_bins", None), **stats}
             self.log_dict({f"health/{k}": v for k, v in stats.items()}, batch_size=B)
         return out.losses.loss

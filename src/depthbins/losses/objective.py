@@ -14,6 +14,11 @@ Per scale s (Monodepth2's ``compute_losses``):
 The total is the mean over scales. Because the identity errors compare the *unwarped* sources at
 the loss resolution, they do not depend on the scale: they are computed once per step (once per
 scale only with ``v1_multiscale``). Fresh tie-breaking noise is drawn per scale, as Monodepth2 does.
+
+:meth:`SelfSupervisedObjective.forward` is the whole of Eq. 10; its parts — the inputs of a scale
+(:meth:`~SelfSupervisedObjective.scale_inputs`), one scale's loss (:meth:`~SelfSupervisedObjective.scale_loss`)
+and the mean over scales (:meth:`~SelfSupervisedObjective.combine`) — are what the training step's
+per-image staging (:mod:`depthbins.staging`) calls on a few images at a time.
 """
 
 from __future__ import annotations
@@ -31,21 +36,13 @@ from depthbins.geometry.disparity import DepthRange
 from depthbins.geometry.view_synthesis import pixel_rays, synthesize_checked
 from depthbins.losses.photometric import IDENTITY_NOISE, min_reprojection, photometric_error, select_min, tie_broken_identity
 from depthbins.losses.ssim import TargetStatistics, target_statistics
-from depthbins.losses.staged import check_cut, stage, staged_value
 from depthbins.losses.smoothness import edge_aware_smoothness, mean_normalise
 from depthbins.losses.uniformizing import NORMS, SCOPES, VARIANTS, mask_to_weights, uniformizing_loss
 from depthbins.precision import float32_region
 
 
-#: ``loss.stage_images="auto"`` stages per image from this many pixels in a batch (B·H·W at the loss
-#: resolution): at 416×128, B = 8 (426k pixels) per image saves 175 MB (continuous) to 433 MB
-#: (ADDV-128) of the step's peak for 1.009× [1.00, 1.10] and [0.97, 1.06] of its time; at 64×192,
-#: B = 4 (49k pixels, the main job) a few MB for 1.11× [1.03, 1.11] (``bench/README.md``).
-AUTO_STAGE_PIXELS = 2**17
-
-
 @dataclass
-class _ScaleInputs:
+class ScaleInputs:
     """What one scale's loss reads besides the head's output, for a batch or some of its images:
     ``target (B, 3, H, W)``, ``sources (B, S, 3, H, W)``, ``K (B, 4, 4)``, ``rays (B, H, W, 3)`` and
     ``stats`` at the loss resolution, ``identity`` the tie-broken identity errors (or ``None``),
@@ -61,48 +58,28 @@ class _ScaleInputs:
     colour: Tensor
     T: Tensor
 
-    def images(self, sl: slice, T: Tensor) -> _ScaleInputs:
-        """The same inputs for the images ``sl``, with their poses ``T`` (a leaf of the stage)."""
+    def images(self, sl: slice, T: Tensor | None = None) -> ScaleInputs:
+        """The same inputs for the images ``sl`` (with poses ``T``, default the batch's sliced)."""
         stats = None if self.stats is None else TargetStatistics(self.stats.padded[sl], self.stats.mean[sl], self.stats.mean_sq[sl])
-        return _ScaleInputs(self.scale, self.target[sl], self.sources[sl], self.K[sl], self.rays[sl], stats,
-                            None if self.identity is None else self.identity[sl], self.colour[sl], T)
+        return ScaleInputs(self.scale, self.target[sl], self.sources[sl], self.K[sl], self.rays[sl], stats,
+                           None if self.identity is None else self.identity[sl], self.colour[sl], self.T[sl] if T is None else T)
 
 
 @dataclass
-class _ScaleResult:
-    """One scale's loss (``loss``, with its graph until staged) and what is logged of it."""
+class ScaleLoss:
+    """One scale's loss and what is logged of it: ``loss`` = ``photometric_part`` (L_p + α₂ L_smooth / 2^s)
+    + α₃ ``uniform``; ``valid (B, H, W)`` the auto-mask, ``warped (B, S, 3, H, W)``."""
 
     loss: Tensor
-    photometric_part: Tensor  # L_p + α₂ L_smooth / 2^s
+    photometric_part: Tensor
     photometric: Tensor
     smooth: Tensor
-    valid: Tensor  # (B, H, W) bool
-    warped: Tensor  # (B, S, 3, H, W)
+    valid: Tensor
+    warped: Tensor
     grid_nonfinite: Tensor
     valid_share: Tensor
     uniform: Tensor | None = None
     uniform_argmax: Tensor | None = None
-    every_image_valid: bool = True  # every image has a pixel that auto-masking keeps (L_u's mean over images)
-
-    def detach_(self) -> None:
-        self.loss, self.photometric_part, self.warped = self.loss.detach(), self.photometric_part.detach(), self.warped.detach()
-        if self.uniform is not None:
-            self.uniform = self.uniform.detach()
-
-    @staticmethod
-    def combine(results: Sequence[tuple[float, _ScaleResult]]) -> _ScaleResult:
-        """The batch's result from per-image stages ``(share of the images, result)``: means weighted
-        by the shares (every term is a mean over equally many pixels per image, or over images)."""
-
-        def mean(name: str) -> Tensor | None:
-            values = [getattr(r, name) for _, r in results]
-            return None if values[0] is None else sum(share * v for (share, _), v in zip(results, values))
-
-        return _ScaleResult(loss=mean("loss"), photometric_part=mean("photometric_part"), photometric=mean("photometric"),
-                            smooth=mean("smooth"), valid=torch.cat([r.valid for _, r in results]),
-                            warped=torch.cat([r.warped for _, r in results]),
-                            grid_nonfinite=torch.stack([r.grid_nonfinite for _, r in results]).any(),
-                            valid_share=mean("valid_share"), uniform=mean("uniform"), uniform_argmax=mean("uniform_argmax"))
 
     def terms(self, scale: int) -> dict[str, Tensor]:
         out = {f"grid_nonfinite/{scale}": self.grid_nonfinite, f"photometric/{scale}": self.photometric, f"smoothness/{scale}": self.smooth}
@@ -123,12 +100,12 @@ class LossOutput:
     terms: dict[str, Tensor] = field(default_factory=dict)
     maps: dict[str, Tensor] = field(default_factory=dict)
     #: the loss split into its parts (``photometric`` = L_p + α₂ L_smooth, ``uniformizing`` = α₃ L_u,
-    #: each averaged over scales; they sum to ``loss``), with their gradients unless the backward was staged
+    #: each averaged over scales; they sum to ``loss``), with their gradients unless the step was staged
     parts: dict[str, Tensor] = field(default_factory=dict)
 
 
 class SelfSupervisedObjective(nn.Module):
-    """Photometric + smoothness + uniformizing loss over all scales.
+    """Photometric + smoothness + uniformizing loss over all scales (Eq. 10).
 
     Args:
         ssim_weight: α₁ (0.85).
@@ -147,34 +124,9 @@ class SelfSupervisedObjective(nn.Module):
             :class:`~depthbins.model.DepthPoseModel` hands over (:meth:`bind_depth_range`); given,
             they must equal it.
         keep_maps: return warped images and masks in ``maps`` (for logging).
-        compile: run the photometric error (SSIM + L1, the bulk of the loss's arithmetic) and the
-            sampling grid through ``torch.compile`` (:mod:`depthbins.compiling`): the same
-            values to float32 round-off, a faster step once compiled (tens of seconds at the first
-            step on a CPU); falls back to eager with a warning where compiling fails.
-            :class:`~depthbins.model.DepthPoseModel` turns on the discrete heads' compiled volume
-            arithmetic with it (``ProbabilityEstimator.compiled``, :mod:`depthbins.discretization.volume`).
-        staged_backward: differentiate each scale's loss down to its head's input, the head's
-            parameters and the poses as soon as it is computed, and free its graph then
-            (:mod:`depthbins.losses.staged`): the same gradients to float round-off, one scale's loss
-            graph alive at a time instead of four, and the discrete heads' volumes never recomputed
-            (:class:`~depthbins.model.DepthPoseModel` keeps them, ``ProbabilityEstimator.keep_volume``).
-            Not for float16 features (``16-mixed``: the gradient scaler scales only the step's own backward).
-            Off when the class is built directly; on in ``conf/loss/default.yaml``, which the jobs compose.
-        keep_volumes: with ``staged_backward``, keep every discrete volume from its forward to its
-            scale's stage (nothing recomputed); false: a volume over
-            :data:`~depthbins.discretization.volume.CACHE_BYTES` is not kept (nor held for the
-            occupancy: staged, the scale-0 loss is the step's peak and a held volume sits on it) and
-            is recomputed at some pixels for the occupancy and wholly in its backward (ADDV-128's
-            scale 0 at 416×128, B = 8: its 218 MB off the step's peak for more than one more logits
-            convolution a step, ``bench/README.md``).
-        stage_images: with ``staged_backward``, stage each scale's loss this many images at a time
-            (0: the whole batch in one stage; ``"auto"``, the config's default: one image at a time
-            from :data:`AUTO_STAGE_PIXELS` pixels in a batch at the loss resolution, else 0). The depth net then leaves its heads to the objective
-            (:meth:`defers_heads`), which runs each head on a stage's images only, so that one
-            stage's volume and loss graph are alive at a time (:meth:`_per_image`): the same values
-            and gradients to float round-off. Not with ``uniformizing_scope="batch"`` (whose L_u
-            pools the batch; the whole batch is one stage then), nor at a scale where some image
-            has no pixel that auto-masking keeps (one stage for that scale, see :meth:`_per_image`).
+        compile: run the photometric error (SSIM + L1) and the sampling grid through
+            ``torch.compile`` (:mod:`depthbins.compiling`; an execution choice, ``accel.compile``):
+            the same values to float32 round-off; eager with a warning where compiling fails.
     """
 
     def __init__(
@@ -196,9 +148,6 @@ class SelfSupervisedObjective(nn.Module):
         max_depth: float | None = None,
         keep_maps: bool = False,
         compile: bool = False,
-        staged_backward: bool = False,
-        keep_volumes: bool = True,
-        stage_images: int | str = 0,
     ):
         super().__init__()
         if uniformizing_variant not in VARIANTS:
@@ -209,6 +158,8 @@ class SelfSupervisedObjective(nn.Module):
             raise ValueError(f"loss.uniformizing_scope must be one of {SCOPES}, got {uniformizing_scope!r}")
         if not 0.0 <= ssim_weight <= 1.0:
             raise ValueError(f"loss.ssim_weight (alpha1) must lie in [0, 1], got {ssim_weight}")
+        if uniformizing_warmup_steps < 0:
+            raise ValueError(f"loss.uniformizing_warmup_steps must be >= 0, got {uniformizing_warmup_steps}")
         self.ssim_weight = ssim_weight
         self.smoothness_weight = smoothness_weight
         self.uniformizing_weight = uniformizing_weight
@@ -216,8 +167,6 @@ class SelfSupervisedObjective(nn.Module):
         self.uniformizing_norm = uniformizing_norm
         self.uniformizing_scope = uniformizing_scope
         self.uniformizing_delta = uniformizing_delta
-        if uniformizing_warmup_steps < 0:
-            raise ValueError(f"loss.uniformizing_warmup_steps must be >= 0, got {uniformizing_warmup_steps}")
         self.uniformizing_warmup_steps = int(uniformizing_warmup_steps)
         self.automask = automask
         self.avg_reprojection = avg_reprojection
@@ -228,11 +177,6 @@ class SelfSupervisedObjective(nn.Module):
         self.depth_range: DepthRange | None = None
         self.keep_maps = keep_maps
         self.compile = bool(compile)
-        self.staged_backward = bool(staged_backward)
-        self.keep_volumes = bool(keep_volumes)
-        if stage_images != "auto" and (isinstance(stage_images, bool) or not isinstance(stage_images, int) or stage_images < 0):
-            raise ValueError(f"loss.stage_images must be an integer >= 0 (0 = the whole batch in one stage) or 'auto', got {stage_images!r}")
-        self.stage_images = stage_images if stage_images == "auto" else int(stage_images)
 
     def bind_depth_range(self, depth_range: DepthRange) -> SelfSupervisedObjective:
         """Take the depth network's range (the objective converts disparity to depth with it);
@@ -248,16 +192,8 @@ class SelfSupervisedObjective(nn.Module):
         return self.depth_range
 
     @float32_region
-    def forward(
-        self,
-        outputs: Mapping[int, HeadOutput],
-        target: Sequence[Tensor],
-        sources: Sequence[Tensor],
-        T: Tensor,
-        K: Sequence[Tensor],
-        monitors: bool = False,
-        step: int | None = None,
-    ) -> LossOutput:
+    def forward(self, outputs: Mapping[int, HeadOutput], target: Sequence[Tensor], sources: Sequence[Tensor], T: Tensor, K: Sequence[Tensor],
+                monitors: bool = False, step: int | None = None) -> LossOutput:
         """Args:
         outputs: ``{scale: HeadOutput}`` from the depth net.
         target: per scale, the un-augmented target ``(B, 3, H/2^s, W/2^s)``.
@@ -269,88 +205,44 @@ class SelfSupervisedObjective(nn.Module):
             over the volume, so only at logging steps.
         step: the optimiser step (for ``uniformizing_warmup_steps``; ``None`` = after the warm-up).
         """
-        scales = sorted(outputs)
-        terms: dict[str, Tensor] = {}
-        maps: dict[str, Tensor] = {}
-        total = 0.0
-        parts = {"photometric": 0.0, "uniformizing": 0.0}
-        alpha3 = self.uniformizing_weight * self.uniformizing_ramp(step)
-        staged = self.staged_backward and torch.is_grad_enabled()
-        # Everything that depends only on the resolution, not on the scale's disparity, once per step:
-        identity_cache: dict[int, Tensor] = {}
-        rays_cache: dict[int, Tensor] = {}
-        stats_cache: dict[int, TargetStatistics] = {}
+        inputs = self.scale_inputs(sorted(outputs), target, sources, T, K)
+        alpha3 = self.alpha3(step)
+        return self.combine({s: self.scale_loss(outputs[s], inputs[s], alpha3, monitors) for s in sorted(outputs)}, alpha3)
+
+    def alpha3(self, step: int | None) -> float:
+        """α₃ at ``step``: ``uniformizing_weight × min(1, step / warmup)`` (no ramp without a warm-up)."""
+        if not self.uniformizing_warmup_steps or step is None:
+            return self.uniformizing_weight
+        return self.uniformizing_weight * min(1.0, max(0, int(step)) / self.uniformizing_warmup_steps)
+
+    def scale_inputs(self, scales: Sequence[int], target: Sequence[Tensor], sources: Sequence[Tensor], T: Tensor, K: Sequence[Tensor]) -> dict[int, ScaleInputs]:
+        """``{scale: ScaleInputs}``; what depends only on the loss resolution (the rays, the target's
+        SSIM statistics, the identity errors) computed once per resolution, the tie-breaking noise
+        drawn per scale."""
+        rays: dict[int, Tensor] = {}
+        stats: dict[int, TargetStatistics | None] = {}
+        identity: dict[int, Tensor] = {}
+        out = {}
         for scale in scales:
-            out = outputs[scale]
-            src_scale = scale if self.v1_multiscale else 0
-            tgt = target[src_scale]
-            src = sources[src_scale]
-            H, W = tgt.shape[-2:]
-            if src_scale not in rays_cache:
-                rays_cache[src_scale] = pixel_rays(K[src_scale], H, W)
-                stats_cache[src_scale] = target_statistics(tgt) if self.ssim_weight else None
-            identity = None
-            if self.automask:
-                if src_scale not in identity_cache:
-                    identity_cache[src_scale] = photometric_error(src, tgt, self.ssim_weight, stats_cache[src_scale], compiled=self.compile)
-                # the tie-breaking noise, drawn for the whole batch (per-image stages slice it)
-                identity = tie_broken_identity(identity_cache[src_scale], self.identity_noise, self.avg_reprojection)
-            inputs = _ScaleInputs(scale, tgt, src, K[src_scale], rays_cache[src_scale], stats_cache[src_scale], identity, target[scale], T)
-            result = None
-            if out.deferred:
-                per_stage = self.images_per_stage(H * W * tgt.shape[0])
-                if staged and per_stage and self.uniformizing_scope == "image" and out.cut[0].dtype != torch.float16:
-                    result = self._per_image(out, inputs, alpha3, monitors, per_stage)
-                if result is None:  # the whole batch at once (see _per_image for when)
-                    full = out.head(out.cut[0])
-                    out.disp, out.prob, out.bins, out.volume = full.disp, full.prob, full.bins, full.volume
-            # float16 features are left to the step's backward: the gradient scaler scales only that one
-            stage_here = result is None and staged and bool(out.cut) and not any(t.dtype == torch.float16 for t in out.cut)
-            if result is None:  # the whole batch in one go (per-image stages return their loss staged)
-                result = self._scale_loss(out, inputs, alpha3, monitors)
-            loss = result.loss
-            parts["photometric"] = parts["photometric"] + result.photometric_part
-            if result.uniform is not None and alpha3:
-                parts["uniformizing"] = parts["uniformizing"] + alpha3 * result.uniform
-            if stage_here:
-                loss = stage(loss, (*out.cut, T), where=f"the loss at scale {scale}")
-                parts = {k: v.detach() if isinstance(v, Tensor) else v for k, v in parts.items()}
-            terms.update(result.terms(scale))
-            terms[f"loss/{scale}"] = loss.detach()
-            if self.keep_maps:
-                maps[f"automask/{scale}"] = result.valid
-                maps[f"warped/{scale}"] = result.warped.detach()
-            total = total + loss
-        total = total / len(scales)
-        if self.uniformizing_warmup_steps:
-            terms["uniformizing_weight"] = torch.tensor(float(alpha3))
-        parts = {k: v / len(scales) for k, v in parts.items() if isinstance(v, Tensor)}
-        return LossOutput(loss=total, terms=terms, maps=maps, parts=parts)
+            at = scale if self.v1_multiscale else 0
+            tgt, src = target[at], sources[at]
+            if at not in rays:
+                rays[at] = pixel_rays(K[at], *tgt.shape[-2:])
+                stats[at] = target_statistics(tgt) if self.ssim_weight else None
+                if self.automask:
+                    identity[at] = photometric_error(src, tgt, self.ssim_weight, stats[at], compiled=self.compile)
+            noisy = tie_broken_identity(identity[at], self.identity_noise, self.avg_reprojection) if self.automask else None
+            out[scale] = ScaleInputs(scale, tgt, src, K[at], rays[at], stats[at], noisy, target[scale], T)
+        return out
 
-    def images_per_stage(self, pixels: int) -> int:
-        """Images per stage (0: the whole batch) for a batch of ``pixels`` pixels (B·H·W) at the loss
-        resolution: ``stage_images``, or for ``"auto"`` 1 from :data:`AUTO_STAGE_PIXELS` on."""
-        if self.stage_images == "auto":
-            return 1 if pixels >= AUTO_STAGE_PIXELS else 0
-        return self.stage_images
-
-    def defers_heads(self, pixels: int) -> bool:
-        """Whether the depth net should leave its heads to this objective (``DepthNet(defer=True)``)
-        for a batch of ``pixels`` pixels at the loss resolution: with the staged backward and
-        per-image stages (:meth:`images_per_stage`), where the loss terms allow them
-        (``uniformizing_scope="image"``)."""
-        return self.staged_backward and bool(self.images_per_stage(pixels)) and self.uniformizing_scope == "image"
-
-    def _scale_loss(self, out: HeadOutput, inputs: _ScaleInputs, alpha3: float, monitors: bool) -> _ScaleResult:
-        """One scale's loss (photometric + α₂ smoothness / 2^s + α₃ L_u, Eq. 10) and its terms, for
-        the images of ``inputs`` (the whole batch, or one per-image stage's)."""
+    def scale_loss(self, out: HeadOutput, inputs: ScaleInputs, alpha3: float, monitors: bool = False) -> ScaleLoss:
+        """One scale's loss: photometric + α₂ smoothness / 2^s + α₃ L_u (Eq. 10), and its terms."""
         H, W = inputs.target.shape[-2:]
         disp = out.disp
         if disp.shape[-2:] != (H, W):
             disp = F.interpolate(disp, [H, W], mode="bilinear", align_corners=False)
         _, depth = self._range().to_depth(disp)
-        warped, grid_nonfinite = synthesize_checked(inputs.sources, depth, inputs.T, inputs.K, inputs.rays, self.align_corners,
-                                                     compiled=self.compile)
+        warped, grid_nonfinite = synthesize_checked(inputs.sources, depth, inputs.T, inputs.K, inputs.rays, self.align_corners, compiled=self.compile)
         reprojection = photometric_error(warped, inputs.target, self.ssim_weight, inputs.stats, compiled=self.compile)
         if inputs.identity is None:
             loss_map, valid = min_reprojection(reprojection, None, 0.0, self.avg_reprojection)
@@ -359,68 +251,36 @@ class SelfSupervisedObjective(nn.Module):
         photometric = loss_map.mean()
         smooth = edge_aware_smoothness(mean_normalise(out.disp), inputs.colour)
         loss = photometric + self.smoothness_weight * smooth / (2**inputs.scale)
-        result = _ScaleResult(loss=loss, photometric_part=loss, photometric=photometric.detach(), smooth=smooth.detach(),
-                              valid=valid, warped=warped, grid_nonfinite=grid_nonfinite, valid_share=valid.float().mean().detach())
-        if out.prob is not None or out.volume is not None:
+        result = ScaleLoss(loss=loss, photometric_part=loss, photometric=photometric.detach(), smooth=smooth.detach(), valid=valid,
+                           warped=warped, grid_nonfinite=grid_nonfinite, valid_share=valid.float().mean().detach())
+        if out.prob is not None:
             weights = mask_to_weights(valid, out.disp.shape[-2:])
             kwargs = dict(norm=self.uniformizing_norm, scope=self.uniformizing_scope, delta=self.uniformizing_delta)
-            uniform = uniformizing_loss(out.prob, weights, self.uniformizing_variant, volume=out.volume, **kwargs)
+            result.uniform = uniformizing_loss(out.prob, weights, self.uniformizing_variant, **kwargs)
             if alpha3:
-                result.loss = loss + alpha3 * uniform
-            result.uniform = uniform
-            result.every_image_valid = bool((weights.sum((1, 2, 3)) > 0).all())
+                result.loss = loss + alpha3 * result.uniform
             if monitors and self.uniformizing_variant != "i":
                 with torch.no_grad():
-                    result.uniform_argmax = uniformizing_loss(out.prob, weights, "i", volume=out.volume, **kwargs)
+                    result.uniform_argmax = uniformizing_loss(out.prob, weights, "i", **kwargs)
         return result
 
-    def _per_image(self, out: HeadOutput, inputs: _ScaleInputs, alpha3: float, monitors: bool, per_stage: int) -> _ScaleResult | None:
-        """A deferred head's scale in stages of ``per_stage`` images: each stage runs the head on its
-        images' features, computes their loss and differentiates it down to those features, the
-        head's parameters and their poses, then frees its graph — one stage's volume and loss graph
-        alive at a time (:mod:`depthbins.losses.staged`). The terms are means over pixels or over
-        images, so the batch's loss is the stages' losses weighted by their share of the images: the
-        same value and gradients as the whole batch at once, to float round-off. ``None`` (the caller
-        then takes the whole batch) when some image has no pixel that auto-masking keeps at this
-        scale: L_u is averaged over the images that have one, a count only the whole batch knows."""
-        x, params, T = out.cut[0], out.cut[1:], inputs.T
-        B = x.shape[0]
-        cut = (x, *params, T)
-        grads: list[Tensor | None] = [torch.zeros_like(t) if t.requires_grad else None for t in cut]
-        results: list[tuple[float, _ScaleResult]] = []
-        disp, bins = [], []
-        for start in range(0, B, per_stage):
-            sl = slice(start, min(B, start + per_stage))
-            share = (sl.stop - sl.start) / B
-            x_b = x[sl].detach().requires_grad_(x.requires_grad)
-            T_b = T[sl].detach().requires_grad_(T.requires_grad)
-            head_out = out.head(x_b)
-            result = self._scale_loss(head_out, inputs.images(sl, T_b), alpha3, monitors)
-            if result.uniform is not None and not result.every_image_valid:
-                return None
-            leaves = [t for t in (x_b, *params, T_b) if t.requires_grad]
-            if leaves and result.loss.requires_grad:
-                if not results:  # every stage's graph has the same shape: one check
-                    check_cut(result.loss, leaves, where=f"the loss at scale {inputs.scale}")
-                stage_grads = iter(torch.autograd.grad(result.loss * share, leaves, allow_unused=True))
-                for k, t in enumerate((x_b, *params, T_b)):
-                    g = next(stage_grads) if t.requires_grad else None
-                    if g is None:
-                        continue
-                    if k in (0, len(cut) - 1):  # the features and the poses: this stage's images
-                        grads[k][sl] = g
-                    else:  # the head's parameters: summed over the stages
-                        grads[k] += g
-            result.detach_()
-            results.append((share, result))
-            disp.append(head_out.disp.detach())
-            if head_out.bins is not None:
-                bins.append(head_out.bins.detach())
-        out.disp = torch.cat(disp)
-        out.bins = torch.cat(bins) if bins else None
-        combined = _ScaleResult.combine(results)
-        combined.loss = staged_value(combined.loss, cut, grads)
-        return combined
+    def combine(self, results: Mapping[int, ScaleLoss], alpha3: float) -> LossOutput:
+        """The mean over scales of their losses, with every scale's terms (and maps with ``keep_maps``)."""
+        terms: dict[str, Tensor] = {}
+        maps: dict[str, Tensor] = {}
+        for scale, result in results.items():
+            terms.update(result.terms(scale))
+            terms[f"loss/{scale}"] = result.loss.detach()
+            if self.keep_maps:
+                maps[f"automask/{scale}"] = result.valid
+                maps[f"warped/{scale}"] = result.warped.detach()
+        if self.uniformizing_warmup_steps:
+            terms["uniformizing_weight"] = torch.tensor(float(alpha3))
+        n = len(results)
+        parts = {"photometric": sum(r.photometric_part for r in results.values()) / n}
+        if alpha3 and any(r.uniform is not None for r in results.values()):
+            parts["uniformizing"] = sum(alpha3 * r.uniform for r in results.values() if r.uniform is not None) / n
+        return LossOutput(loss=sum(r.loss for r in results.values()) / n, terms=terms, maps=maps, parts=parts)
 
     @float32_region
     @torch.no_grad()
@@ -439,9 +299,3 @@ class SelfSupervisedObjective(nn.Module):
         reprojection = photometric_error(warped, tgt, self.ssim_weight, stats)
         identity = photometric_error(src, tgt, self.ssim_weight, stats) if self.automask else None
         return min_reprojection(reprojection, identity, self.identity_noise, self.avg_reprojection)[0].mean()
-
-    def uniformizing_ramp(self, step: int | None) -> float:
-        """The factor on α₃ at ``step``: ``min(1, step / warmup)`` (1 without a warm-up)."""
-        if not self.uniformizing_warmup_steps or step is None:
-            return 1.0
-        return min(1.0, max(0, int(step)) / self.uniformizing_warmup_steps)

@@ -47,78 +47,53 @@ def mask_to_weights(valid: Tensor, size: tuple[int, int]) -> Tensor:
     return F.avg_pool2d(weights, H // h)
 
 
-def bin_occupancy(prob: Tensor | None, weights: Tensor | None = None, scope: str = "image", volume=None) -> tuple[Tensor, Tensor]:
+def bin_occupancy(prob: Tensor, weights: Tensor | None = None, scope: str = "image") -> tuple[Tensor, Tensor]:
     """Weighted mean probability per bin.
 
     Args:
-        prob: ``(B, N, h, w)`` probability volume (or one-hot assignments); ``None`` with ``volume``.
+        prob: ``(B, N, h, w)`` probability volume (or one-hot assignments).
         weights: ``(B, 1, h, w)`` non-negative pixel weights, ``None`` for all pixels.
         scope: ``"image"`` → ``(B, N)``; ``"batch"`` → ``(1, N)``.
-        volume: the head's fused :class:`~depthbins.discretization.volume.Volume` (training); the
-            weighted sums then come from it, with its one-pass backward.
 
     Returns:
         ``(occupancy, total weight per row)`` — ``(B, N)`` and ``(B,)`` (or ``(1, N)``, ``(1,)``).
     """
-    B, N, h, w = volume.shape if volume is not None else prob.shape
-    dtype = volume.x.dtype if volume is not None else prob.dtype
+    B, N, h, w = prob.shape
     if weights is None:
-        weights = torch.ones(B, 1, h, w, dtype=dtype, device=(volume.x if volume is not None else prob).device)
-    weights = weights.to(dtype)
-    total = volume.weighted_sum(weights) if volume is not None else torch.einsum("bnhw,bhw->bn", prob, weights[:, 0])
+        weights = torch.ones(B, 1, h, w, dtype=prob.dtype, device=prob.device)
+    weights = weights.to(prob.dtype)
+    total = torch.einsum("bnhw,bhw->bn", prob, weights[:, 0])
     count = weights.sum(dim=(1, 2, 3))
     if scope == "batch":
         total, count = total.sum(0, keepdim=True), count.sum(0, keepdim=True)
     elif scope != "image":
         raise ValueError(f"scope must be one of {SCOPES}, got {scope!r}")
-    return total / count.clamp_min(torch.finfo(dtype).tiny).unsqueeze(1), count
+    return total / count.clamp_min(torch.finfo(prob.dtype).tiny).unsqueeze(1), count
 
 
-def uniformizing_loss(
-    prob: Tensor | None,
-    valid: Tensor | None = None,
-    variant: str = "ii",
-    norm: str = "abs",
-    scope: str = "image",
-    volume=None,
-    delta: float | None = None,
-) -> Tensor:
+def uniformizing_loss(prob: Tensor, valid: Tensor | None = None, variant: str = "ii", norm: str = "abs", scope: str = "image",
+                      delta: float | None = None) -> Tensor:
     """Uniformizing loss (scalar).
 
     Args:
-        prob: ``(B, N, h, w)`` probability volume (``None`` when ``volume`` is given).
+        prob: ``(B, N, h, w)`` probability volume.
         valid: ``(B, H, W)`` bool auto-mask (True = kept) at the loss resolution (an integer multiple of
             ``h × w``), or float weights ``(B, 1, h, w)``, or ``None`` for all pixels.
         variant: ``"ii"`` (mean probability, default) or ``"i"`` (argmax counts, no gradient).
-        norm: ``"abs"`` (default), ``"squared"`` or ``"l2"`` — see the module docstring.
+        norm: ``"abs"`` (default), ``"squared"``, ``"l2"`` or ``"smooth_abs"`` — see the module docstring.
         scope: ``"image"`` (default) or ``"batch"``.
-        volume: the head's fused volume, if any (see :func:`bin_occupancy`); same value.
         delta: the rounding width of ``norm="smooth_abs"`` (default ``1/N``).
     """
     if variant not in VARIANTS:
         raise ValueError(f"uniformizing variant must be one of {VARIANTS}, got {variant!r}")
     if norm not in NORMS:
         raise ValueError(f"uniformizing norm must be one of {NORMS}, got {norm!r}")
-    shape = volume.shape if volume is not None else (tuple(prob.shape) if prob is not None else ())
-    if len(shape) != 4:
-        raise ValueError(f"prob must be (B, N, h, w), got {shape}")
-    N = shape[1]
-    if valid is None:
-        weights = None
-    elif valid.dim() == 3:
-        weights = mask_to_weights(valid, shape[-2:])
-    else:
-        weights = valid
+    if prob is None or prob.dim() != 4:
+        raise ValueError(f"prob must be (B, N, h, w), got {None if prob is None else tuple(prob.shape)}")
+    weights = mask_to_weights(valid, prob.shape[-2:]) if valid is not None and valid.dim() == 3 else valid
     if variant == "i":
-        if volume is not None:
-            w = weights if weights is not None else torch.ones(shape[0], 1, *shape[-2:], dtype=volume.x.dtype, device=volume.x.device)
-            count = w.sum(dim=(1, 2, 3))
-            total = volume.argmax_totals(w.to(volume.x.dtype))
-            if scope == "batch":
-                total, count = total.sum(0, keepdim=True), count.sum(0, keepdim=True)
-            return uniformity_penalty(total / count.clamp_min(torch.finfo(total.dtype).tiny).unsqueeze(1), count, norm, delta)
-        prob = F.one_hot(prob.detach().argmax(1), N).permute(0, 3, 1, 2).to(prob.dtype)
-    occupancy, count = bin_occupancy(prob, weights, scope, volume)
+        prob = F.one_hot(prob.detach().argmax(1), prob.shape[1]).permute(0, 3, 1, 2).to(prob.dtype)
+    occupancy, count = bin_occupancy(prob, weights, scope)
     return uniformity_penalty(occupancy, count, norm, delta)
 
 

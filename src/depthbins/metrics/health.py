@@ -17,7 +17,7 @@ For discrete heads, on the volume ``P (B, N, H, W)``:
 - ``top_bin_share``: the largest mean occupancy of one bin;
 - ``bins_range`` (every discrete head; constant for UD/SID): ``b_N − b_1`` averaged over images.
 
-All are plain floats, computed without gradients; for the fused training volume chunk by chunk.
+All are plain floats, computed without gradients.
 """
 
 from __future__ import annotations
@@ -42,27 +42,17 @@ def disparity_health(disp: Tensor) -> dict[str, float]:
 
 
 @torch.no_grad()
-def volume_health(prob: Tensor | None = None, bins: Tensor | None = None, volume=None, chunks=None) -> dict[str, float]:
-    """Volume statistics of a ``(B, N, H, W)`` probability volume, of a fused training
-    :class:`~depthbins.discretization.volume.Volume` (computed chunk by chunk), or of ``chunks``,
-    an iterable of ``(b, N, H, W)`` volumes of consecutive images."""
-    if volume is not None:
-        chunks = (volume.chunk_prob(sl) for sl in volume.chunks())
-    if chunks is not None:
-        parts, shape = [], None
-        for p in chunks:
-            parts.append(_volume_sums(p))
-            shape = tuple(p.shape)
-        sums = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
-        B, N, H, W = len(sums["occupancy"]), *shape[1:]
-    else:
-        B, N, H, W = prob.shape
-        sums = _volume_sums(prob.detach().float())
-    pixels = H * W
-    occupancy = sums["occupancy"] / pixels  # (B, N)
+def volume_health(prob: Tensor | None = None, bins: Tensor | None = None, sums: list[dict[str, Tensor]] | None = None) -> dict[str, float]:
+    """Volume statistics of a ``(B, N, H, W)`` probability volume, or of ``sums``, the
+    :func:`volume_sums` of consecutive chunks of one (the same figures, one chunk in memory at a time)."""
+    sums = [volume_sums(prob)] if sums is None else sums
+    total = {k: torch.cat([p[k] for p in sums]) for k in ("max_prob", "entropy", "occupancy")}
+    B, N = total["occupancy"].shape
+    pixels = int(sums[0]["pixels"])
+    occupancy = total["occupancy"] / pixels  # (B, N)
     out = {
-        "max_prob": float(sums["max_prob"].sum() / (B * pixels)),
-        "entropy": float(sums["entropy"].sum() / (B * pixels) / math.log(N)),
+        "max_prob": float(total["max_prob"].sum() / (B * pixels)),
+        "entropy": float(total["entropy"].sum() / (B * pixels) / math.log(N)),
         "occupancy_dev": float((0.5 * (occupancy - 1.0 / N).abs().sum(1)).mean()),
         "top_bin_share": float(occupancy.max(1).values.mean()),
     }
@@ -72,20 +62,18 @@ def volume_health(prob: Tensor | None = None, bins: Tensor | None = None, volume
     return out
 
 
-def _volume_sums(prob: Tensor) -> dict[str, Tensor]:
-    """Per image: Σₓ maxₙ P, Σₓ entropy, Σₓ Pₙ."""
-    p = prob.float()
+@torch.no_grad()
+def volume_sums(prob: Tensor) -> dict[str, Tensor]:
+    """Per image of ``prob (B, N, H, W)``: Σₓ maxₙ P, Σₓ entropy, Σₓ Pₙ, and the pixels per image."""
+    p = prob.detach().float()
     entropy = -(p * p.clamp_min(1e-30).log()).sum(1)
-    return {"max_prob": p.amax(1).flatten(1).sum(1), "entropy": entropy.flatten(1).sum(1), "occupancy": p.flatten(2).sum(2)}
+    return {"max_prob": p.amax(1).flatten(1).sum(1), "entropy": entropy.flatten(1).sum(1), "occupancy": p.flatten(2).sum(2),
+            "pixels": torch.tensor(p.shape[-2] * p.shape[-1])}
 
 
 def head_health(out) -> dict[str, float]:
     """All of the above for one :class:`~depthbins.discretization.base.HeadOutput`."""
     stats = disparity_health(out.disp)
-    if out.volume is not None or out.prob is not None:
-        stats.update(volume_health(out.prob, out.bins, out.volume))
-    elif out.deferred and getattr(out.head, "num_bins", None):  # run by the objective's per-image stages: once more, image by image
-        x = out.cut[0].detach()
-        with torch.no_grad():
-            stats.update(volume_health(bins=out.bins, chunks=(out.head(x[i:i + 1]).prob for i in range(x.shape[0]))))
+    if out.prob is not None:
+        stats.update(volume_health(out.prob, out.bins))
     return stats

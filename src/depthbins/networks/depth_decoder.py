@@ -48,22 +48,22 @@ class DepthDecoder(nn.Module):
             layers.append(ConvBlock(ch_in, NUM_CH_DEC[i]))
         heads = [head(NUM_CH_DEC[s]) for s in self.scales]
         self.decoder = nn.ModuleList(layers + heads)
-        self._head_index = {s: 10 + k for k, s in enumerate(self.scales)}
+        self._index = {s: 10 + k for k, s in enumerate(self.scales)}
 
     def head(self, scale: int) -> DiscretizationHead:
-        return self.decoder[self._head_index[scale]]
+        return self.decoder[self._index[scale]]
 
-    def forward(self, features: Sequence[Tensor], scales: Sequence[int] | None = None, defer: bool = False) -> dict[int, HeadOutput]:
+    def forward(self, features: Sequence[Tensor], scales: Sequence[int] | None = None) -> dict[int, HeadOutput]:
         """Encoder features → ``{scale: HeadOutput}``; scale s has resolution ``H/2^s × W/2^s``.
 
         ``scales`` (default: all of :attr:`scales`) limits which heads run — evaluation and
-        prediction need scale 0 only. ``defer`` (training only, with autograd on): do not run the
-        heads that allow it (:meth:`~depthbins.discretization.base.DiscretizationHead.runs_per_image`);
-        each such output carries its head and its input features instead (``HeadOutput.head``,
-        ``cut``), for the objective's per-image stages (:mod:`depthbins.losses.staged`).
-        """
-        wanted = self._head_index if scales is None else self._wanted(scales)
-        outputs: dict[int, HeadOutput] = {}
+        prediction need scale 0 only."""
+        return {s: self.head(s)(x) for s, x in self.head_inputs(features, scales).items()}
+
+    def head_inputs(self, features: Sequence[Tensor], scales: Sequence[int] | None = None) -> dict[int, Tensor]:
+        """Encoder features → ``{scale: the decoder features its head reads (B, C_s, H/2^s, W/2^s)}``."""
+        wanted = self._index if scales is None else self._wanted(scales)
+        inputs: dict[int, Tensor] = {}
         x = features[-1]
         for k, i in enumerate(range(4, -1, -1)):
             x = self.decoder[2 * k](x)
@@ -72,16 +72,11 @@ class DepthDecoder(nn.Module):
                 x.append(features[i - 1])
             x = self.decoder[2 * k + 1](torch.cat(x, 1))
             if i in wanted:
-                head = self.decoder[wanted[i]]
-                grad = torch.is_grad_enabled()
-                deferred = defer and grad and getattr(head, "runs_per_image", lambda: False)()
-                outputs[i] = out = HeadOutput(disp=None, head=head) if deferred else head(x)
-                if grad:  # where the scale's loss meets the rest of the graph (losses/staged.py)
-                    out.cut = (x, *(p for p in head.parameters() if p.requires_grad))
-        return outputs
+                inputs[i] = x
+        return inputs
 
     def _wanted(self, scales: Sequence[int]) -> dict[int, int]:
-        unknown = sorted(set(scales) - set(self._head_index))
+        unknown = sorted(set(scales) - set(self._index))
         if unknown:
             raise ValueError(f"scales {unknown} have no head; this decoder has heads at {list(self.scales)}")
-        return {int(s): self._head_index[int(s)] for s in scales}
+        return {int(s): self._index[int(s)] for s in scales}

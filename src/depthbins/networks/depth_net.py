@@ -65,10 +65,14 @@ class DepthNet(nn.Module):
     def scales(self) -> tuple[int, ...]:
         return self.decoder.scales
 
-    def forward(self, image: Tensor, scales: Sequence[int] | None = None, defer: bool = False) -> dict[int, HeadOutput]:
-        """``scales``: which heads to run (default all; ``(0,)`` for evaluation and prediction);
-        ``defer``: leave the heads to the objective (:meth:`DepthDecoder.forward`)."""
-        return self.decoder(self.encoder(image), scales, defer)
+    def forward(self, image: Tensor, scales: Sequence[int] | None = None) -> dict[int, HeadOutput]:
+        """``scales``: which heads to run (default all; ``(0,)`` for evaluation and prediction)."""
+        return self.decoder(self.encoder(image), scales)
+
+    def head_inputs(self, image: Tensor, scales: Sequence[int] | None = None) -> dict[int, Tensor]:
+        """``{scale: the features its head reads}`` (:meth:`DepthDecoder.head_inputs`), for a step
+        that runs the heads itself (:mod:`depthbins.staging`)."""
+        return self.decoder.head_inputs(self.encoder(image), scales)
 
 
 class PoseNet(nn.Module):
