@@ -1,7 +1,6 @@
 """Benchmark on a GPU: training-step time, samples/s and peak CUDA memory for the continuous head,
 ADDV-32 and ADDV-128 at 416x128, B=12, in float32 and bf16-mixed, NCHW and channels_last (and
-torch.compile of the encoders/decoder trunk with --compile), next to the Monodepth2-style step
-(depthbins' networks + the straightforward Monodepth2 losses of bench/monodepth2_ref.py) on the same card.
+torch.compile of the encoders with --compile) on one card.
 
 Under bf16-mixed the heads, the pose transforms and the objective run in float32
 (depthbins.precision); each row also gives the loss relative to the float32 row of its config, so a
@@ -23,7 +22,7 @@ import time
 from pathlib import Path
 
 
-CONFIGS = ["md2-style", "continuous", "addv-32", "addv-128"]
+CONFIGS = ["continuous", "addv-32", "addv-128"]
 
 
 def build(config: str, device, channels_last: bool, compile_trunk: bool):
@@ -34,7 +33,7 @@ def build(config: str, device, channels_last: bool, compile_trunk: bool):
 
     torch.manual_seed(0)
     model = build_model([*head_overrides(config), f"model.channels_last={str(channels_last).lower()}"]).to(device)
-    if compile_trunk:  # the heads and the objective hold custom autograd functions: compile the trunks
+    if compile_trunk:
         model.depth_net.encoder.compile()
         model.pose_net.encoder.compile()
     return model
@@ -47,10 +46,9 @@ def run(config: str, precision: str, channels_last: bool, compile_trunk: bool, d
 
     dev = torch.device(device)
     model = build(config, dev, channels_last, compile_trunk)
-    opt = torch.optim.Adam(model.parameters(), 1e-4, fused=config != "md2-style")  # the job's fused Adam; Monodepth2's plain one
-    Ks, inv_Ks = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
+    opt = torch.optim.Adam(model.parameters(), 1e-4, fused=True)  # the job's (accel.fused_adam)
+    Ks, _ = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
     K = [torch.from_numpy(k)[None].repeat(batch, 1, 1).to(dev) for k in Ks]
-    inv_K = [torch.from_numpy(k)[None].repeat(batch, 1, 1).to(dev) for k in inv_Ks]
     gen = torch.Generator(device="cpu").manual_seed(1)
     frames = torch.rand(batch, 3, 3, H, W, generator=gen).to(dev)
     target = [torch.nn.functional.interpolate(frames[:, 0], scale_factor=1 / 2**s, mode="area") if s else frames[:, 0] for s in range(4)]
@@ -59,16 +57,7 @@ def run(config: str, precision: str, channels_last: bool, compile_trunk: bool, d
     def step():
         opt.zero_grad(set_to_none=True)
         with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=amp):
-            if config == "md2-style":
-                from monodepth2_ref import monodepth2_losses  # bench/, beside this file
-
-                colors = {(0, s): target[s] for s in range(4)}
-                colors[(-1, 0)], colors[(1, 0)] = frames[:, 1], frames[:, 2]
-                heads = model.depth_net(frames[:, 0])
-                Ts = {f: model.pose_net.relative_pose(frames[:, 0], colors[(f, 0)], f) for f in (-1, 1)}
-                loss, _, _ = monodepth2_losses({s: o.disp.float() for s, o in heads.items()}, colors, {0: K[0]}, {0: inv_K[0]}, Ts, [0, -1, 1], H, W)
-            else:
-                loss = model(target, [frames[:, 1:]], K, frames[:, 0], frames[:, 1:]).losses.loss
+            loss = model(target, [frames[:, 1:]], K, frames[:, 0], frames[:, 1:]).losses.loss
         loss.backward()
         opt.step()
         return float(loss.detach())
@@ -129,17 +118,17 @@ def main() -> None:
                     rows.append(r)
                     print(f"  {config:<11} {precision:<10} {layout:<13} {'compiled' if compiled else '':<8} {r['step_s'] * 1e3:8.1f} ms  "
                           f"{r['samples_per_s']:7.1f} samples/s  peak {r['peak_cuda_mib'] or 0:7.0f} MiB", flush=True)
-    base = {r["precision"]: r for r in rows if r["config"] == "md2-style" and not r["channels_last"] and not r["compile"]}
+    base = {r["precision"]: r for r in rows if r["config"] == "continuous" and not r["channels_last"] and not r["compile"]}
     print(f"\nTraining step, {W}x{H}, B={args.batch}, frames 0/-1/+1, 4 scales, ResNet-18, Adam; median of {args.steps} steps after {args.warmup} warm-up, {args.device}")
-    print(f"{'config':<11} {'precision':<10} {'layout':<13} {'compile':<8} {'step ms':>8} {'samples/s':>10} {'vs md2-style':>12} {'peak MiB':>9} {'loss vs fp32':>12}")
+    print(f"{'config':<11} {'precision':<10} {'layout':<13} {'compile':<8} {'step ms':>8} {'samples/s':>10} {'vs continuous':>13} {'peak MiB':>9} {'loss vs fp32':>12}")
     for r in rows:
         ref = base.get(r["precision"]) or base.get("32-true")
         fp32 = next((q for q in rows if q["config"] == r["config"] and q["precision"] == "32-true" and q["channels_last"] == r["channels_last"] and q["compile"] == r["compile"]), None)
         rel = f"{abs(r['first_loss'] - fp32['first_loss']) / abs(fp32['first_loss']):.1e}" if fp32 and fp32 is not r else "-"
-        vs = f"{r['step_s'] / ref['step_s']:.2f}x" if ref else "-"
+        vs = f"{r['step_s'] / ref['step_s']:.2f}x" if ref else "-"  # against the continuous NCHW row of its precision
         peak = f"{r['peak_cuda_mib']:.0f}" if r["peak_cuda_mib"] is not None else "-"
         print(f"{r['config']:<11} {r['precision']:<10} {'channels_last' if r['channels_last'] else 'nchw':<13} {'yes' if r['compile'] else '':<8} "
-              f"{r['step_s'] * 1e3:>8.1f} {r['samples_per_s']:>10.1f} {vs:>12} {peak:>9} {rel:>12}")
+              f"{r['step_s'] * 1e3:>8.1f} {r['samples_per_s']:>10.1f} {vs:>13} {peak:>9} {rel:>12}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
 

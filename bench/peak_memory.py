@@ -1,51 +1,73 @@
-"""The training step's peak of live tensors per head and staging, from ``torch.profiler``'s memory
-events: one step after a warm-up step (B = 8, 416x128, the job's models from conf/, fused Adam,
-allocator tuned), the running sum of the allocations and frees it records, its maximum above the
-step's start and the allocation event at which it is reached. Unlike peak RSS, which moves by
-±150 MiB between processes of one configuration (glibc's arenas), this is the same from run to run.
-Prints figures; asserts nothing.
+"""The training step's peak of live tensors per head and staging (``accel.staging``), from
+``torch.profiler``'s memory events: one step after a warm-up step of the job's model from conf/
+(random frames), the running sum of the allocations and frees it records and its maximum above the
+step's start. Unlike peak RSS, which moves between processes of one configuration (glibc's arenas),
+this is the same from run to run. Prints figures; asserts nothing.
 
-    python bench/peak_memory.py [continuous,addv-128] [one,scales,images]
+    python bench/peak_memory.py [--heads continuous,addv-128] [--stagings off,scales,images] [--shape 128x416x8]
 """
 
 from __future__ import annotations
 
-import sys
+import argparse
 
 from depthbins.app.perf import tune_allocator
 
 tune_allocator()
 import torch  # noqa: E402
+import torch.nn.functional as F  # noqa: E402
 from torch.profiler import ProfilerActivity, profile  # noqa: E402
 
-from staged_ab import STAGINGS  # noqa: E402  (bench/, beside this file)
-from step_profile import build, training_step  # noqa: E402
+
+def training_step(head: str, staging: str, height: int, width: int, batch: int):
+    """The job's training step (``bench/step_worker.py``'s, in this process) as a function."""
+    from depthbins.geometry import DEFAULT_NORMALISED_K, scale_intrinsics
+    from depthbins.stack import compose_config
+    import hydra
+
+    name, _, bins = head.partition("-")
+    cfg = compose_config([f"discretization={name}", f"bins={bins or 32}", f"data.height={height}", f"data.width={width}", f"accel.staging={staging}"])
+    torch.manual_seed(0)
+    module = hydra.utils.instantiate(cfg.model)
+    model, optimizer = module.model.train(), module.optimizer_factory(module.model.parameters())
+    Ks, _ = scale_intrinsics(DEFAULT_NORMALISED_K, width, height, 4)
+    K = [torch.from_numpy(k)[None].repeat(batch, 1, 1).float() for k in Ks]
+    frames = torch.rand(batch, 3, 3, height, width)
+    target = [frames[:, 0]] + [F.interpolate(frames[:, 0], scale_factor=1 / 2**s, mode="area") for s in range(1, 4)]
+
+    def step():
+        optimizer.zero_grad(set_to_none=True)
+        model(target, [frames[:, 1:]], K, frames[:, 0], frames[:, 1:]).losses.loss.backward()
+        optimizer.step()
+
+    return step
 
 
-def peak_live(step) -> tuple[float, int, int]:
-    """``(peak MB above the step's start, the event it is reached at, events)`` of one profiled step."""
+def peak_live(step) -> float:
+    """Peak MB of live tensors above the step's start, over one profiled step."""
     with profile(activities=[ProfilerActivity.CPU], profile_memory=True) as prof:
         step()
-    events = [(e.time_range.start, e.cpu_memory_usage if e.name == "[memory]" else e.self_cpu_memory_usage) for e in prof.events()]
-    events = sorted((t, m) for t, m in events if m)
+    events = sorted((e.time_range.start, e.cpu_memory_usage if e.name == "[memory]" else e.self_cpu_memory_usage) for e in prof.events())
     live = peak = 0
-    at = 0
-    for i, (_, m) in enumerate(events):
-        live += m
-        if live > peak:
-            peak, at = live, i
-    return peak / 2**20, at, len(events)
+    for _, m in events:
+        live += m or 0
+        peak = max(peak, live)
+    return peak / 2**20
 
 
 def main() -> None:
-    heads = (sys.argv[1] if len(sys.argv) > 1 else "continuous,addv-128").split(",")
-    stagings = (sys.argv[2] if len(sys.argv) > 2 else "one,scales,images").split(",")
-    for staging in stagings:
-        for head in heads:
-            step = training_step(build(head, 8, False, extra=STAGINGS[staging]))
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--heads", default="continuous,addv-128")
+    ap.add_argument("--stagings", default="off,scales,images")
+    ap.add_argument("--shape", default="128x416x8", help="height x width x batch")
+    args = ap.parse_args()
+    height, width, batch = (int(v) for v in args.shape.split("x"))
+    print(f"Peak of live tensors in one training step, {width}x{height}, B = {batch}")
+    for staging in args.stagings.split(","):
+        for head in args.heads.split(","):
+            step = training_step(head, staging, height, width, batch)
             step()  # warm-up
-            peak, at, n = peak_live(step)
-            print(f"{head:12s} {staging:7s} peak live tensors {peak:6.0f} MB above the step's start (event {at} of {n})", flush=True)
+            print(f"  {head:12s} staging={staging:7s} {peak_live(step):6.0f} MB above the step's start", flush=True)
             del step
 
 

@@ -49,12 +49,12 @@ def worktree(rev: str) -> Path:
     return path / "src"
 
 
-def run_row(src: Path, head: str, shape: str, steps: int) -> dict:
-    """One process of ``bench/step_worker.py`` over the depthbins in ``src``."""
+def run_row(src: Path, head: str, shape: str, steps: int, overrides: tuple[str, ...] = ()) -> dict:
+    """One process of ``bench/step_worker.py`` over the depthbins in ``src`` (with config ``overrides``)."""
     height, width, batch = (int(v) for v in shape.split("x"))
     name, _, bins = head.partition("-")
     cmd = [sys.executable, str(ROOT / "bench" / "step_worker.py"), f"--head={name}", f"--bins={bins or 32}", f"--height={height}",
-           f"--width={width}", f"--batch={batch}", f"--steps={steps}"]
+           f"--width={width}", f"--batch={batch}", f"--steps={steps}", *(f"--override={o}" for o in overrides)]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(src), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep), WANDB_MODE="offline")
     out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=3600)
     if out.returncode != 0:
@@ -70,33 +70,31 @@ def round_line(r: int, version: str, shape: str, head: str, step_s: float, rss: 
 
 
 def report(times: dict, rss: dict, versions: list[str], shapes: list[str], heads: list[str]) -> None:
-    """The tables: per shape and head, this checkout's step (and steps/s), its ratio to the
-    baseline's, its ratio to the continuous head's, peak RSS."""
-    this, base = versions[0], (versions[1] if len(versions) > 1 else None)
+    """The tables: per shape and head, this checkout's step (and steps/s), its ratio to each
+    baseline's, its ratio to the continuous head's, its peak RSS and its ratio to each baseline's."""
+    this, bases = versions[0], versions[1:]
     print(f"\nMedian [bootstrap 95 % interval] over {len(next(iter(times.values())))} rounds; load {load_average()}")
-    print(f"{'shape':>11} {'head':>10} | {'step s':>7} {'steps/s':>7} | {'vs ' + (base or '-'):>28} | {'vs continuous':>28} | {'RSS MiB':>7} {'vs base':>6}")
+    head = f"{'shape':>11} {'head':>10} | {'step s':>7} {'steps/s':>7} | " + " | ".join(f"{'vs ' + b:>28}" for b in bases)
+    print(head + f" | {'vs continuous':>28} | {'RSS MiB':>7} " + " ".join(f"{'vs ' + b:>12}" for b in bases))
     for shape in shapes:
-        for head in heads:
-            mine = times[(this, shape, head)]
+        for name in heads:
+            mine = times[(this, shape, name)]
             step = statistics.median(mine)
-            line = f"{shape:>11} {head:>10} | {step:7.2f} {1 / step:7.3f} | "
-            if base:
-                med, lo, hi = ratio_interval([a / b for a, b in zip(mine, times[(base, shape, head)])])
+            cells = [f"{shape:>11} {name:>10} | {step:7.2f} {1 / step:7.3f}"]
+            for base in bases:
+                med, lo, hi = ratio_interval([a / b for a, b in zip(mine, times[(base, shape, name)])])
                 ok = "met" if med <= BASELINE_TARGET[0] and hi <= BASELINE_TARGET[1] else verdict(lo, hi, BASELINE_TARGET[1])
-                line += f"{med:.3f} [{lo:.3f}, {hi:.3f}] {ok:>12} | "
-            else:
-                line += f"{'':>28} | "
-            if head in HEAD_TARGETS and (this, shape, HEAD_TARGETS[head][0]) in times:
-                yard, target = HEAD_TARGETS[head]
+                cells.append(f"{med:.3f} [{lo:.3f}, {hi:.3f}] {ok:>12}")
+            if name in HEAD_TARGETS and (this, shape, HEAD_TARGETS[name][0]) in times:
+                yard, target = HEAD_TARGETS[name]
                 med, lo, hi = ratio_interval([a / b for a, b in zip(mine, times[(this, shape, yard)])])
-                line += f"{med:.3f} [{lo:.3f}, {hi:.3f}] {verdict(lo, hi, target):>12} | "
+                cells.append(f"{med:.3f} [{lo:.3f}, {hi:.3f}] {verdict(lo, hi, target):>12}")
             else:
-                line += f"{'':>28} | "
-            peak = statistics.median(rss[(this, shape, head)])
-            line += f"{peak:7.0f}"
-            if base:
-                line += f" {statistics.median([a / b for a, b in zip(rss[(this, shape, head)], rss[(base, shape, head)])]):6.3f}"
-            print(line)
+                cells.append(f"{'':>28}")
+            peak = rss[(this, shape, name)]
+            cells.append(f"{statistics.median(peak):7.0f} " + " ".join(
+                f"{statistics.median([a / b for a, b in zip(peak, rss[(base, shape, name)])]):12.3f}" for base in bases))
+            print(" | ".join(cells))
 
 
 def parse_rounds(text: str) -> tuple[dict, dict]:
@@ -137,7 +135,9 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3, help="timed steps per process (after one warm-up step)")
     ap.add_argument("--shapes", default=",".join(SHAPES))
     ap.add_argument("--heads", default=",".join(HEADS))
-    ap.add_argument("--baseline", default=None, help="a commit to time in the same rounds (e.g. ac690e3)")
+    ap.add_argument("--baseline", action="append", default=[],
+                    help="a commit to time in the same rounds (e.g. ac690e3), optionally with config overrides (REV+key=value+…); repeatable")
+    ap.add_argument("--variant", action="append", default=[], help="this checkout with config overrides (key=value+…), as one more version; repeatable")
     ap.add_argument("--train", action="store_true", help="also time `make train` once per version")
     ap.add_argument("--pool", nargs="*", default=None, help="report the rounds of earlier logs instead of running")
     args = ap.parse_args()
@@ -155,15 +155,18 @@ def main() -> None:
         report(times, rss, versions, shapes, heads)
         return
     versions = {"this": ROOT / "src"}
-    if args.baseline:
-        versions[args.baseline] = worktree(args.baseline)
+    for rev in args.baseline:
+        versions[rev] = worktree(rev.split("+")[0])
+    for variant in args.variant:
+        versions[f"this+{variant}"] = ROOT / "src"
+    overrides = {v: tuple(v.split("+")[1:]) for v in versions}
     rows = [(v, s, h) for s in shapes for h in heads for v in versions]
     print(f"Training steps: {len(rows)} rows x {args.rounds} rounds, {args.steps} timed steps a process; load {load_average()}", flush=True)
     times: dict = {row: [] for row in rows}
     rss: dict = {row: [] for row in rows}
     for r in range(args.rounds):
         for version, shape, head in rotated(rows, r):
-            result = run_row(versions[version], head, shape, args.steps)
+            result = run_row(versions[version], head, shape, args.steps, overrides[version])
             times[(version, shape, head)].append(statistics.median(result["step_s"]))
             rss[(version, shape, head)].append(result["rss_mib"])
             print(round_line(r + 1, version, shape, head, times[(version, shape, head)][-1], result["rss_mib"]), flush=True)

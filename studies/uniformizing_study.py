@@ -56,7 +56,8 @@ def main() -> None:
     dm.setup("fit")
     dm.setup("test")
     # the model the training job builds from conf/ with these overrides (depthbins.stack.build_model)
-    overrides = [f"discretization={args.strategy}", f"loss.uniformizing_weight={args.alpha3}", f"loss.uniformizing_norm={args.norm}",
+    # one backward over the step (accel.staging=off): the study differentiates the loss's parts one by one
+    overrides = ["accel.staging=off", f"discretization={args.strategy}", f"loss.uniformizing_weight={args.alpha3}", f"loss.uniformizing_norm={args.norm}",
                  f"loss.uniformizing_warmup_steps={args.alpha3_warmup}", f"loss.uniformizing_delta={'null' if args.delta is None else args.delta}"]
     if args.strategy != "continuous":
         overrides += [f"bins={args.bins}", f"temperature={args.tau}", f"discretization.logits_init={args.logits_init}"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "depthbins"
@@ -54,3 +55,17 @@ def test_the_layers_are_the_documented_ones():
     for names in LAYERS:
         for name in names:
             assert f"`{name}`" in doc, f"docs/architecture.md does not name {name}"
+
+
+#: What a quoted timing looks like: "1.3 s a step", "25 ms", "3× faster", "10–25 % of a step", a
+#: bootstrap interval "[0.98, 1.05]". Figures belong in bench/records/, not in the code or its configs.
+TIMING = re.compile(r"\d(?:\.\d+)? ?(?:ms|s a step|s per step)\b|\d(?:\.\d+)? ?[×x] (?:faster|slower)|\d ?% (?:faster|slower|of a)"
+                    r"|\[\d\.\d{2,}, \d\.\d{2,}\]")
+
+
+def test_no_module_or_config_quotes_a_timing():
+    root = PACKAGE.parents[1]
+    found = [f"{path.relative_to(root)}:{n}: {line.strip()[:100]}"
+             for path in sorted([*PACKAGE.rglob("*.py"), *(root / "conf").rglob("*.yaml")])
+             for n, line in enumerate(path.read_text().splitlines(), 1) if TIMING.search(line)]
+    assert not found, "\n".join(found)

@@ -20,7 +20,7 @@ from depthbins.geometry import (
     transformation_from_parameters,
     warp,
 )
-from bench import monodepth2_ref as ref
+from tests import monodepth2_ref as ref
 
 H, W = 64, 192
 

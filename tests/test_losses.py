@@ -20,7 +20,7 @@ from depthbins.losses import (
     uniformizing_loss,
 )
 from depthbins.losses.uniformizing import mask_to_weights
-from bench import monodepth2_ref as ref
+from tests import monodepth2_ref as ref
 
 H, W = 64, 192
 
@@ -243,7 +243,7 @@ def test_objective_matches_monodepth2_compute_losses():
 
 @pytest.mark.slow
 def test_the_compiled_objective_matches_monodepth2_and_the_eager_gradients():
-    """``loss.compile=true`` (the photometric error through torch.compile): the same objective as
+    """``accel.compile=true`` (the photometric error through torch.compile): the same objective as
     Monodepth2's compute_losses to 1e-6 and the same disparity gradients as eager to round-off."""
     colors, disps, Ks, inv_Ks, Ts = _scene()
     torch.manual_seed(123)
@@ -279,7 +279,7 @@ def test_a_failing_compiler_falls_back_to_the_eager_photometric_error(monkeypatc
         again = photometric_error(pred, tgt, compiled=True)
     torch.testing.assert_close(out, photometric_error(pred, tgt))
     torch.testing.assert_close(again, out)
-    assert caplog.text.count("loss.compile: torch.compile of _photometric_kernel failed (RuntimeError: InvalidCxxCompiler") == 1
+    assert caplog.text.count("accel.compile: torch.compile of _photometric_kernel failed (RuntimeError: InvalidCxxCompiler") == 1
 
 
 def test_a_compiled_function_stays_compiled_for_more_shapes_than_torch_s_default_limit():

@@ -76,7 +76,7 @@ def test_the_gpu_benchmark_runs_on_the_cpu(tmp_path):
 
     root = Path(__file__).resolve().parents[1]
     out = subprocess.run([sys.executable, str(root / "bench" / "gpu.py"), "--device", "cpu", "--batch", "1", "--size", "64x192", "--steps", "1", "--warmup", "1",
-                          "--configs", "md2-style", "addv-32", "--json", str(tmp_path / "rows.json")], capture_output=True, text=True, timeout=600, cwd=root)
+                          "--configs", "continuous", "addv-32", "--json", str(tmp_path / "rows.json")], capture_output=True, text=True, timeout=600, cwd=root)
     assert out.returncode == 0, out.stderr[-2000:]
     rows = json.loads((tmp_path / "rows.json").read_text())
     assert len(rows) == 8 and {r["precision"] for r in rows} == {"32-true", "bf16-mixed"}

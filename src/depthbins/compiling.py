@@ -1,19 +1,16 @@
-"""``torch.compile`` for the objective's arithmetic (``loss.compile=true``), with a way out.
+"""``torch.compile`` for the objective's arithmetic (``accel.compile=true``), with a way out.
 
 The photometric error (SSIM + L1) and the sampling grid (back-projection, projection, the grid's
 sanitising) are chains of elementwise passes over full-resolution tensors, forward and backward;
 inductor fuses each chain into a few loops. :func:`compiled` gives the compiled form of such a
-function, once per process; the first call of each input shape compiles (tens of seconds on a CPU,
-cached on disk by torch afterwards). Where compiling fails — no C++ compiler for inductor's CPU
+function, once per process; the first call of each input shape compiles (cached on disk by torch
+afterwards). Where compiling fails — no C++ compiler for inductor's CPU
 code, an unsupported platform — the function runs eagerly, with one warning naming why.
 
-Each function is compiled for static shapes, one graph per input shape: the discrete heads' volume
-functions (``discretization/volume.py``) take one per scale and bin count, so one process with
-ADDV-32 and ADDV-128 (``bench/heads_ab.py``, ``bench/train_step.py``'s compiled rows) already holds
-8 graphs of each, which is torch's default ``recompile_limit``. Past that limit dynamo runs a new
-shape eagerly without failing, and a compiled figure would silently be partly eager; the first
-compiled function raises the limit to :data:`RECOMPILE_LIMIT` (a process-wide dynamo setting, never
-lowered here).
+Each function is compiled for static shapes, one graph per input shape (the objective's functions
+take one per scale); past torch's default ``recompile_limit`` dynamo would run a new shape eagerly
+without failing, so the first compiled function raises the limit to :data:`RECOMPILE_LIMIT` (a
+process-wide dynamo setting, never lowered here).
 """
 
 from __future__ import annotations
@@ -46,7 +43,7 @@ class CompiledOrEager:
             try:
                 return self.compiled(*args)
             except Exception as err:  # noqa: BLE001 - any compiler failure; a real input error re-raises below
-                log.warning("loss.compile: torch.compile of %s failed (%s: %s); it runs uncompiled", self.fn.__name__, type(err).__name__,
+                log.warning("accel.compile: torch.compile of %s failed (%s: %s); it runs uncompiled", self.fn.__name__, type(err).__name__,
                             str(err).strip().splitlines()[0][:300] if str(err).strip() else "")
                 self.compiled = None
         return self.fn(*args)

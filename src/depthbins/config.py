@@ -25,7 +25,7 @@ _KNOWN_TARGETS = {f"{cls.__module__}.{cls.__name__}" for cls in STRATEGIES.value
 #: Keys that configs of earlier versions carry and that choose nothing any more (how the step once
 #: executed; conf/accel/ holds what is left of it): dropped when a checkpoint's or a run folder's config
 #: is read back, so that their models rebuild.
-RETIRED_KEYS = ("model.product_weight_grad", "model.objective.staged_backward", "model.objective.keep_volumes",
+RETIRED_KEYS = ("model.objective.staged_backward", "model.objective.keep_volumes",
                 "model.objective.stage_images", "loss.staged_backward", "loss.keep_volumes", "loss.stage_images")
 
 

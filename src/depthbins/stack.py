@@ -124,7 +124,7 @@ def eval_datamodule(cfg: DictConfig, data: DictConfig | dict | None = None, max_
 
 def compose_config(overrides=(), config_name: str = "train") -> DictConfig:
     """The config ``depthbins-train`` composes from ``conf/`` with these command-line overrides
-    (``["discretization=addv", "bins=128", "loss.compile=true"]``), through Hydra's compose API —
+    (``["discretization=addv", "bins=128", "accel.compile=true"]``), through Hydra's compose API —
     for benchmarks and studies, which set their models up as the jobs do rather than by hand."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra

@@ -21,7 +21,7 @@ from depthbins.data.kitti.splits import parse_split_lines, read_split_file
 from depthbins.data.kitti.velodyne import generate_depth_map, load_velodyne_points, project_points, rasterise, velo_to_image
 from depthbins.data.synthetic.generator import SynthConfig, SyntheticDrive, calibration
 from tests.conftest import TINY
-from bench.monodepth2_ref import monodepth2_rasterise
+from tests.monodepth2_ref import monodepth2_rasterise
 
 
 def test_calibration_round_trip(tmp_path):

@@ -3,18 +3,15 @@
 **The allocator (glibc, Linux).** A training step allocates and frees hundreds of tensors of
 1–300 MB. glibc returns every block above its mmap threshold to the kernel when it is freed, and
 trims the heap's top eagerly, so the next step's tensors of the same size come back as fresh pages,
-each one a page fault on first touch. On this project's 2-core VM that cost 10–25 % of a CPU
-training step (``bench/train_step.py`` measures it: rows ``*-untuned``). :func:`tune_allocator`
+each one a page fault on first touch, a measurable part of a CPU training step (``bench/README.md``). :func:`tune_allocator`
 raises the mmap threshold to glibc's maximum (32 MiB; larger tensors still come from mmap) and the
 trim threshold to 1 GiB, so freed memory is kept for reuse. Peak memory is unchanged (the memory
 is reused, not added); the resident set stays at its peak between steps instead of shrinking.
 ``DEPTHBINS_TUNE_MALLOC=0`` turns it off. Elsewhere (macOS, musl, Windows) it does nothing.
 
-Transparent huge pages are left to the user. Neither torch's ``THP_MEM_ALLOC_ENABLE=1`` nor glibc's
-``GLIBC_TUNABLES=glibc.malloc.hugetlb=1`` changed the training step here: on over off, 0.984
-[0.883, 1.089] for the continuous step over 12 alternated process pairs, with the discrete heads'
-ratios within ±0.05 (``bench/README.md``). Either can be set in the environment before Python
-starts.
+Transparent huge pages are left to the user: neither torch's ``THP_MEM_ALLOC_ENABLE=1`` nor
+glibc's ``GLIBC_TUNABLES=glibc.malloc.hugetlb=1`` changed the training step measurably here
+(``bench/README.md``). Either can be set in the environment before Python starts.
 """
 
 from __future__ import annotations

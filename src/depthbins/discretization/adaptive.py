@@ -47,8 +47,7 @@ def reflect_window_means(features: Tensor) -> Tensor:
     convolution's tap ``(i, j)`` sees. It is ``Aᵢᵀ X Bⱼ`` with the small reflection weights of
     :func:`_reflect_window_weights`: two matrix products over the features as they are stored
     (channels-last or not), and a backward of the same two products (no padded copy, no full-size
-    zero-filled gradient per window; 7× faster forward + backward at 416×128 than slicing the padded
-    tensor).
+    zero-filled gradient per window, as slicing the padded tensor would make).
     """
     B, C, H, W = features.shape
     rows, cols = _reflect_window_weights(H, features), _reflect_window_weights(W, features)
@@ -78,9 +77,9 @@ class BinsGenerator(nn.Module):
 
         A convolution is linear, so the spatial mean of its output equals the kernel applied to the
         means of the nine ``H × W`` windows of the padded input that its taps see
-        (:func:`reflect_window_means`, two thin matrix products, without padding the features).
-        At 416×128, B = 8, N = 128 that is 15× faster forward + backward than the ``N``-channel
-        convolution at full resolution, the same value to 1e-7 (``literal_pooled_conv`` is kept for the tests).
+        (:func:`reflect_window_means`, two thin matrix products, without padding the features): the
+        same value to 1e-7 without an ``N``-channel convolution at full resolution, which would cost
+        as much as the probability estimator's (``literal_pooled_conv``, the paper's order, is the tests' reference).
         """
         if not isinstance(self.conv.pad, torch.nn.ReflectionPad2d):  # pragma: no cover - the generator always reflects
             raise TypeError("pooled_conv assumes the reflection padding of Conv3x3")

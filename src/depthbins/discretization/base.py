@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import torch
 import torch.nn as nn
-import torch.nn.functional as F
 from torch import Tensor
 
 from depthbins.geometry.disparity import DepthRange
@@ -74,7 +73,7 @@ class DiscretizationHead(nn.Module):
     """Base class: ``forward(features (B, C, H, W)) -> HeadOutput``.
 
     A head treats the images of a batch independently (its output for one image does not depend on
-    the others'): the per-image staging of the training step (``accel.stage_images``,
+    the others'): the per-image staging of the training step (``accel.staging``,
     :mod:`depthbins.staging`) runs it a few images at a time. A head that pools the batch sets
     :attr:`per_image` to ``False``.
     """
@@ -125,7 +124,7 @@ class ProbabilityEstimator(nn.Module):
         if self.temperature == 1.0:
             return self.logits(features)
         conv, inv_tau = self.logits.conv, 1.0 / self.temperature
-        return F.conv2d(self.logits.pad(features), conv.weight * inv_tau, conv.bias * inv_tau)
+        return conv._conv_forward(self.logits.pad(features), conv.weight * inv_tau, conv.bias * inv_tau)  # the module's own route
 
     def forward(self, features: Tensor) -> Tensor:
         """``(B, C, H, W)`` → probabilities ``(B, N, H, W)``."""

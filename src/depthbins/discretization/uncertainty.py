@@ -30,8 +30,8 @@ def entropy(prob: Tensor) -> Tensor:
     """``(B, N, H, W)`` → ``(B, 1, H, W)``: ``−Σₙ Pₙ log Pₙ`` (nats; ``0 log 0 = 0``).
 
     One ``log`` pass, the product in place and a sum that skips NaN — which here comes only from
-    ``0 · log 0`` (a NaN volume already makes the disparity NaN, which evaluation reports): 3× faster
-    than ``torch.special.entr`` on the CPU, the same values to float32 round-off."""
+    ``0 · log 0`` (a NaN volume already makes the disparity NaN, which evaluation reports): fewer
+    passes over the volume than ``torch.special.entr``, the same values to float32 round-off."""
     return torch.log(prob).mul_(prob).nansum(1, keepdim=True).neg_()
 
 

@@ -33,8 +33,8 @@ def photometric_error(pred: Tensor, target: Tensor, ssim_weight: float = 0.85, t
         target_stats: :func:`~depthbins.losses.ssim.target_statistics` of ``target``, to reuse
             across calls with the same target.
         compiled: run the SSIM + L1 arithmetic through ``torch.compile``
-            (:mod:`depthbins.compiling`): the same values to float32 round-off; on a 2-core CPU at
-            416×128, B = 4 this error's forward + backward is 2.3× faster.
+            (:mod:`depthbins.compiling`): the same values to float32 round-off, its chains of
+            elementwise passes fused.
 
     Returns:
         ``(B, S, H, W)`` per-pixel error.

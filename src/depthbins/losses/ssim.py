@@ -48,8 +48,8 @@ def box_mean_3x3(x: Tensor) -> Tensor:
 
     The same box mean as Monodepth2's ``AvgPool2d(3, 1)`` (both within 2e-7 of the float64 mean),
     computed as separable shifted sums with a hand-written adjoint for the backward pass: on the CPU
-    about 3× faster forward and 4× faster backward than ``avg_pool2d`` or a depthwise convolution
-    with a 1/9 kernel (whose oneDNN backward was a quarter of a whole training step).
+    ``avg_pool2d``'s or a depthwise 1/9 convolution's backward was a large part of a whole training
+    step (``bench/README.md``), and the adjoint of a box sum is a box sum.
     """
     return _BoxMean3x3.apply(x)
 

@@ -90,7 +90,7 @@ def _curves(order: np.ndarray, starts: np.ndarray, values: np.ndarray, metrics: 
 
     The suffix sums come from the sums between consecutive starts (``np.add.reduceat``; an empty
     segment, where ties make two starts equal, counts 0) accumulated from the end."""
-    seg = np.stack([np.add.reduceat(row[order], starts) for row in values])  # 1-D gathers: 5x faster than values[:, order]
+    seg = np.stack([np.add.reduceat(row[order], starts) for row in values])  # one 1-D gather per row, not values[:, order]'s 2-D one
     seg[:, np.append(starts[1:] == starts[:-1], False)] = 0.0
     means = np.cumsum(seg[:, ::-1], axis=1)[:, ::-1] / (values.shape[1] - starts)
     for k, m in enumerate(metrics):

@@ -13,12 +13,10 @@ with
   (:class:`BorderFixedConv3x3`), the probability estimators' temperature folded into their logits
   convolution (``w/τ, b/τ``; their ``temperature`` reads 1 in the copy) so that they use it too.
 
-Outputs equal the eager network's within float32 round-off (≤ 1e-6 on the disparity, tested).
-Measured on this project's 2-core CPU at 416×128, B = 12 (``python bench/evaluation.py``, one
-run): 0.63× (continuous) and 0.68× (ADDV-32) of the eager four-head forward time.
+Outputs equal the eager network's within float32 round-off (≤ 1e-6 on the disparity, tested);
+``bench/evaluation.py`` times it against the eager network.
 
-Training keeps the plain network: channels-last made the training step slower here, and the folded
-BatchNorm has no batch statistics. The copy does not follow later changes to the original's weights;
+Training keeps the plain network: a folded BatchNorm has no batch statistics. The copy does not follow later changes to the original's weights;
 :class:`~depthbins.lightning.DepthModule` makes a fresh one at the start of each test or predict run.
 """
 
@@ -32,6 +30,7 @@ import torch.nn.functional as F
 from torch import Tensor
 from torch.ao.quantization import fuse_modules
 
+from depthbins.networks.cpu_conv import plain_convolutions
 from depthbins.networks.depth_net import DepthNet
 from depthbins.layers import Conv3x3
 
@@ -40,7 +39,7 @@ class BorderFixedConv3x3(nn.Module):
     """:class:`~depthbins.layers.Conv3x3` (reflection pad, then a 3×3 convolution) without
     materialising the padded input: a zero-padded convolution is exact away from the border, and
     the four border lines are recomputed from reflection-padded two-pixel strips. Bit-identical on
-    this CPU in the tests; 25–40 % faster for maps of ≥ 10⁴ pixels, slower below, where it falls
+    this CPU in the tests; worth it for large maps only (:attr:`MIN_PIXELS`), below which it falls
     back to pad + conv. Keeps the ``pad``/``conv`` attributes (and so the parameter names)."""
 
     MIN_PIXELS = 10_000
@@ -108,6 +107,7 @@ def fold_batch_norms(module: nn.Module) -> nn.Module:
 def inference_copy(depth_net: DepthNet, channels_last: bool = True) -> DepthNet:
     """A frozen, eval-mode copy of ``depth_net`` with folded BatchNorms and channels-last convolutions."""
     net = copy.deepcopy(depth_net).eval()
+    plain_convolutions(net)  # the training-only backward route of cpu_conv; the fuser wants nn.Conv2d
     fold_batch_norms(net.encoder)
     _fold_temperatures(net)
     _replace_reflect_convs(net)
