@@ -170,7 +170,8 @@ def main() -> None:
             times[(version, shape, head)].append(statistics.median(result["step_s"]))
             rss[(version, shape, head)].append(result["rss_mib"])
             print(round_line(r + 1, version, shape, head, times[(version, shape, head)][-1], result["rss_mib"]), flush=True)
-    report(times, rss, list(versions), shapes, heads)
+    if args.rounds:
+        report(times, rss, list(versions), shapes, heads)
     if args.train:
         print("\nThe main job (make train):")
         for version, src in versions.items():

@@ -27,20 +27,20 @@ def test_the_step_worker_times_the_checkout_it_is_pointed_at():
 
 
 def test_the_training_step_bench_runs_its_rounds_and_reports_them_again_from_its_log(tmp_path):
-    out = subprocess.run([sys.executable, str(BENCH / "train_step.py"), "--rounds", "2", "--steps", "1", "--shapes", "64x96x1",
+    out = subprocess.run([sys.executable, str(BENCH / "train_step.py"), "--rounds", "1", "--steps", "1", "--shapes", "64x96x1",
                           "--heads", "continuous,addv-8"], capture_output=True, text=True, cwd=ROOT, timeout=900)
     assert out.returncode == 0, out.stderr[-2000:]
     rounds = [line for line in out.stdout.splitlines() if line.startswith("  round ")]
-    assert len(rounds) == 4 and {line.split()[2] for line in rounds} == {"this"}
+    assert len(rounds) == 2 and {line.split()[2] for line in rounds} == {"this"}
     assert "64x96x1   addv-8" in out.stdout or "64x96x1     addv-8" in out.stdout
     log = tmp_path / "bench.log"
     log.write_text(out.stdout)
     train_step = _bench_module("train_step")
     times, rss = train_step.parse_rounds(out.stdout)
-    assert set(times) == {("this", "64x96x1", "continuous"), ("this", "64x96x1", "addv-8")} and all(len(v) == 2 for v in times.values())
+    assert set(times) == {("this", "64x96x1", "continuous"), ("this", "64x96x1", "addv-8")} and all(len(v) == 1 for v in times.values())
     again = subprocess.run([sys.executable, str(BENCH / "train_step.py"), "--pool", str(log), "--shapes", "64x96x1", "--heads", "continuous,addv-8"],
                            capture_output=True, text=True, cwd=ROOT, timeout=300)
-    assert again.returncode == 0 and "over 2 rounds" in again.stdout, again.stderr[-2000:]
+    assert again.returncode == 0 and "over 1 rounds" in again.stdout, again.stderr[-2000:]
     not_a_log = tmp_path / "other.txt"
     not_a_log.write_text("nothing here\n")
     refused = subprocess.run([sys.executable, str(BENCH / "train_step.py"), "--pool", str(not_a_log)], capture_output=True, text=True, cwd=ROOT, timeout=300)

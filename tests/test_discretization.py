@@ -114,7 +114,7 @@ def test_gradcheck_addv_head():
 
 
 def test_soft_argmax_rejects_mismatch():
-    with pytest.raises(ValueError, match="do not match"):
+    with pytest.raises(ValueError, match="soft_argmax takes prob"):
         soft_argmax(torch.rand(2, 5, 3, 3), torch.rand(2, 4))
 
 
@@ -213,7 +213,7 @@ def test_bins_generator_pooled_conv_equals_conv_then_pool(size, channels_last):
     if channels_last:
         x = x.contiguous(memory_format=torch.channels_last)
     x.requires_grad_(True)
-    fast, literal = gen.pooled_conv(x), gen.literal_pooled_conv(x)
+    fast, literal = gen.pooled_conv(x), gen.conv(x).mean(dim=(2, 3), keepdim=True)  # the paper's order: conv, then pooling
     torch.testing.assert_close(fast, literal, atol=1e-12, rtol=1e-10)
     g = torch.randn_like(fast)
     g_fast = torch.autograd.grad(fast, x, g)[0]

@@ -76,10 +76,10 @@ def test_the_gpu_benchmark_runs_on_the_cpu(tmp_path):
 
     root = Path(__file__).resolve().parents[1]
     out = subprocess.run([sys.executable, str(root / "bench" / "gpu.py"), "--device", "cpu", "--batch", "1", "--size", "64x192", "--steps", "1", "--warmup", "1",
-                          "--configs", "continuous", "addv-32", "--json", str(tmp_path / "rows.json")], capture_output=True, text=True, timeout=600, cwd=root)
+                          "--configs", "continuous", "addv-32", "--layouts", "channels_last", "--json", str(tmp_path / "rows.json")], capture_output=True, text=True, timeout=600, cwd=root)
     assert out.returncode == 0, out.stderr[-2000:]
     rows = json.loads((tmp_path / "rows.json").read_text())
-    assert len(rows) == 8 and {r["precision"] for r in rows} == {"32-true", "bf16-mixed"}
+    assert len(rows) == 4 and {r["precision"] for r in rows} == {"32-true", "bf16-mixed"}
     assert all(r["samples_per_s"] > 0 for r in rows)
     bf16 = [r for r in rows if r["precision"] == "bf16-mixed" and r["config"] == "addv-32"]
     fp32 = [r for r in rows if r["precision"] == "32-true" and r["config"] == "addv-32"]

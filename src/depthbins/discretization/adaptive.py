@@ -79,15 +79,11 @@ class BinsGenerator(nn.Module):
         means of the nine ``H × W`` windows of the padded input that its taps see
         (:func:`reflect_window_means`, two thin matrix products, without padding the features): the
         same value to 1e-7 without an ``N``-channel convolution at full resolution, which would cost
-        as much as the probability estimator's (``literal_pooled_conv``, the paper's order, is the tests' reference).
+        as much as the probability estimator's (the paper's order, conv then pooling, is the tests' reference).
         """
         if not isinstance(self.conv.pad, torch.nn.ReflectionPad2d):  # pragma: no cover - the generator always reflects
             raise TypeError("pooled_conv assumes the reflection padding of Conv3x3")
         return F.conv2d(reflect_window_means(features), self.conv.conv.weight, self.conv.conv.bias)
-
-    def literal_pooled_conv(self, features: Tensor) -> Tensor:
-        """The paper's order, conv then global average pooling (reference for :meth:`pooled_conv`)."""
-        return self.conv(features).mean(dim=(2, 3), keepdim=True)
 
     def relative_widths(self, features: Tensor) -> Tensor:
         """Sigmoid widths ``(B, N)`` before the cumulative sum."""

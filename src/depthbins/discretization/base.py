@@ -27,11 +27,9 @@ from depthbins.precision import float32_region
 class HeadOutput:
     """What a head returns at one decoder scale.
 
-    Attributes:
-        disp: ``(B, 1, H, W)`` normalised disparity in ``[0, 1]``.
-        prob: ``(B, N, H, W)`` probability volume over the bins (discrete heads), else ``None``.
-        bins: the bins' values in normalised disparity (discrete heads), else ``None``: ``(B, N)``
-            per image (ADDV, UD, SID) or ``(B, N, H, W)`` per pixel (:mod:`~depthbins.discretization.per_pixel`).
+    ``disp (B, 1, H, W)``: normalised disparity in ``[0, 1]``; for discrete heads (else ``None``) ``prob
+    (B, N, H, W)``, the volume over the bins, and ``bins``, their values in normalised disparity:
+    ``(B, N)`` per image (ADDV, UD, SID) or ``(B, N, H, W)`` per pixel (:mod:`~depthbins.discretization.per_pixel`).
     """
 
     disp: Tensor
@@ -40,33 +38,15 @@ class HeadOutput:
 
 
 def soft_argmax(prob: Tensor, bins: Tensor) -> Tensor:
-    """Soft-argmax ``d(u,v) = Σₙ bₙ · Pⁿ(u,v)`` (paper Eq. 6).
-
-    Args:
-        prob: ``(B, N, H, W)`` probabilities (sum to 1 over N).
-        bins: ``(B, N)`` per-image bins, ``(N,)`` bins shared by the batch, or ``(B, N, H, W)`` per-pixel bins.
-
-    Returns:
-        ``(B, 1, H, W)`` expected value.
-    """
-    if prob.dim() != 4:
-        raise ValueError(f"prob must be (B, N, H, W), got {tuple(prob.shape)}")
-    if bins.dim() == 4:
-        if bins.shape != prob.shape:
-            raise ValueError(f"per-pixel bins {tuple(bins.shape)} do not match prob {tuple(prob.shape)}")
-        return (prob * bins).sum(1, keepdim=True)
+    """Soft-argmax ``d(u,v) = Σₙ bₙ · Pⁿ(u,v)`` (paper Eq. 6): probabilities ``prob (B, N, H, W)`` and
+    bins ``(B, N)`` per image, ``(N,)`` shared by the batch or ``(B, N, H, W)`` per pixel → ``(B, 1, H, W)``."""
     bins = bins.expand(prob.shape[0], -1) if bins.dim() == 1 else bins
-    if bins.shape != prob.shape[:2]:
-        raise ValueError(f"bins {tuple(bins.shape)} do not match prob {tuple(prob.shape)}")
+    if prob.dim() != 4 or bins.shape not in (prob.shape, prob.shape[:2]):
+        raise ValueError(f"soft_argmax takes prob (B, N, H, W) and bins (B, N), (N,) or (B, N, H, W) of the same B and N, "
+                         f"got {tuple(prob.shape)} and {tuple(bins.shape)}")
+    if bins.dim() == 4:
+        return (prob * bins).sum(1, keepdim=True)
     return torch.einsum("bnhw,bn->bhw", prob, bins).unsqueeze(1)  # Σₙ without materialising the (B, N, H, W) product
-
-
-def check_bins_and_temperature(num_bins: int, temperature: float) -> None:
-    """``ValueError`` for N < 2 (or not an integer) or τ outside (0, 1]."""
-    if not isinstance(num_bins, int) or isinstance(num_bins, bool) or num_bins < 2:
-        raise ValueError(f"bins must be an integer >= 2, got {num_bins!r}")
-    if not (0.0 < float(temperature) <= 1.0):
-        raise ValueError(f"temperature (tau) must lie in (0, 1], got {temperature!r}")
 
 
 class DiscretizationHead(nn.Module):
@@ -149,7 +129,10 @@ class VolumeHead(DiscretizationHead):
 
     def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 1.0, logits_init: str = "default"):
         super().__init__()
-        check_bins_and_temperature(num_bins, temperature)
+        if not isinstance(num_bins, int) or isinstance(num_bins, bool) or num_bins < 2:
+            raise ValueError(f"bins must be an integer >= 2, got {num_bins!r}")
+        if not (0.0 < float(temperature) <= 1.0):
+            raise ValueError(f"temperature (tau) must lie in (0, 1], got {temperature!r}")
         self.num_bins = int(num_bins)
         self.prob = ProbabilityEstimator(in_channels, num_bins, temperature, logits_init)
 

@@ -45,7 +45,7 @@ def volume_moments(prob: Tensor, values: Tensor) -> Tensor:
 
     Args:
         prob: ``(B, N, H, W)`` probability volume.
-        values: ``(B, K, N)`` one row per quantity (the bins, their depths…).
+        values: ``(B, K, N)`` one row per quantity (the bins, their depths…), or ``(B, K, N, H, W)`` per pixel.
 
     Returns:
         ``(B, K, H, W)``: ``sqrt(Σₙ pₙ (vₙ − v̄)²)`` with ``v̄ = Σₙ pₙ vₙ``, in ``prob``'s dtype, where
@@ -57,34 +57,25 @@ def volume_moments(prob: Tensor, values: Tensor) -> Tensor:
     distribution), each row centred on its bins' mean first; equal to the two-pass form in float64.
     One image at a time keeps its float64 copy of the volume in cache.
     """
-    if values.dim() == 5:  # per-pixel values (B, K, N, H, W): the same moments, pixel by pixel
-        return _pixel_moments(prob, values)
-    if prob.dim() != 4 or values.dim() != 3 or values.shape[0] != prob.shape[0] or values.shape[2] != prob.shape[1]:
+    if prob.dim() != 4 or values.shape[0] != prob.shape[0] or values.shape[2] != prob.shape[1] or values.dim() not in (3, 5):
         raise ValueError(f"volume_moments takes prob (B, N, H, W) and values (B, K, N) or (B, K, N, H, W), got {tuple(prob.shape)} and {tuple(values.shape)}")
     B, N, H, W = prob.shape
     K = values.shape[1]
+    out = prob.new_empty(B, K, H, W)
+    if values.dim() == 5:  # per-pixel values: the same moments pixel by pixel, in two passes
+        for i in range(B):
+            p, v = prob[i].double(), values[i].double()
+            p = p / p.sum(0)
+            out[i] = (p * (v - (p * v).sum(1, keepdim=True)).square()).sum(1).clamp_min_(0).sqrt_()
+        return out
     v = values.double()
     v = v - v.mean(2, keepdim=True)
     rows = torch.cat([torch.ones_like(v[:, :1]), v, v * v], 1)  # (B, 1 + 2K, N)
-    out = prob.new_empty(B, K, H, W)
     for i in range(B):
         m = rows[i] @ prob[i].reshape(N, H * W).double()  # (1 + 2K, HW)
         mean = m[1 : 1 + K] / m[:1]
         var = m[1 + K :] / m[:1] - mean * mean
         out[i] = var.clamp_min_(0).sqrt_().view(K, H, W)
-    return out
-
-
-def _pixel_moments(prob: Tensor, values: Tensor) -> Tensor:
-    """:func:`volume_moments` for per-pixel values ``(B, K, N, H, W)`` (two passes, float64, one image at a time)."""
-    if prob.dim() != 4 or values.shape[0] != prob.shape[0] or values.shape[2:] != prob.shape[1:]:
-        raise ValueError(f"volume_moments takes prob (B, N, H, W) and values (B, K, N, H, W), got {tuple(prob.shape)} and {tuple(values.shape)}")
-    out = prob.new_empty(prob.shape[0], values.shape[1], *prob.shape[2:])
-    for i in range(prob.shape[0]):
-        p, v = prob[i].double(), values[i].double()
-        p = p / p.sum(0)
-        mean = (p * v).sum(1, keepdim=True)
-        out[i] = (p * (v - mean).square()).sum(1).clamp_min_(0).sqrt_()
     return out
 
 

@@ -82,13 +82,9 @@ class ScaleLoss:
     uniform_argmax: Tensor | None = None
 
     def terms(self, scale: int) -> dict[str, Tensor]:
-        out = {f"grid_nonfinite/{scale}": self.grid_nonfinite, f"photometric/{scale}": self.photometric, f"smoothness/{scale}": self.smooth}
-        if self.uniform is not None:
-            out[f"uniformizing/{scale}"] = self.uniform.detach()
-            if self.uniform_argmax is not None:
-                out[f"uniformizing_argmax/{scale}"] = self.uniform_argmax
-        out[f"automask_valid/{scale}"] = self.valid_share
-        return out
+        out = {"grid_nonfinite": self.grid_nonfinite, "photometric": self.photometric, "smoothness": self.smooth, "uniformizing": self.uniform,
+               "uniformizing_argmax": self.uniform_argmax, "automask_valid": self.valid_share}
+        return {f"{name}/{scale}": value.detach() for name, value in out.items() if value is not None}
 
 
 @dataclass
@@ -129,26 +125,12 @@ class SelfSupervisedObjective(nn.Module):
             the same values to float32 round-off; eager with a warning where compiling fails.
     """
 
-    def __init__(
-        self,
-        ssim_weight: float = 0.85,
-        smoothness_weight: float = 1e-3,
-        uniformizing_weight: float = 1.0,
-        uniformizing_variant: str = "ii",
-        uniformizing_norm: str = "abs",
-        uniformizing_scope: str = "image",
-        uniformizing_delta: float | None = None,
-        uniformizing_warmup_steps: int = 0,
-        automask: bool = True,
-        avg_reprojection: bool = False,
-        v1_multiscale: bool = False,
-        identity_noise: float = IDENTITY_NOISE,
-        align_corners: bool = False,
-        min_depth: float | None = None,
-        max_depth: float | None = None,
-        keep_maps: bool = False,
-        compile: bool = False,
-    ):
+    def __init__(self, ssim_weight: float = 0.85, smoothness_weight: float = 1e-3, uniformizing_weight: float = 1.0,
+                 uniformizing_variant: str = "ii", uniformizing_norm: str = "abs", uniformizing_scope: str = "image",
+                 uniformizing_delta: float | None = None, uniformizing_warmup_steps: int = 0, automask: bool = True,
+                 avg_reprojection: bool = False, v1_multiscale: bool = False, identity_noise: float = IDENTITY_NOISE,
+                 align_corners: bool = False, min_depth: float | None = None, max_depth: float | None = None,
+                 keep_maps: bool = False, compile: bool = False):
         super().__init__()
         if uniformizing_variant not in VARIANTS:
             raise ValueError(f"loss.uniformizing_variant must be one of {VARIANTS}, got {uniformizing_variant!r}")

@@ -28,11 +28,6 @@ MIN_OUT_CHANNELS = 32
 COLS_BYTES = 32 * 2**20
 
 
-def is_channels_last(t: Tensor) -> bool:
-    """A 4-D tensor stored channels-last (and not also plainly contiguous)."""
-    return t.dim() == 4 and t.is_contiguous(memory_format=torch.channels_last) and not t.is_contiguous()
-
-
 def conv3x3_weight_grad(grad: Tensor, x: Tensor) -> Tensor:
     """``∂L/∂W (N, C, 3, 3)`` of the valid 3×3 convolution of ``x (b, C, h + 2, w + 2)`` whose output
     ``(b, N, h, w)`` has the gradient ``grad``: ``cols(X)ᵀ · G`` per :data:`COLS_BYTES` of the im2col
@@ -83,7 +78,8 @@ class ProductGradConv2d(nn.Conv2d):
     inputs takes the weight gradient as one product (module docstring)."""
 
     def _conv_forward(self, x: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
-        if x.device.type == "cpu" and is_channels_last(x) and torch.is_grad_enabled() and weight.requires_grad and not torch.is_autocast_enabled("cpu"):
+        channels_last = x.dim() == 4 and x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+        if x.device.type == "cpu" and channels_last and torch.is_grad_enabled() and weight.requires_grad and not torch.is_autocast_enabled("cpu"):
             return _ProductGradConv.apply(x, weight, bias, self.padding)
         return super()._conv_forward(x, weight, bias)
 
