@@ -6,6 +6,7 @@ The folder is a view of the full-size synthetic KITTI tree (``data/bench_kitti``
 each drive's left frames, linked, with its ``P_rect_02`` as ``cam.txt``. Prints figures; asserts nothing.
 
     python bench/folder_step.py [--rounds 4] [--steps 6] [--height 96 --width 320 --batch 8]
+    python bench/folder_step.py --kitti-root /data/my_kitti_format_set   # your own frames, both ways
 """
 
 from __future__ import annotations
@@ -31,8 +32,8 @@ def kitti_tree(root: Path) -> Path:
     return root / "splits"
 
 
-def folder_view(root: Path, split_dir: Path, out: Path) -> Path:
-    """``out/<drive>/<frame>.jpg`` linked to the drive's left frames, ``cam.txt`` from its P_rect_02, and
+def folder_view(root: Path, split_dir: Path, out: Path, img_ext: str = "jpg") -> Path:
+    """``out/<drive>/<frame>.<img_ext>`` linked to the drive's left frames, ``cam.txt`` from its P_rect_02, and
     the KITTI split's left-camera lines as ``<drive> <frame> l``."""
     from depthbins.data.folder.intrinsics import write_cam_txt
     from depthbins.data.kitti.calibration import load_calibration
@@ -41,7 +42,7 @@ def folder_view(root: Path, split_dir: Path, out: Path) -> Path:
     for drive in sorted(root.glob("*/*_sync")):
         seq = out / drive.name
         seq.mkdir(exist_ok=True)
-        for frame in sorted((drive / "image_02" / "data").glob("*.jpg")):
+        for frame in sorted((drive / "image_02" / "data").glob(f"*.{img_ext}")):
             if not (seq / frame.name).exists():
                 (seq / frame.name).symlink_to(frame.resolve())
         cam_to_cam, _ = load_calibration(str(drive.parent))
@@ -98,14 +99,20 @@ def main() -> None:
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--head", default="addv", help="discretization group (addv, continuous, …)")
+    ap.add_argument("--kitti-root", type=Path, default=None,
+                    help="a KITTI-format root of your own (with splits/train_files.txt and val_files.txt) instead of the synthetic one")
+    ap.add_argument("--folder", type=Path, default=None, help="where the folder view of it is made (default data/bench_folder)")
+    ap.add_argument("--resampler", default="fast", help="data.resampler of both (exact: the training default)")
+    ap.add_argument("--img-ext", default="jpg", help="the frames' ending in that set (data.img_ext)")
     args = ap.parse_args()
-    root = ROOT / "data" / "bench_kitti"
-    split_dir = kitti_tree(root)
-    folder = ROOT / "data" / "bench_folder"
-    folder_splits = folder_view(root, split_dir, folder)
+    root = args.kitti_root or ROOT / "data" / "bench_kitti"
+    split_dir = root / "splits" if args.kitti_root else kitti_tree(root)
+    folder = args.folder or ROOT / "data" / "bench_folder"
+    folder_splits = folder_view(root, split_dir, folder, args.img_ext)
     common = [f"discretization={args.head}", f"data.height={args.height}", f"data.width={args.width}", f"data.batch_size={args.batch}",
-              "data.num_workers=1", "data.resampler=fast"]
-    kinds = {"kitti": ["data=kitti", f"data.root={root}", f"data.split_dir={split_dir}", "data.intrinsics=per_drive", "data.val_depth_gt=false"],
+              "data.num_workers=1", f"data.resampler={args.resampler}"]
+    kinds = {"kitti": ["data=kitti", f"data.root={root}", f"data.split_dir={split_dir}", "data.intrinsics=per_drive", "data.val_depth_gt=false",
+                      f"data.img_ext={args.img_ext}"],
              "folder": ["data=folder", f"data.root={folder}", f"data.split_dir={folder_splits}"]}
     print(f"\nA training step, data=folder against data=kitti on the same frames ({args.head}, {args.width}x{args.height}, "
           f"B = {args.batch}, 1 loader worker), {args.rounds} rounds x {args.steps} steps, load {load_average()}")

@@ -270,3 +270,43 @@ def test_gradcheck_per_pixel_head_and_its_uncertainty_equals_the_two_pass_form()
         out = head(x)
     two_pass = (out.prob * (out.bins - out.disp).square()).sum(1, keepdim=True).sqrt()
     torch.testing.assert_close(bin_std(out.prob, out.bins), two_pass, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("strategy", ["addv", "per_pixel"])
+def test_the_compiled_volume_gives_the_eager_values_and_gradients(strategy):
+    """``accel.compile`` (``model.compile``): the discrete heads' softmax + soft-argmax through
+    torch.compile (inductor) in training — the same volume, disparity and float64 gradients of the
+    head's input and parameters, with the gradient the uniformizing loss sends to the volume as well
+    as the soft-argmax's; evaluation stays eager."""
+    import copy
+
+    from depthbins.discretization import PerPixelBinsHead
+    from depthbins.losses.uniformizing import uniformizing_loss
+
+    torch.manual_seed(0)
+    cls = AdaptiveBinsHead if strategy == "addv" else PerPixelBinsHead
+    eager = cls(6, num_bins=8, temperature=0.5).double().train()
+    comp = copy.deepcopy(eager)
+    net = DepthNet(partial(cls, num_bins=8), pretrained=False, scales=[0])
+    DepthPoseModel(net, PoseNet(pretrained=False), SelfSupervisedObjective(), compile=True)
+    assert net.decoder.head(0).compile_volume  # the model's switch reaches the heads
+    comp.compile_volume = True
+    x = torch.randn(2, 6, 5, 7, dtype=torch.float64).contiguous(memory_format=torch.channels_last)
+    valid = torch.rand(2, 5, 7) > 0.3
+    grads = {}
+    for name, head in (("eager", eager), ("compiled", comp)):
+        leaf = x.clone().requires_grad_()
+        out = head(leaf)
+        loss = (out.disp * torch.linspace(0, 1, 35, dtype=torch.float64).view(1, 1, 5, 7)).sum() + uniformizing_loss(out.prob, valid)
+        loss.backward()
+        grads[name] = (out.disp.detach(), out.prob.detach(), leaf.grad, *[p.grad for p in head.parameters()])
+    for e, c in zip(grads["eager"], grads["compiled"]):
+        torch.testing.assert_close(c, e, rtol=1e-9, atol=1e-12)
+    from depthbins.compiling import compiled
+    from depthbins.discretization.base import volume
+
+    assert compiled(volume).compiled is not None  # inductor compiled it (no fallback to eager)
+    comp.eval()
+    with torch.no_grad():
+        torch.testing.assert_close(comp(x).disp, grads["eager"][0])

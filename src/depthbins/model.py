@@ -44,13 +44,16 @@ class DepthPoseModel(nn.Module):
             :mod:`depthbins.networks.cpu_conv`; the same values to float32 round-off).
         staging: how the training step's backward is scheduled (``accel.staging``; :mod:`depthbins.staging`):
             ``auto``, ``images``, ``scales`` or ``off`` (one backward over the whole step).
+        compile: the discrete heads' softmax and soft-argmax through ``torch.compile`` in training
+            (``accel.compile``; :func:`depthbins.discretization.base.volume`).
         stereo: the last source is the other camera's frame, warped with the batch's fixed
             ``stereo_T`` instead of a pose (Monodepth2's ``"s"``). With ``frame_offsets=(0,)`` the
             pose net is not used (stereo-only) and frozen.
     """
 
     def __init__(self, depth_net: DepthNet, pose_net: PoseNet, objective: SelfSupervisedObjective, frame_offsets: Sequence[int] = (0, -1, 1),
-                 channels_last: bool = False, stereo: bool = False, staging: str = "off", product_weight_grad: bool = False):
+                 channels_last: bool = False, stereo: bool = False, staging: str = "off", product_weight_grad: bool = False,
+                 compile: bool = False):
         super().__init__()
         from depthbins.config import frame_offsets_problem
 
@@ -70,6 +73,12 @@ class DepthPoseModel(nn.Module):
         self.source_offsets = offsets[1:]
         if not self.source_offsets:  # stereo-only: no pose to predict (DDP must not wait for its gradients)
             self.pose_net.requires_grad_(False)
+        if compile:
+            from depthbins.discretization.base import VolumeHead
+
+            for head in depth_net.modules():
+                if isinstance(head, VolumeHead):
+                    head.compile_volume = True
         self.channels_last = bool(channels_last)
         if self.channels_last:
             self.depth_net.to(memory_format=torch.channels_last)

@@ -6,8 +6,10 @@ soft-argmax ``disp = Σₙ bₙ Pₙ`` therefore goes through the same
 through one code path.
 
 A head is plain differentiable operations — logits, softmax (Eqs. 4, 11), soft-argmax (Eq. 6) —
-in training and in evaluation alike; autograd differentiates them. ``torch.compile`` of the whole
-step is the speed option (``accel.compile``, :mod:`depthbins.compiling`).
+in training and in evaluation alike; autograd differentiates them. With ``accel.compile`` the
+softmax and soft-argmax, one pure function (:func:`volume`), run through ``torch.compile``
+(:mod:`depthbins.compiling`): inductor fuses their forward, and their backward with the gradient the
+uniformizing loss sends to the volume, into a few loops over it instead of a tensor per operation.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import torch
 import torch.nn as nn
 from torch import Tensor
 
+from depthbins.compiling import compiled
 from depthbins.geometry.disparity import DepthRange
 from depthbins.layers import Conv3x3
 from depthbins.precision import float32_region
@@ -47,6 +50,23 @@ def soft_argmax(prob: Tensor, bins: Tensor) -> Tensor:
     if bins.dim() == 4:
         return (prob * bins).sum(1, keepdim=True)
     return torch.einsum("bnhw,bn->bhw", prob, bins).unsqueeze(1)  # Σₙ without materialising the (B, N, H, W) product
+
+
+def softmax_over_bins(logits: Tensor) -> Tensor:
+    """``softmax`` over dim 1 of ``(B, N, H, W)`` logits (Eq. 4; Eq. 11 with τ folded into them)."""
+    if logits.is_contiguous(memory_format=torch.channels_last) and not logits.is_contiguous():
+        # channels-last: the bins are the innermost dimension, where a softmax is several times
+        # faster than over a strided dim 1; the same values, as a (B, N, H, W) view
+        return torch.softmax(logits.permute(0, 2, 3, 1), dim=-1).permute(0, 3, 1, 2)
+    return torch.softmax(logits, dim=1)
+
+
+def volume(logits: Tensor, bins: Tensor) -> tuple[Tensor, Tensor]:
+    """The volume and its soft-argmax from tempered logits ``(B, N, H, W)`` and bins (as
+    :func:`soft_argmax` takes them): ``(prob (B, N, H, W), disp (B, 1, H, W))``, Eqs. 4/11 and 6.
+    A pure function, which ``accel.compile`` compiles (:attr:`VolumeHead.compile_volume`)."""
+    prob = softmax_over_bins(logits)
+    return prob, soft_argmax(prob, bins)
 
 
 class DiscretizationHead(nn.Module):
@@ -108,12 +128,7 @@ class ProbabilityEstimator(nn.Module):
 
     def forward(self, features: Tensor) -> Tensor:
         """``(B, C, H, W)`` → probabilities ``(B, N, H, W)``."""
-        logits = self.tempered_logits(features)
-        if logits.is_contiguous(memory_format=torch.channels_last) and not logits.is_contiguous():
-            # channels-last: the bins are the innermost dimension, where a softmax is several times
-            # faster than over a strided dim 1; the same values, as a (B, N, H, W) view
-            return torch.softmax(logits.permute(0, 2, 3, 1), dim=-1).permute(0, 3, 1, 2)
-        return torch.softmax(logits, dim=1)
+        return softmax_over_bins(self.tempered_logits(features))
 
 
 class VolumeHead(DiscretizationHead):
@@ -126,6 +141,10 @@ class VolumeHead(DiscretizationHead):
         temperature: τ ∈ (0, 1] (1 = plain softmax).
         logits_init: ``default`` | ``zero`` initialisation of the logits convolution.
     """
+
+    #: :func:`volume` through ``torch.compile`` in training (``accel.compile``; set by
+    #: :class:`~depthbins.model.DepthPoseModel`); eager in evaluation and without a gradient.
+    compile_volume: bool = False
 
     def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 1.0, logits_init: str = "default"):
         super().__init__()
@@ -149,8 +168,12 @@ class VolumeHead(DiscretizationHead):
     @float32_region
     def forward(self, features: Tensor) -> HeadOutput:
         bins = self.bins_for(features)
-        prob = self.prob(features)
-        return HeadOutput(disp=soft_argmax(prob, bins), prob=prob, bins=bins)
+        logits = self.prob.tempered_logits(features)
+        if self.compile_volume and self.training and torch.is_grad_enabled():
+            prob, disp = compiled(volume)(logits, bins)
+        else:
+            prob, disp = volume(logits, bins)
+        return HeadOutput(disp=disp, prob=prob, bins=bins)
 
 
 class FixedBinsHead(VolumeHead):
