@@ -21,8 +21,9 @@ import torch.nn as nn
 import torch.nn.functional as F
 from torch import Tensor
 
-#: Output channels from which a convolution takes the product (below it, oneDNN's weight gradient
-#: was as fast here: the decoder's full- and half-resolution convolutions to 16 and 32 channels).
+#: Output channels from which a convolution takes the product by default: the discrete heads' logits
+#: convolutions (N >= 32 bins). DepthPoseModel asks 64 of the networks, whose 16- and 32-channel
+#: decoder convolutions had as fast a weight gradient from oneDNN (bench/README.md).
 MIN_OUT_CHANNELS = 32
 #: Bytes of the im2col matrix built at a time (a batch is split into as many images as fit).
 COLS_BYTES = 32 * 2**20
