@@ -10,7 +10,11 @@ task_name: eval
 seed: 0
 ckpt_path: ???
 post_process: false       # Monodepth2's flip post-processing
-median_scaling: null      # null: as the checkpoint was trained (supervision=s|ms: false); true | false
+# How predictions meet the ground truth: median (per-image median ratio, monocular M), none (metres
+# as predicted: supervision=mv), stereo (x5.4, no median: S, MS); null = as the checkpoint was trained.
+# Without median scaling the median-scaled row is printed beside, and the median ratio is a diagnostic.
+scaling: null
+median_scaling: null      # the older pair of keys (scaling= says it in one): null = as trained; true | false
 scale_factor: null        # null: as trained (5.4 for stereo-trained models); a number overrides
 fast_inference: true      # BatchNorm folded + channels-last copy of the depth net: same outputs (1e-6), faster
 precision: 32-true        # bf16-mixed: faster on CPUs/GPUs with bf16 units; the metrics move by bf16 round-off

@@ -17,6 +17,7 @@ width: null              # resize the frames to this width (K scaled with them);
 static_threshold: 0.01   # drop a frame whose mean grey difference to the last kept one is below this (fraction of 255)
 ext: jpg
 force: false             # replace existing sequence folders
+speed: null              # the vehicle's constant speed in m/s: writes speed.csv for metric training (supervision=mv)
 
 hydra:
   output_subdir: null

@@ -12,7 +12,7 @@ defaults:
   - trainer: default
   - logger: wandb
   - callbacks: default
-  - supervision: m         # m | s | ms: monocular, stereo, mono+stereo (Monodepth2's M, S, MS)
+  - supervision: m         # m | s | ms | mv: monocular, stereo, mono+stereo (Monodepth2's M, S, MS), mono+velocity (PackNet, metric)
   - experiment: main        # the offline main job; experiment=t1_* etc. for the paper
   - hparams_search: null
   - debug: null

@@ -217,3 +217,17 @@ def test_uncertainty_columns_with_seed_statistics_and_a_paired_interval(tmp_path
     assert cell.startswith("-0.00") and cell.endswith("✓")  # addv post − continuous post ≈ −0.009, its interval excludes 0
     csv_text = render_any(collect(tmp_path), "csv", baseline="discretization=continuous")
     assert "ause_abs_rel/entropy_mean" in csv_text.splitlines()[0]
+
+
+def test_a_metric_runs_median_scaled_metrics_get_a_row_beside_its_unscaled_one(tmp_path):
+    from depthbins.app.report.render import render_seeds
+
+    metric = {**M, "abs_rel": 0.21, "median_scaled/abs_rel": 0.14, "median_scaled/rmse": 5.0}
+    _job(tmp_path, 0, ["supervision=mv", "seed=0"], metric)
+    _job(tmp_path, 1, ["supervision=mv", "seed=1"], {**metric, "abs_rel": 0.23, "median_scaled/abs_rel": 0.16})
+    _job(tmp_path, 2, ["supervision=m", "seed=0"], M)
+    md = render_seeds(collect(tmp_path), "markdown")
+    assert "| supervision=mv | 2 | 0.220 ± 0.014 |" in md
+    assert "| supervision=mv · median-scaled | 2 | 0.150 ± 0.014 |" in md
+    assert md.count("supervision=m |") == 1  # a median-scaled run has no twin
+    render_seeds(collect(tmp_path), "markdown", baseline="supervision=mv")  # the twin is not a second baseline match

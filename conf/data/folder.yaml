@@ -29,3 +29,4 @@ limit_train: null
 limit_val: null
 drop_last: true
 seed: ${seed}
+motion: false             # true: each sequence's poses.txt or speed.csv gives the metres moved (supervision=mv sets it)

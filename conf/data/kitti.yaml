@@ -28,3 +28,4 @@ limit_val: null
 drop_last: true
 seed: ${seed}
 synth: null
+motion: false             # true: each sample carries the metres the camera moved (raw: oxts/, odometry: poses/); supervision=mv sets it

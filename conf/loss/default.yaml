@@ -14,4 +14,5 @@ v1_multiscale: false         # true: losses at each decoder scale (set data.sour
 identity_noise: 1.0e-5
 align_corners: false         # Monodepth2 on current torch; true = consistent grid_sample convention
 keep_maps: false
+velocity_weight: 0.0         # L_v, the pose translations held to the recorded motion (PackNet: 0.05; supervision=mv sets it)
 compile: ${accel.compile}     # an execution choice (conf/accel/): SSIM + L1 and the sampling grid through torch.compile

@@ -50,3 +50,4 @@ uncertainty: auto
 # the test at the end of training (supervision=s|ms: x5.4 without median scaling)
 eval_median_scaling: true
 eval_scale_factor: 1.0
+metric: false              # the depth is in metres (supervision=mv, s, ms): recorded in the checkpoint, read by eval and predict

@@ -6,3 +6,4 @@ data:
 model:
   eval_median_scaling: true
   eval_scale_factor: 1.0
+  metric: false

@@ -7,3 +7,4 @@ data:
 model:
   eval_median_scaling: false
   eval_scale_factor: 5.4
+  metric: false            # metres only after the x5.4 (KITTI's baseline): eval's scaling=stereo

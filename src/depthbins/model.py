@@ -107,7 +107,7 @@ class DepthPoseModel(nn.Module):
         return torch.stack(Ts, 1)
 
     def forward(self, target: Sequence[Tensor], sources: Sequence[Tensor], K: Sequence[Tensor], target_aug: Tensor, sources_aug: Tensor, monitors: bool = False,
-                step: int | None = None, stereo_T: Tensor | None = None) -> StepOutput:
+                step: int | None = None, stereo_T: Tensor | None = None, distance: Tensor | None = None) -> StepOutput:
         """Args:
         target: per scale ``(B, 3, H/2^s, W/2^s)`` un-augmented target in [0, 1].
         sources: per scale ``(B, S, 3, …)`` un-augmented sources (scale 0 suffices by default).
@@ -116,14 +116,19 @@ class DepthPoseModel(nn.Module):
         monitors: compute the logging-only terms (see :class:`SelfSupervisedObjective`).
         step: the optimiser step (the objective's α₃ warm-up reads it).
         stereo_T: ``(B, 4, 4)`` for stereo models (see the class docstring).
+        distance: ``(B, S_t)`` metres the camera moved to each temporal source (``data.motion``):
+            the objective's velocity term (:meth:`~depthbins.losses.objective.SelfSupervisedObjective.add_velocity`).
         """
         if self.channels_last:
             target_aug = target_aug.contiguous(memory_format=torch.channels_last)
         if self.staging != "off" and torch.is_grad_enabled():
             from depthbins.staging import staged_step
 
-            return staged_step(self, target, sources, K, target_aug, sources_aug, monitors, step, stereo_T)
-        heads = self.depth_net(target_aug)
-        T = self.poses(target_aug, sources_aug, stereo_T)
-        losses = self.objective(heads, target, sources, T, K, monitors=monitors, step=step)
-        return StepOutput(losses=losses, heads=heads, T=T, health=head_health(heads[min(heads)]) if monitors else None)
+            out = staged_step(self, target, sources, K, target_aug, sources_aug, monitors, step, stereo_T)
+        else:
+            heads = self.depth_net(target_aug)
+            T = self.poses(target_aug, sources_aug, stereo_T)
+            losses = self.objective(heads, target, sources, T, K, monitors=monitors, step=step)
+            out = StepOutput(losses=losses, heads=heads, T=T, health=head_health(heads[min(heads)]) if monitors else None)
+        out.losses = self.objective.add_velocity(out.losses, out.T, distance)
+        return out

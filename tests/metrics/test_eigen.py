@@ -195,3 +195,21 @@ def test_valid_indices_are_boolean_indexing_in_the_same_order(crop, shape):
     assert index.numel() == int(mask.sum()) > 0
     assert torch.equal(values.flatten()[index], values[mask])
     assert torch.equal(gt.flatten()[index], gt[mask])
+
+
+def test_without_median_scaling_the_ratio_is_a_diagnostic_and_the_median_scaled_metrics_come_beside():
+    rng = np.random.default_rng(3)
+    samples = [_sample(rng, h, w) for h, w in [(75, 248), (74, 244), (76, 250)]]
+    unscaled = EigenDepthMetric(median_scaling=False, also_median=True)
+    scaled = EigenDepthMetric(median_scaling=True)
+    for disp, gt in samples:
+        for m in (unscaled, scaled):
+            m.update(torch.from_numpy(disp)[None, None], [torch.from_numpy(gt)])
+    a, b = unscaled.compute(), scaled.compute()
+    ratios = np.array([numpy_eval(d, g)[1] for d, g in samples])
+    assert a["ratio_mean"].item() == pytest.approx(ratios.mean(), rel=1e-6)  # reported, not applied
+    assert a["ratio_mean"].item() != pytest.approx(1.0)
+    for name in ("abs_rel", "rmse", "a1"):
+        assert a[f"median_scaled/{name}"].item() == pytest.approx(b[name].item(), rel=1e-9)
+    assert a["abs_rel"].item() != pytest.approx(b["abs_rel"].item(), rel=1e-3)
+    assert "median_scaled/abs_rel" not in b  # with median scaling there is one row

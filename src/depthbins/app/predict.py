@@ -113,9 +113,34 @@ def predict_frame(module, rgb: np.ndarray, height: int, width: int, sources: tup
     maps = compute_sources(sources, UncertaintyInputs(scaled, out.prob, out.bins, module.depth_net.to_depth, flipped))
     up = lambda t: F.interpolate(t, (H, W), mode="bilinear", align_corners=False)[0, 0].cpu().numpy()  # noqa: E731
     scaled = up(scaled)
-    result = {"disp": scaled, "depth": 1 / scaled}
+    result = {"disp": scaled, "depth": depth_units(module)[1] / scaled}
     result.update({f"uncertainty/{name}": up(m) for name, m in maps.items()})
     return result
+
+
+def depth_units(module) -> tuple[str, float]:
+    """``(unit, factor)`` of the depth a module predicts: ``("metres", 1)`` for a metric model
+    (``supervision=mv``), ``("metres", 5.4)`` for a stereo-trained one (KITTI's baseline over the
+    training's 0.1), else ``("relative", 1)`` (monocular: scale-free, a median ratio away from metres)."""
+    median_scaling, factor = module._eval_scaling
+    if getattr(module, "metric", False):
+        return "metres", 1.0
+    if not median_scaling and factor != 1.0:
+        return "metres", float(factor)
+    return "relative", 1.0
+
+
+def write_manifest(out_dir: Path, module, ckpt_path) -> Path:
+    """``predictions.json`` beside the outputs: the checkpoint and the depth's unit (``depth_unit``:
+    ``metres`` or ``relative``) and factor, written atomically."""
+    import json
+
+    from depthbins.files import atomic_write_text
+
+    unit, factor = depth_units(module)
+    path = Path(out_dir) / "predictions.json"
+    atomic_write_text(path, json.dumps({"checkpoint": str(ckpt_path), "depth_unit": unit, "depth_factor": factor, "metric": bool(getattr(module, "metric", False))}, indent=2) + "\n")
+    return path
 
 
 def _imwrite(path: Path, rgb: np.ndarray) -> None:

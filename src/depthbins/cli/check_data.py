@@ -20,7 +20,7 @@ def main(cfg: DictConfig) -> None:
     t0 = time.perf_counter()
     problems = check_dataset(cfg.data.root, cfg.data.split_dir, list(cfg.data.frame_offsets), cfg.data.img_ext, workers=cfg.workers, decode=cfg.decode,
                              val_depth_gt=bool(cfg.data.get("val_depth_gt", True)), stereo=bool(cfg.data.get("stereo", False)),
-                             layout=str(cfg.data.get("layout", "raw")))
+                             layout=str(cfg.data.get("layout", "raw")), motion=bool(cfg.data.get("motion", False)))
     took = time.perf_counter() - t0
     if problems:
         for p in problems:

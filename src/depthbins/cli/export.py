@@ -19,6 +19,7 @@ from depthbins.cli._hydra import hydra_app
 @hydra_app("export")
 def main(cfg: DictConfig) -> None:
     from depthbins.app.export import FORMATS, export_onnx, export_torchscript
+    from depthbins.app.predict import depth_units
     from depthbins.config import ConfigError
     from depthbins.files import WriteError, check_writable_folder
     from depthbins.stack import load_module
@@ -47,7 +48,9 @@ def main(cfg: DictConfig) -> None:
         head = train_cfg.discretization._target_.rsplit(".", 1)[-1]
         rng = net.depth_range
         metadata = {"depthbins.head": head, "depthbins.min_depth": str(rng.min_depth), "depthbins.max_depth": str(rng.max_depth),
-                    "depthbins.height": str(height), "depthbins.width": str(width), "depthbins.checkpoint": ckpt.name}
+                    "depthbins.height": str(height), "depthbins.width": str(width), "depthbins.checkpoint": ckpt.name,
+                    "depthbins.metric": str(bool(module.metric)).lower(), "depthbins.depth_unit": depth_units(module)[0],
+                    "depthbins.depth_factor": str(depth_units(module)[1])}
         _, errors = export_onnx(net, output, height, width, int(cfg.opset), metadata, check=bool(cfg.check))
     except WriteError as err:
         sys.exit(f"depthbins-export: {err}; {'the earlier ' + output.name + ' is kept' if output.exists() else 'no file was left'}")

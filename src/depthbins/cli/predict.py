@@ -18,7 +18,7 @@ from depthbins.cli._hydra import hydra_app
 @hydra_app("predict")
 def main(cfg: DictConfig) -> None:
     from depthbins.config import ConfigError
-    from depthbins.app.predict import check_writable, frames, predict_frame, write_outputs
+    from depthbins.app.predict import check_writable, depth_units, frames, predict_frame, write_manifest, write_outputs
     from depthbins.stack import load_module, resolve_device
 
     try:
@@ -39,9 +39,12 @@ def main(cfg: DictConfig) -> None:
                 continue
             write_outputs(out_dir, frame.name, predict_frame(module, frame.rgb, train_cfg.data.height, train_cfg.data.width), cfg.force)
             written += 1
+        if written:
+            write_manifest(out_dir, module, cfg.ckpt_path)
     except (FileNotFoundError, FileExistsError, OSError) as err:
         sys.exit(f"depthbins-predict: {err}")
-    print(f"wrote {written} prediction(s) to {out_dir}")
+    unit, _ = depth_units(module)
+    print(f"wrote {written} prediction(s) to {out_dir} (depth in {'metres' if unit == 'metres' else 'relative units: a monocular model is scale-free'}; predictions.json says so)")
     if failed:
         sys.exit(f"depthbins-predict: {len(failed)} input(s) could not be read:\n  " + "\n  ".join(failed))
 

@@ -30,14 +30,15 @@ def main(cfg: DictConfig) -> None:
     t0 = time.perf_counter()
     try:
         summaries = prepare_videos(cfg.input, cfg.output, fps=float(cfg.fps), K=K, hfov=cfg.hfov, width=cfg.width,
-                                   static_threshold=float(cfg.static_threshold), ext=cfg.ext, force=bool(cfg.force))
+                                   static_threshold=float(cfg.static_threshold), ext=cfg.ext, force=bool(cfg.force),
+                                   speed=None if cfg.get("speed") is None else float(cfg.speed))
     except (DataError, FileExistsError, ValueError, OSError) as err:
         sys.exit(f"depthbins-prepare-video: {err}")
     for s in summaries:
         print(s.line())
     kept = sum(s.kept for s in summaries)
     print(f"wrote {kept} frames in {len(summaries)} sequence(s) under {cfg.output} ({time.perf_counter() - t0:.1f} s); "
-          f"train with: depthbins-train data=folder data.root={cfg.output}")
+          f"train with: depthbins-train data=folder data.root={cfg.output}" + (" supervision=mv (metric, from speed.csv)" if cfg.get("speed") is not None else ""))
 
 
 if __name__ == "__main__":

@@ -5,7 +5,9 @@ neighbours and (with ``stereo``) the other camera's frames of the train and val 
 frames; calibration files, keys and values; every image exists, decodes, is not truncated (JPEG
 end-of-image / PNG IEND marker) and has the calibration's size; the Velodyne scans of the
 validation frames (with ``val_depth_gt``, read at every validation) and of the test frames (to
-export the ground truth) exist and are whole (size a multiple of 16 bytes); ``gt_depths.npz`` (if
+export the ground truth) exist and are whole (size a multiple of 16 bytes); with ``motion`` (velocity
+supervision), every train/val drive's motion (raw: ``oxts/``, odometry: ``poses/<nn>.txt``) is read
+and must cover its lines' triplets without a gap (:mod:`depthbins.data.motion`); ``gt_depths.npz`` (if
 present) has one map per test line with the right sizes and holds no pickled objects. Images are
 decoded in parallel threads (OpenCV releases the GIL). Nothing is ever written.
 """
@@ -99,6 +101,7 @@ def check_dataset(
     val_depth_gt: bool = True,
     stereo: bool = False,
     layout: str = "raw",
+    motion: bool = False,
 ) -> list[Problem]:
     """All problems found; an empty list means the data is ready.
 
@@ -117,7 +120,8 @@ def check_dataset(
     calib_ok: dict[str, dict | None] = {}
     test_entries: list[SplitEntry] = []
     if layout == "odometry":
-        return problems + _check_odometry(root, split_dir, frame_offsets, img_ext, stages, workers, decode, stereo)
+        return problems + _check_odometry(root, split_dir, frame_offsets, img_ext, stages, workers, decode, stereo, motion)
+    targets: dict[str, dict[str, list[int]]] = {}  # folder -> split file -> target frames (motion)
     for stage in stages:
         path = split_dir / SPLIT_FILES[stage]
         if not path.is_file():
@@ -141,11 +145,17 @@ def check_dataset(
                     problems.append(Problem(f"{path}:{number}", f"names {e.line()!r} whose {what} {p} is not there"))
                 else:
                     images[p] = image_size(c2c, camera_of(side)) if c2c is not None else None
+            if stage != "test":
+                targets.setdefault(e.folder, {}).setdefault(str(path), []).append(e.frame)
             if stage == "test":
                 test_entries.append(e)
                 velodyne.setdefault(velodyne_path(root, e.folder, e.frame), "test")
             elif stage == "val" and val_depth_gt and (root / e.folder / "velodyne_points").is_dir():
                 velodyne[velodyne_path(root, e.folder, e.frame)] = "val"
+    if motion:
+        from depthbins.data.kitti.oxts import oxts_trajectory
+
+        problems += _check_motion(lambda folder: oxts_trajectory(root, folder), targets, frame_offsets)
     gt_path = split_dir / "gt_depths.npz"
     for v, stage in sorted(velodyne.items()):
         why = "read at every validation (data.val_depth_gt=true)" if stage == "val" else "needed to export the test ground truth"
@@ -164,12 +174,30 @@ def check_dataset(
     return problems
 
 
-def _check_odometry(root: Path, split_dir: Path, frame_offsets, img_ext: str, stages, workers: int, decode: bool, stereo: bool) -> list[Problem]:
+def _check_motion(trajectory_of, targets: dict[str, dict[str, list[int]]], offsets) -> list[Problem]:
+    """One problem per drive whose motion is missing, unreadable or does not cover its lines."""
+    from depthbins.data.motion import check_triplets
+
+    problems = []
+    for folder, files in sorted(targets.items()):
+        try:
+            trajectory = trajectory_of(folder)
+            for path, frames in files.items():
+                check_triplets(trajectory, frames, offsets, f"the lines of {path} in {folder}")
+        except DataError as err:
+            where, _, what = str(err).partition(": ")
+            problems.append(Problem(where, what + " (data.motion=true: velocity supervision)"))
+    return problems
+
+
+def _check_odometry(root: Path, split_dir: Path, frame_offsets, img_ext: str, stages, workers: int, decode: bool, stereo: bool,
+                    motion: bool = False) -> list[Problem]:
     from depthbins.data.kitti.odometry import load_odom_calibration, odom_image_path, poses_path, read_poses, sequence_dir
 
     problems: list[Problem] = []
     images: dict[Path, None] = {}
     sequences: set[str] = set()
+    targets: dict[str, dict[str, list[int]]] = {}
     files = [(split_dir / SPLIT_FILES[s], list(frame_offsets)) for s in stages if s != "test"]
     files += [(p, [0, 1]) for p in sorted(split_dir.glob("test_files_*.txt"))]  # pose evaluation reads pairs
     for path, offsets in files:
@@ -178,6 +206,8 @@ def _check_odometry(root: Path, split_dir: Path, frame_offsets, img_ext: str, st
             continue
         for number, e in _read_split(path, problems):
             sequences.add(e.folder)
+            if "test_files_" not in path.name:
+                targets.setdefault(e.folder, {}).setdefault(str(path), []).append(e.frame)
             for what, frame, side in frames_needed(e.frame, e.side, offsets, stereo and "test_files_" not in path.name):
                 p = odom_image_path(root, e.folder, frame, side, img_ext)
                 if not p.is_file():
@@ -194,6 +224,10 @@ def _check_odometry(root: Path, split_dir: Path, frame_offsets, img_ext: str, st
                 read_poses(poses_path(root, seq))
             except DataError as err:
                 problems.append(Problem(str(err).split(": ", 1)[0], str(err).split(": ", 1)[-1]))
+    if motion:
+        from depthbins.data.motion import odometry_trajectory
+
+        problems += _check_motion(lambda folder: odometry_trajectory(root, folder), targets, frame_offsets)
     if decode and images:
         with ThreadPoolExecutor(max(1, workers)) as pool:
             for p, msg in zip(images, pool.map(lambda item: check_image(item, None), images)):

@@ -109,6 +109,9 @@ class KittiDataModule(L.LightningDataModule):
             and MS training), with its fixed transform ``stereo_T``.
         layout: ``raw`` (KITTI raw, ``<date>/<drive>`` lines) or ``odometry`` (``sequences/<nn>``,
             ``<sequence> <frame> <side>`` lines, :mod:`depthbins.data.kitti.odometry`).
+        motion: every train/val sample carries the distance the camera moved to each temporal
+            source (:mod:`depthbins.data.motion`; raw: ``oxts/``, odometry: ``poses/<nn>.txt``), for
+            velocity supervision (``supervision=mv``). A drive without it is refused at set-up.
     """
 
     def __init__(
@@ -138,6 +141,7 @@ class KittiDataModule(L.LightningDataModule):
         cache_dir: str | None = None,
         stereo: bool = False,
         layout: str = "raw",
+        motion: bool = False,
     ):
         super().__init__()
         if layout not in LAYOUTS:
@@ -153,6 +157,9 @@ class KittiDataModule(L.LightningDataModule):
         if problem:
             raise ValueError(f"data.frame_offsets={list(frame_offsets)!r}: {problem}")
         self.stereo = bool(stereo)
+        self.motion = bool(motion)
+        if self.motion and len(frame_offsets) < 2:
+            raise ValueError("data.motion=true needs temporal neighbours (data.frame_offsets=[0, -1, 1]): a stereo-only model predicts no pose")
         self.root, self.split_dir = Path(root), Path(split_dir)
         self.height, self.width = int(height), int(width)
         self.frame_offsets = [int(f) for f in frame_offsets]
@@ -206,8 +213,32 @@ class KittiDataModule(L.LightningDataModule):
             self.root, entries, self.height, self.width, self.frame_offsets, self.num_scales, self.source_scales,
             is_train=is_train, img_ext=self.img_ext, resampler=self.resampler, intrinsics=self.intrinsics,
             depth_gt_shape=self.depth_gt_shape if (not is_train and self.val_depth_gt and has_velo) else None,
-            seed=self.seed, cache_dir=self.cache_dir, stereo=self.stereo,
+            seed=self.seed, cache_dir=self.cache_dir, stereo=self.stereo, trajectories=self.trajectories(entries, str(path)),
         )
+
+    def trajectory(self, folder: str):
+        """The recorded motion of one drive (or sequence) of the split lines' first column."""
+        if self.layout == "odometry":
+            from depthbins.data.motion import odometry_trajectory
+
+            return odometry_trajectory(self.root, folder)
+        from depthbins.data.kitti.oxts import oxts_trajectory
+
+        return oxts_trajectory(self.root, folder)
+
+    def trajectories(self, entries, source: str) -> dict | None:
+        """``{folder: Trajectory}`` for the lines ``entries`` of ``source`` with ``motion``, each
+        checked to cover its lines' triplets (:func:`~depthbins.data.motion.check_triplets`); ``None``
+        without ``motion``. A missing or bad motion file raises the error that names it, now."""
+        if not self.motion:
+            return None
+        from depthbins.data.motion import check_triplets
+
+        out = {}
+        for folder in sorted({e.folder for e in entries}):
+            out[folder] = self.trajectory(folder)
+            check_triplets(out[folder], [e.frame for e in entries if e.folder == folder], self.frame_offsets, f"the lines of {source} in {folder}")
+        return out
 
     def _check_velodyne(self, entries, source: str) -> None:
         """Every validation frame's scan is read at every validation: a truncated one is refused

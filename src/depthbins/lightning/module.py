@@ -50,6 +50,9 @@ class DepthModule(L.LightningModule):
     compile: the discrete heads' softmax and soft-argmax through ``torch.compile`` in training (``accel.compile``).
     stereo: the batches carry the other camera's frame as the last source (``data.stereo``).
     eval_median_scaling, eval_scale_factor: the Eigen protocol's scaling of val/test predictions.
+    metric: the depth is in metres (trained with velocity supervision, ``supervision=mv``): stored
+        in the checkpoint's hyper-parameters; ``depthbins-eval`` then evaluates without median
+        scaling and ``depthbins-predict`` writes metres.
     post_process: Monodepth2's flip post-processing in ``test_step`` (``depthbins-eval post_process=true``).
     fast_inference: test/predict on an :func:`~depthbins.networks.inference.inference_copy`
         (``depthbins-eval fast_inference=false`` runs the plain network).
@@ -84,8 +87,10 @@ class DepthModule(L.LightningModule):
         fast_inference: bool = True,
         uncertainty: str | Sequence[str] | None = "auto",
         save_predictions: bool = False,
+        metric: bool = False,
     ):
         super().__init__()
+        self.metric = bool(metric)
         # plain Python values only: checkpoints must load with torch.load(weights_only=True)
         frame_offsets = [int(f) for f in frame_offsets]
         self.model = DepthPoseModel(depth_net, pose_net, objective, frame_offsets, channels_last=channels_last, stereo=stereo, staging=staging,
@@ -99,7 +104,7 @@ class DepthModule(L.LightningModule):
         self.guard = guard
         self._skip_update = False
         self.last_health: dict | None = None  # health numbers of the last logging step
-        self.val_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor)
+        self.val_metric = EigenDepthMetric(eval_median_scaling, eval_scale_factor, also_median=metric)
         self._eval_scaling = (eval_median_scaling, eval_scale_factor)
         self.save_predictions = bool(save_predictions)
         self.test_predictions: tuple[Tensor, Tensor, dict[str, Tensor]] | None = None  # (indices, disps, {source: maps})
@@ -119,7 +124,7 @@ class DepthModule(L.LightningModule):
         head = self.depth_net.decoder.head(0)
         names = resolve_sources(requested, getattr(head, "num_bins", None) is not None, f"the {type(head).__name__}")
         self.uncertainty_sources = names
-        self.test_metric = EigenDepthMetric(*self._eval_scaling, per_image=True, uncertainty_sources=names)
+        self.test_metric = EigenDepthMetric(*self._eval_scaling, per_image=True, uncertainty_sources=names, also_median=True)
         return names
 
     # ------------------------------------------------------------------ helpers
@@ -191,7 +196,8 @@ class DepthModule(L.LightningModule):
         with self.step_rng():
             frames = torch.cat([target[0][:, None], sources[0]], 1)
             seen = self.augment(frames) if self.augment is not None else frames
-            out = self.model(target, sources, K, seen[:, 0], seen[:, 1:], monitors=monitors, step=self.global_step, stereo_T=batch.get("stereo_T"))
+            out = self.model(target, sources, K, seen[:, 0], seen[:, 1:], monitors=monitors, step=self.global_step, stereo_T=batch.get("stereo_T"),
+                             distance=batch.get("distance"))
         terms = {k: v for k, v in out.losses.terms.items() if not k.startswith("grid_nonfinite/")}
         if self.guard is not None and not self.guard.check_loss(out.losses.loss, out.losses.terms, self.global_step, self.model.named_parameters(), self._agree):
             return self._skip_step()
@@ -211,11 +217,14 @@ class DepthModule(L.LightningModule):
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         target, sources, K = self.unpack(batch)
         with self.step_rng():
-            out = self.model(target, sources, K, target[0], sources[0], stereo_T=batch.get("stereo_T"))
+            out = self.model(target, sources, K, target[0], sources[0], stereo_T=batch.get("stereo_T"), distance=batch.get("distance"))
         B = target[0].shape[0]
         self.log("val/loss", out.losses.loss, prog_bar=True, batch_size=B, sync_dist=True)
         # the photometric loss and a constant-depth predictor's: what validation says without depth ground truth
         self.log("val/photometric", out.losses.terms["photometric/0"], batch_size=B, sync_dist=True)
+        for name in ("velocity", "translation_ratio"):  # with recorded motion (data.motion): how metric the poses are
+            if name in out.losses.terms:
+                self.log(f"val/{name}", out.losses.terms[name], batch_size=B, sync_dist=True)
         if "depth_gt" not in batch:
             const = self.model.objective.constant_depth_photometric(out.heads[0].disp, target, sources, out.T, K)
             self.log("val/const_photometric", const, batch_size=B, sync_dist=True)

@@ -11,7 +11,9 @@ Per scale s (Monodepth2's ``compute_losses``):
 5. ``L_u`` (discrete heads) is the uniformizing loss on that scale's probability volume over the
    pixels auto-masking kept at that scale.
 
-The total is the mean over scales. Because the identity errors compare the *unwarped* sources at
+The total is the mean over scales. With velocity supervision (``supervision=mv``) the step adds
+``velocity_weight · L_v`` once (:meth:`~SelfSupervisedObjective.add_velocity`, :mod:`depthbins.losses.velocity`):
+it reads only the poses, not a scale. Because the identity errors compare the *unwarped* sources at
 the loss resolution, they do not depend on the scale: they are computed once per step (once per
 scale only with ``v1_multiscale``). Fresh tie-breaking noise is drawn per scale, as Monodepth2 does.
 
@@ -38,6 +40,7 @@ from depthbins.losses.photometric import IDENTITY_NOISE, min_reprojection, photo
 from depthbins.losses.ssim import TargetStatistics, target_statistics
 from depthbins.losses.smoothness import edge_aware_smoothness, mean_normalise
 from depthbins.losses.uniformizing import NORMS, SCOPES, VARIANTS, mask_to_weights, uniformizing_loss
+from depthbins.losses.velocity import velocity_loss
 from depthbins.precision import float32_region
 
 
@@ -123,6 +126,9 @@ class SelfSupervisedObjective(nn.Module):
         compile: run the photometric error (SSIM + L1) and the sampling grid through
             ``torch.compile`` (:mod:`depthbins.compiling`; an execution choice, ``accel.compile``):
             the same values to float32 round-off; eager with a warning where compiling fails.
+        velocity_weight: the weight of the velocity loss ``L_v`` (:mod:`depthbins.losses.velocity`;
+            PackNet's 0.05 under ``supervision=mv``, 0 = not optimised; logged whenever the batch
+            carries the distances).
     """
 
     def __init__(self, ssim_weight: float = 0.85, smoothness_weight: float = 1e-3, uniformizing_weight: float = 1.0,
@@ -130,8 +136,11 @@ class SelfSupervisedObjective(nn.Module):
                  uniformizing_delta: float | None = None, uniformizing_warmup_steps: int = 0, automask: bool = True,
                  avg_reprojection: bool = False, v1_multiscale: bool = False, identity_noise: float = IDENTITY_NOISE,
                  align_corners: bool = False, min_depth: float | None = None, max_depth: float | None = None,
-                 keep_maps: bool = False, compile: bool = False):
+                 keep_maps: bool = False, compile: bool = False, velocity_weight: float = 0.0):
         super().__init__()
+        if not velocity_weight >= 0.0:
+            raise ValueError(f"loss.velocity_weight must be >= 0, got {velocity_weight}")
+        self.velocity_weight = float(velocity_weight)
         if uniformizing_variant not in VARIANTS:
             raise ValueError(f"loss.uniformizing_variant must be one of {VARIANTS}, got {uniformizing_variant!r}")
         if uniformizing_norm not in NORMS:
@@ -263,6 +272,27 @@ class SelfSupervisedObjective(nn.Module):
         if alpha3 and any(r.uniform is not None for r in results.values()):
             parts["uniformizing"] = sum(alpha3 * r.uniform for r in results.values() if r.uniform is not None) / n
         return LossOutput(loss=sum(r.loss for r in results.values()) / n, terms=terms, maps=maps, parts=parts)
+
+    def add_velocity(self, losses: LossOutput, T: Tensor, distance: Tensor | None) -> LossOutput:
+        """``losses`` with ``velocity_weight · L_v`` added to its loss (and ``parts["velocity"]``) and
+        ``L_v`` and the ratio of the predicted to the recorded mean distance in its terms
+        (``velocity``, ``translation_ratio``: 1 once the poses are metric), for the ``(B, S, 4, 4)`` poses ``T`` whose first
+        ``distance.shape[1]`` sources are temporal and ``distance (B, S_t)`` metres. Without
+        distances: ``losses`` unchanged, or ``ValueError`` when the term is weighted."""
+        if distance is None:
+            if self.velocity_weight:
+                raise ValueError("loss.velocity_weight > 0 needs the batches' recorded distances: data.motion=true (supervision=mv does both)")
+            return losses
+        term = velocity_loss(T[:, : distance.shape[1]], distance)
+        losses.terms["velocity"] = term.detach()
+        with torch.no_grad():
+            lengths = torch.linalg.vector_norm(T[:, : distance.shape[1], :3, 3], dim=-1)
+            losses.terms["translation_ratio"] = lengths.mean() / distance.to(lengths.dtype).mean().clamp_min(1e-6)
+        if self.velocity_weight:
+            weighted = self.velocity_weight * term
+            losses.loss = losses.loss + weighted
+            losses.parts["velocity"] = weighted
+        return losses
 
     @float32_region
     @torch.no_grad()

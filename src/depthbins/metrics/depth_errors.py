@@ -96,16 +96,17 @@ def scaled_depths(
     index: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor] | None:
     """The protocol up to the errors: ``(gt (K,), scaled and clamped prediction (K,), median ratio)``
-    over the valid pixels (float64), or ``None`` when no pixel is valid. Arguments as :func:`evaluate_image`."""
+    over the valid pixels (float64), or ``None`` when no pixel is valid. Arguments as :func:`evaluate_image`.
+    The median ratio ``median(gt) / median(pred · scale_factor)`` is returned with or without median
+    scaling: unapplied, it says how far a metric model's scale is off (1 = metres)."""
     H, W = gt_depth.shape[-2:]
     index = valid_indices(gt_depth, crop, min_depth, max_depth) if index is None else index
     if index.numel() == 0:
         return None
     disp = resize_disparity(pred_disp, (H, W)).flatten().to(gt_depth.device)
     pred, gt = (1 / disp[index]).double() * scale_factor, gt_depth.flatten()[index].double()
-    ratio = torch.ones((), dtype=torch.float64, device=gt.device)
+    ratio = numpy_median(gt) / numpy_median(pred)
     if median_scaling:
-        ratio = numpy_median(gt) / numpy_median(pred)
         pred = pred * ratio
     return gt, pred.clamp(min_depth, max_depth), ratio
 

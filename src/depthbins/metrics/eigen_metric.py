@@ -26,15 +26,23 @@ class EigenDepthMetric(Metric):
     each map's ranking of the errors (:class:`~depthbins.metrics.sparsification.SparsificationMetric`)
     on the same pixels and the same scaled prediction: each map is resized to the ground truth's
     size with OpenCV's bilinear resize (Poggi's ``evaluate.py``) and masked like the depth; its
-    ``ause_<metric>/<source>`` and ``aurg_<metric>/<source>`` join ``compute()``'s dict."""
+    ``ause_<metric>/<source>`` and ``aurg_<metric>/<source>`` join ``compute()``'s dict.
+
+    ``ratio_mean`` / ``ratio_std`` are the per-image median ratios ``median(gt) / median(pred)``
+    whether or not they are applied. With ``also_median`` (for an evaluation without median
+    scaling: metric or stereo models), the median-scaled metrics are kept beside the others as
+    ``median_scaled/<metric>``, so one run gives both rows."""
 
     full_state_update = False
     higher_is_better = None
 
     def __init__(self, median_scaling: bool = True, scale_factor: float = 1.0, crop: str = "garg", per_image: bool = False,
-                 uncertainty_sources: Sequence[str] = (), **kwargs):
+                 uncertainty_sources: Sequence[str] = (), also_median: bool = False, **kwargs):
         super().__init__(**kwargs)
         self.median_scaling, self.scale_factor, self.crop = median_scaling, scale_factor, crop
+        self.also_median = bool(also_median) and not median_scaling
+        if self.also_median:
+            self.add_state("median_error_sum", default=torch.zeros(len(METRIC_NAMES), dtype=torch.float64), dist_reduce_fx="sum")
         self.keep_per_image = per_image
         self.sparsification = SparsificationMetric(uncertainty_sources, per_image=per_image, **kwargs) if uncertainty_sources else None
         if per_image:  # the rows of every image, for paired comparisons between runs (depthbins-report)
@@ -77,6 +85,9 @@ class EigenDepthMetric(Metric):
                 self.image_index.append(torch.as_tensor([int(image)], device=device))
                 self.image_errors.append(errors[None])
             self.error_sum += errors
+            if self.also_median:
+                gt_m, pred_m, _ = scaled_depths(disp, gt, True, self.scale_factor, self.crop, index=index)
+                self.median_error_sum += compute_errors(gt_m, pred_m).to(device)
             self.const_sum += constant_depth_errors(gt, self.crop, index=index).to(device)
             self.count += 1
             self.ratio_sum += ratio
@@ -103,6 +114,8 @@ class EigenDepthMetric(Metric):
         result["ratio_std"] = torch.sqrt((self.ratio_sq_sum / n - ratio_mean**2).clamp_min(0))
         result["count"] = self.count
         result["const_abs_rel"] = self.const_sum[0] / n
+        if self.also_median:
+            result.update({f"median_scaled/{name}": v for name, v in zip(METRIC_NAMES, self.median_error_sum / n)})
         if self.sparsification is not None:
             result.update(self.sparsification.compute())
         return result

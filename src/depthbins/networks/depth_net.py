@@ -83,13 +83,19 @@ class PoseNet(nn.Module):
     ``cam_T_cam`` for a frame offset, inverting for negative offsets.
     """
 
-    def __init__(self, num_layers: int = 18, pretrained: bool = True, weights_path: str | None = None, num_frames_to_predict_for: int = 2):
+    def __init__(self, num_layers: int = 18, pretrained: bool = True, weights_path: str | None = None, num_frames_to_predict_for: int = 2,
+                 translation_scale: float = 1.0):
         super().__init__()
+        if not translation_scale > 0:
+            raise ValueError(f"model.pose_net.translation_scale must be positive, got {translation_scale}")
         self.encoder = ResnetEncoder(num_layers, pretrained, 2, weights_path)
         self.decoder = PoseDecoder(self.encoder.num_ch_enc, 1, num_frames_to_predict_for)
+        self.translation_scale = float(translation_scale)
 
     def forward(self, first: Tensor, second: Tensor) -> tuple[Tensor, Tensor]:
         axisangle, translation = self.decoder([self.encoder(torch.cat([first, second], 1))])
+        if self.translation_scale != 1.0:
+            translation = translation * self.translation_scale
         return axisangle[:, 0], translation[:, 0]
 
     def relative_pose(self, target: Tensor, source: Tensor, offset: int) -> Tensor:

@@ -53,6 +53,7 @@ class Row:
     std: dict[str, float] = field(default_factory=dict)
     versus: Comparison | None = None
     is_baseline: bool = False
+    median_twin: bool = False  # the median-scaled metrics of a row evaluated without median scaling
 
     @property
     def n(self) -> int:
@@ -78,7 +79,31 @@ def group_by_seed(jobs: list[Job]) -> list[Row]:
             if values:
                 row.mean[c] = float(np.mean(values))
                 row.std[c] = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
-    return list(groups.values())
+    out = []
+    for row in groups.values():
+        out.append(row)
+        twin = median_scaled_row(row)
+        if twin is not None:
+            out.append(twin)
+    return out
+
+
+MEDIAN_SCALED = "median_scaled/"
+
+
+def median_scaled_row(row: Row) -> Row | None:
+    """For a row evaluated without median scaling (a metric or stereo model, whose metrics.json
+    also holds ``median_scaled/<metric>``), the same jobs' median-scaled metrics as a row of their
+    own (``<label> · median-scaled``), to read beside the unscaled one; ``None`` otherwise."""
+    import numpy as np
+
+    twin = Row(f"{row.label} · median-scaled", row.overrides, row.jobs, median_twin=True)
+    for c in TABLE1:
+        values = [j.metrics[MEDIAN_SCALED + c] for j in row.jobs if MEDIAN_SCALED + c in j.metrics]
+        if values:
+            twin.mean[c] = float(np.mean(values))
+            twin.std[c] = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+    return twin if twin.mean else None
 
 
 def uncertainty_columns(jobs: list[Job]) -> list[str]:
@@ -147,13 +172,13 @@ def seed_rows(jobs: list[Job], baseline: str | None = None) -> list[Row]:
     """:func:`group_by_seed` with the paired comparison to ``baseline`` (``k=v[,k2=v2]``)."""
     rows = group_by_seed(jobs)
     if baseline:
-        matches = [r for r in rows if _matches(r, baseline)]
+        matches = [r for r in rows if _matches(r, baseline) and not r.median_twin]
         if len(matches) != 1:
             found = "no row" if not matches else f"{len(matches)} rows"
             raise ValueError(f"baseline={baseline!r} matches {found}; rows: " + "; ".join(r.label for r in rows))
         base = matches[0]
         base.is_baseline = True
         for r in rows:
-            if r is not base:
+            if r is not base and not r.median_twin:  # a median-scaled twin has no per-image rows of its own
                 r.versus = paired_difference(r, base)
     return rows

@@ -31,6 +31,9 @@ class FolderDataModule(KittiDataModule):
     crop: ``none`` (resize to ``height × width``, K scaled per axis) or ``center`` (first the
         largest centred window of the training aspect, so the pixels keep their shape).
     img_exts: the file endings that count as frames.
+    motion: each sequence's ``poses.txt`` or ``speed.csv`` gives every sample the distance the
+        camera moved (:mod:`depthbins.data.motion`), for ``supervision=mv``; a sequence without
+        either is refused at set-up.
     """
 
     #: no Eigen test list: the training job skips its test stage
@@ -65,7 +68,18 @@ class FolderDataModule(KittiDataModule):
         return FolderTripletDataset(
             self.sequences, entries, self.height, self.width, self.frame_offsets, self.num_scales, self.source_scales,
             is_train=is_train, resampler=self.resampler, seed=self.seed, cache_dir=self.cache_dir,
+            trajectories=self.trajectories(entries, "the " + ("training" if is_train else "validation") + " targets"),
         )
+
+    def trajectory(self, folder: str):
+        from depthbins.data.motion import POSES_FILE, SPEED_FILE, MotionError, folder_trajectory
+
+        seq = self.sequences[folder]
+        found = folder_trajectory(seq.frames[0].parent, len(seq.frames))
+        if found is None:
+            raise MotionError(f"{seq.frames[0].parent}: sequence {folder!r} has neither {POSES_FILE} nor {SPEED_FILE}; velocity supervision "
+                              "(supervision=mv) needs one per sequence (depthbins-prepare-video speed=<m/s> writes a constant-speed one)")
+        return found
 
     def setup(self, stage: str | None = None) -> None:
         if self.folder_split_dir and not self.split_dir.is_dir():

@@ -122,10 +122,13 @@ def _small_grey(frame: np.ndarray) -> np.ndarray:
 
 
 def prepare_video(video: str | Path, output: str | Path, fps: float = 10.0, K: np.ndarray | None = None, hfov: float | None = None,
-                  width: int | None = None, static_threshold: float = 0.01, ext: str = "jpg", force: bool = False) -> VideoSummary:
+                  width: int | None = None, static_threshold: float = 0.01, ext: str = "jpg", force: bool = False,
+                  speed: float | None = None) -> VideoSummary:
     """One video → ``<output>/<stem>/`` (see the module docstring). ``K``: 3x3 in the video's
     pixels; ``hfov``: degrees, when there is no K. ``force``: replace an existing sequence folder
-    (refused otherwise: nothing already written is replaced silently)."""
+    (refused otherwise: nothing already written is replaced silently). ``speed``: the vehicle's
+    constant speed in m/s: writes ``speed.csv`` (each kept frame's time in the video and the speed),
+    which velocity supervision (``supervision=mv``) reads for metric depth."""
     video, output = Path(video), Path(output)
     if (K is None) == (hfov is None):
         raise ValueError("give the camera either as fx, fy, cx, cy (in the video's pixels) or as hfov (degrees), not both or neither")
@@ -135,17 +138,19 @@ def prepare_video(video: str | Path, output: str | Path, fps: float = 10.0, K: n
         raise ValueError(f"static_threshold must lie in [0, 1) (a fraction of the grey range), got {static_threshold}")
     if ext not in ("jpg", "png"):
         raise ValueError(f"ext must be jpg or png, got {ext!r}")
+    if speed is not None and not (math.isfinite(speed) and speed > 0):
+        raise ValueError(f"speed is the vehicle's constant speed in m/s and must be positive, got {speed}")
     if not video.is_file():
         raise DataError(f"{video}: the video does not exist")
     sequence = output / video.stem
     if sequence.exists() and any(sequence.iterdir()) and not force:
         raise FileExistsError(f"{sequence} exists and is not empty; pass force=true to replace it")
     with _OpenVideo(video) as opened:
-        return _convert(opened, sequence, fps, K, hfov, width, static_threshold, ext)
+        return _convert(opened, sequence, fps, K, hfov, width, static_threshold, ext, speed)
 
 
 def _convert(opened: _OpenVideo, sequence: Path, fps: float, K: np.ndarray | None, hfov: float | None, width: int | None,
-             static_threshold: float, ext: str) -> VideoSummary:
+             static_threshold: float, ext: str, speed: float | None = None) -> VideoSummary:
     video = opened.path
     native_h, native_w = opened.size
     size = (int(round(native_h * width / native_w)), int(width)) if width and width != native_w else (native_h, native_w)
@@ -163,7 +168,7 @@ def _convert(opened: _OpenVideo, sequence: Path, fps: float, K: np.ndarray | Non
         shutil.rmtree(sequence)  # force=true (checked above)
     summary = VideoSummary(video, sequence, source_fps=opened.fps, size=size)
     rate = summary.source_fps or fps  # a video without a frame rate: every frame
-    last_slot, last = -1, None
+    last_slot, last, times = -1, None, []
     params = [cv2.IMWRITE_JPEG_QUALITY, 95] if ext == "jpg" else []
     sequence.mkdir(parents=True, exist_ok=True)
     try:
@@ -188,10 +193,18 @@ def _convert(opened: _OpenVideo, sequence: Path, fps: float, K: np.ndarray | Non
             if not cv2.imwrite(str(path), frame, params):
                 raise OSError(f"{path}: cannot write the frame")
             summary.kept += 1
+            times.append(index / rate)
         write_cam_txt(sequence / CAM_TXT, K)
+        if speed is not None:
+            from depthbins.data.motion import SPEED_FILE, write_speed_csv
+
+            write_speed_csv(sequence / SPEED_FILE, times, [speed] * len(times))
     except BaseException:
         shutil.rmtree(sequence, ignore_errors=True)  # a half-written sequence would train on a fragment
         raise
+    if speed is not None and summary.dropped_static:
+        warnings.warn(f"{video.name}: {summary.dropped_static} static frame(s) dropped: with a constant speed, supervision=mv refuses the "
+                      "triplets across those gaps (the vehicle was likely stopped); static_threshold=0 keeps every frame", stacklevel=3)
     if summary.kept < 3:
         warnings.warn(f"{video.name}: only {summary.kept} frame(s) kept; training needs at least the span of data.frame_offsets in a sequence "
                       "(lower static_threshold, or raise fps)", stacklevel=3)

@@ -33,7 +33,8 @@ class TripletSample(TypedDict, total=False):
     uint8 (scale 0 only unless all scales are asked for); ``K``/``inv_K``: ``(num_scales, 4, 4)``;
     ``flip``: bool; ``index``: int; ``depth_gt``: ``(1, h_gt, w_gt)`` float32 when asked for;
     ``stereo_T``: ``(4, 4)`` float32, the fixed target → other-camera transform, with stereo (the
-    stereo frame is then the last source)."""
+    stereo frame is then the last source); ``distance``: ``(S_t,)`` float32 metres the camera moved
+    to each temporal source, with recorded motion (:mod:`depthbins.data.motion`)."""
 
     target: list[Tensor]
     sources: list[Tensor]
@@ -43,6 +44,7 @@ class TripletSample(TypedDict, total=False):
     index: int
     depth_gt: Tensor
     stereo_T: Tensor
+    distance: Tensor
 
 
 def _chw(img: np.ndarray) -> Tensor:
@@ -65,6 +67,8 @@ class KittiRawDataset(Dataset):
         ``(H, W)`` — Monodepth2's validation depth (it uses 375×1242).
     stereo: add the other camera's frame as the last source, with Monodepth2's fixed transform
         (:func:`stereo_transform`).
+    trajectories: ``{folder: Trajectory}`` of every folder the entries name: each sample then
+        carries the recorded ``distance`` to its temporal sources (velocity supervision).
     """
 
     def __init__(
@@ -84,6 +88,7 @@ class KittiRawDataset(Dataset):
         seed: int = 0,
         cache_dir: str | Path | None = None,
         stereo: bool = False,
+        trajectories: dict | None = None,
     ):
         if intrinsics not in INTRINSICS:
             raise ValueError(f"data.intrinsics must be one of {INTRINSICS}, got {intrinsics!r}")
@@ -106,6 +111,7 @@ class KittiRawDataset(Dataset):
         self._averaged = scale_intrinsics(DEFAULT_NORMALISED_K, self.width, self.height, num_scales)
         self.cache = PyramidCache(cache_dir) if cache_dir else None
         self.stereo = bool(stereo)
+        self.trajectories = trajectories
 
     def image_path(self, entry: SplitEntry, frame: int, side: str) -> Path:
         """Where frame ``frame`` of ``side`` of this line's drive is (the KITTI raw layout)."""
@@ -173,6 +179,8 @@ class KittiRawDataset(Dataset):
             sample["depth_gt"] = torch.from_numpy(self.depth_gt(entry, flip))[None]
         if self.stereo:
             sample["stereo_T"] = torch.from_numpy(stereo_transform(entry.side, flip))
+        if self.trajectories is not None:
+            sample["distance"] = torch.from_numpy(self.trajectories[entry.folder].distances(entry.frame, self.frame_offsets[1:], entry.side))
         return sample
 
     def depth_gt(self, entry: SplitEntry, flip: bool = False) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Write synthetic drives in KITTI raw's layout, with calibration, Velodyne scans, splits and GT.
+"""Write synthetic drives in KITTI raw's layout, with calibration, Velodyne scans, OXTS, splits and GT.
 
 The camera rig copies KITTI's: cameras 2 and 3 at 1.65 m, 6 cm left and 47 cm right of the
 (rectified) reference camera 0, the HDL-64E 8 cm above and 27 cm behind it, KITTI's velo-to-cam
@@ -20,6 +20,7 @@ import numpy as np
 
 from depthbins.data.kitti.calibration import CAM_TO_CAM, VELO_TO_CAM, write_calib_file
 from depthbins.data.kitti.layout import velodyne_path
+from depthbins.data.kitti.oxts import IMU_TO_VELO, poses_to_records, write_oxts
 from depthbins.data.synthetic.render import Caster
 from depthbins.data.synthetic.scene import Scene, make_scene
 
@@ -32,6 +33,10 @@ CAMERA_X = {2: -0.0622, 3: 0.4706}
 #: KITTI's velo→cam rotation and translation (2011_09_26).
 VELO_R = np.array([7.533745e-03, -9.999714e-01, -6.166020e-04, 1.480249e-02, 7.280733e-04, -9.998902e-01, 9.998621e-01, 7.523790e-03, 1.480755e-02]).reshape(3, 3)
 VELO_T = np.array([-4.069766e-03, -7.631618e-02, -2.717806e-01])
+#: KITTI's IMU→velo rotation and translation (2011_09_26): the OXTS unit 0.81 m behind, 0.32 m left
+#: of and 0.80 m below the Velodyne.
+IMU_R = np.array([9.999976e-01, 7.553071e-04, -2.035826e-03, -7.854027e-04, 9.998898e-01, -1.482298e-02, 2.024406e-03, 1.482454e-02, 9.998881e-01]).reshape(3, 3)
+IMU_T = np.array([-8.086759e-01, 3.195559e-01, -7.997231e-01])
 #: Recording dates and their (slightly different) image sizes, like KITTI's five Eigen test dates.
 DATES = {"2011_09_26": (375, 1242), "2011_09_28": (370, 1224), "2011_09_30": (376, 1241)}
 BEAMS = 64
@@ -102,6 +107,17 @@ def calibration(config: SynthConfig, date: str) -> tuple[dict, dict]:
     return c2c, v2c
 
 
+def imu_to_velo() -> dict:
+    """``calib_imu_to_velo.txt`` contents (KITTI's keys)."""
+    return {"calib_time": "25-May-2012 16:47:16", "R": IMU_R.ravel(), "T": IMU_T}
+
+
+def _matrix(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    M = np.eye(4)
+    M[:3, :3], M[:3, 3] = R, t
+    return M
+
+
 class SyntheticDrive:
     """One drive: scene, camera trajectory, and renderers for both cameras and the Velodyne."""
 
@@ -128,6 +144,17 @@ class SyntheticDrive:
         right = np.array([np.sin(heading), -np.cos(heading), 0.0])
         down = np.array([0.0, 0.0, -1.0])
         return centre, np.stack([right, down, fwd], 1)
+
+    def imu_poses(self) -> np.ndarray:
+        """``(frames, 4, 4)`` IMU → world poses of the rig (camera 0's pose and KITTI's
+        IMU → Velodyne → camera 0 chain): what the drive's ``oxts/`` records."""
+        cam0_from_imu = _matrix(VELO_R, VELO_T) @ _matrix(IMU_R, IMU_T)
+        return np.stack([_matrix(R, centre) @ cam0_from_imu for centre, R in map(self.camera_pose, range(self.config.frames))])
+
+    def camera_centre(self, frame: int, camera: int = 2) -> np.ndarray:
+        """Camera ``camera``'s centre in the world at ``frame`` (metres)."""
+        centre0, R = self.camera_pose(frame)
+        return centre0 + R @ np.array([CAMERA_X[camera], 0.0, 0.0])
 
     def render(self, frame: int, camera: int = 2) -> tuple[np.ndarray, np.ndarray]:
         """RGB ``(H, W, 3)`` uint8 and exact depth ``(H, W)`` float32 (camera z; 0 for sky)."""
@@ -229,6 +256,7 @@ def _write_drive(args: tuple[SynthConfig, int]) -> list[str]:
             if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params):
                 raise OSError(f"{path}: could not write image")
         drive.velodyne(frame).tofile(velodyne_path(config.root, drive.folder, frame))
+    write_oxts(base, poses_to_records(drive.imu_poses()))
     return [drive.folder]
 
 
@@ -243,6 +271,7 @@ def generate_dataset(config: SynthConfig, progress: bool = True) -> Path:
         c2c, v2c = calibration(config, date)
         write_calib_file(root / date / CAM_TO_CAM, c2c) if (root / date).mkdir(parents=True, exist_ok=True) is None else None
         write_calib_file(root / date / VELO_TO_CAM, v2c)
+        write_calib_file(root / date / IMU_TO_VELO, imu_to_velo())
     jobs = [(config, i) for i in range(config.drives)]
     done = 0
     if config.workers > 1 and len(jobs) > 1:
