@@ -18,6 +18,8 @@ static_threshold: 0.01   # drop a frame whose mean grey difference to the last k
 ext: jpg
 force: false             # replace existing sequence folders
 speed: null              # the vehicle's constant speed in m/s: writes speed.csv for metric training (supervision=mv)
+gps: null                # or a GPS track (.gpx, or .csv of timestamp,lat,lon[,alt]) whose time 0 is the video's first frame: writes poses.txt
+gps_offset: 0.0          # seconds: a frame at video time t is at track time t + gps_offset
 
 hydra:
   output_subdir: null

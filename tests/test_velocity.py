@@ -64,7 +64,8 @@ def test_the_velocity_term_reaches_the_pose_net_through_the_real_step():
     from depthbins.stack import build_model
 
     torch.manual_seed(0)
-    model = build_model(["supervision=mv", "loss.velocity_weight=1.0", "discretization=addv", "bins=8", "accel.staging=images"])
+    model = build_model(["supervision=mv", "loss.velocity_weight=1.0", "loss.velocity_scale=network", "discretization=addv", "bins=8",
+                         "accel.staging=images"])
     B, H, W = 2, 64, 96
     target = [torch.rand(B, 3, H // 2**s, W // 2**s) for s in range(4)]
     sources = [torch.rand(B, 2, 3, H, W)]
@@ -78,3 +79,30 @@ def test_the_velocity_term_reaches_the_pose_net_through_the_real_step():
     with_term.losses.parts["velocity"].backward()
     assert pose_param.grad is not None and pose_param.grad.abs().sum() > 0
     assert all(p.grad is None for p in model.depth_net.parameters())  # the term reads only the poses
+
+
+def test_the_tracked_scale_turns_proportional_translations_into_metres_and_follows_training_only():
+    from depthbins.losses.objective import LossOutput, SelfSupervisedObjective
+
+    objective = SelfSupervisedObjective(velocity_weight=0.05, velocity_scale="tracked", velocity_momentum=0.5)
+    base = lambda: LossOutput(loss=torch.tensor(1.0), terms={}, parts={})  # noqa: E731
+    T = _poses([[[0.02, 0.0, 0.0], [0.0, 0.0, 0.04]]]).float()  # network units: 1/50 of the metres below
+    distance = torch.tensor([[1.0, 2.0]])
+    out = objective.add_velocity(base(), T, distance)
+    assert objective.metres_per_unit() == pytest.approx(50.0, rel=1e-6)  # the first batch sets it
+    assert out.terms["velocity"].item() == pytest.approx(0.0, abs=1e-5) and out.terms["translation_ratio"].item() == pytest.approx(1.0, rel=1e-5)
+    assert out.terms["metres_per_unit"].item() == pytest.approx(50.0, rel=1e-6)
+    # a batch whose translations are twice as long: the log-average moves half-way (momentum 0.5), and L_v sees the mismatch
+    out = objective.add_velocity(base(), _poses([[[0.04, 0, 0], [0, 0, 0.08]]]).float(), distance)
+    assert objective.metres_per_unit() == pytest.approx(50.0 / 2**0.5, rel=1e-6)
+    assert out.terms["velocity"].item() == pytest.approx(((0.04 * 50 / 2**0.5 - 1) + (0.08 * 50 / 2**0.5 - 2)) / 2, rel=1e-5)
+    # evaluation (and no_grad) never moves it; the state dict carries it
+    objective.eval()
+    objective.add_velocity(base(), _poses([[[1.0, 0, 0], [1.0, 0, 0]]]).float(), distance)
+    assert objective.metres_per_unit() == pytest.approx(50.0 / 2**0.5, rel=1e-6)
+    fresh = SelfSupervisedObjective(velocity_weight=0.05, velocity_scale="tracked")
+    fresh.load_state_dict(objective.state_dict())
+    assert fresh.metres_per_unit() == objective.metres_per_unit()
+    assert "motion_scale.log_scale" not in SelfSupervisedObjective().state_dict()  # untracked models (and older checkpoints) have none
+    with pytest.raises(ValueError, match=r"loss.velocity_scale must be one of \('network', 'tracked'\)"):
+        SelfSupervisedObjective(velocity_scale="learned")

@@ -15,4 +15,6 @@ identity_noise: 1.0e-5
 align_corners: false         # Monodepth2 on current torch; true = consistent grid_sample convention
 keep_maps: false
 velocity_weight: 0.0         # L_v, the pose translations held to the recorded motion (PackNet: 0.05; supervision=mv sets it)
+velocity_scale: network      # network: the network's units must become metres (PackNet); tracked: x one tracked scalar (supervision=mv)
+velocity_momentum: 0.99      # the tracked scale's moving average, per step
 compile: ${accel.compile}     # an execution choice (conf/accel/): SSIM + L1 and the sampling grid through torch.compile

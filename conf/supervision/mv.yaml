@@ -10,6 +10,7 @@ data:
   motion: true
 loss:
   velocity_weight: 0.05      # PackNet's weight of L_v
+  velocity_scale: tracked    # one tracked scalar turns the network's units into metres (network: PackNet's literal reading; src/depthbins/losses/velocity.py)
 model:
   eval_median_scaling: false
   eval_scale_factor: 1.0

@@ -145,3 +145,60 @@ def test_a_folder_sequences_poses_txt_gives_the_camera_centres_and_a_wrong_count
     (seq / "poses.txt").write_text("\n".join(lines[:2] + ["1 0 0 nan 0 1 0 0 0 0 1 2"]) + "\n")
     with pytest.raises(MotionError, match=r"poses.txt:3: expected 12 finite numbers .* NaN"):
         folder_trajectory(seq, 3)
+
+
+def test_a_gps_track_in_csv_or_gpx_gives_the_cameras_positions_at_the_frames(tmp_path):
+    from depthbins.data.kitti.oxts import EARTH_RADIUS
+    from depthbins.data.motion import gps_centres, read_gps
+
+    # 10 m/s due north at 49 degrees: one degree of latitude is scale * R * d(log tan) ~ 111 km at the equator
+    lat0, lon0 = 49.0, 8.4
+    scale = math.cos(math.radians(lat0))
+    north = lambda metres: math.degrees(2 * math.atan(math.exp((scale * EARTH_RADIUS * math.log(math.tan(math.radians(90 + lat0) / 2)) + metres)  # noqa: E731
+                                                              / (scale * EARTH_RADIUS))) - 90)
+    csv_path = tmp_path / "track.csv"
+    csv_path.write_text("timestamp,lat,lon\n" + "".join(f"{t},{north(10.0 * t)!r},{lon0}\n" for t in (0.0, 1.0, 2.0)))
+    times, lla = read_gps(csv_path)
+    centres = gps_centres(np.array([0.0, 0.1, 0.25, 1.5]), times, lla, str(csv_path))
+    np.testing.assert_allclose(centres[:, 1], [0.0, 1.0, 2.5, 15.0], atol=1e-4)  # latitude interpolated linearly: ~1e-6 off Mercator-linear
+    np.testing.assert_allclose(centres[:, [0, 2]], 0.0, atol=1e-9)
+    gpx = tmp_path / "track.gpx"
+    pts = "".join(f'<trkpt lat="{north(10.0 * t)!r}" lon="{lon0}"><ele>110</ele><time>2026-05-01T10:00:0{t}Z</time></trkpt>' for t in (0, 1, 2))
+    gpx.write_text(f'<?xml version="1.0"?><gpx xmlns="http://www.topografix.com/GPX/1/1"><trk><trkseg>{pts}</trkseg></trk></gpx>')
+    times_gpx, lla_gpx = read_gps(gpx)
+    np.testing.assert_allclose(times_gpx, [0.0, 1.0, 2.0])
+    np.testing.assert_allclose(gps_centres(np.array([0.0, 0.5]), times_gpx, lla_gpx, str(gpx))[:, 1], [0.0, 5.0], atol=1e-4)
+    with pytest.raises(MotionError, match=r"track.csv: the track covers 0.00–2.00 s, but frame 1 is at 2.50 s"):
+        gps_centres(np.array([0.0, 2.5]), times, lla, str(csv_path))
+    csv_path.write_text("0,49,8.4\n1,nan,8.4\n")
+    with pytest.raises(MotionError, match=r"track.csv: point 2 holds a NaN"):
+        read_gps(csv_path)
+
+
+def test_prepare_video_writes_poses_from_a_gps_track_and_refuses_a_track_that_does_not_cover_the_video(tmp_path):
+    import cv2
+
+    from depthbins.data.folder.video import prepare_video
+    from depthbins.data.motion import read_gps
+
+    video = tmp_path / "drive.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 48))
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        writer.write(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8))
+    writer.release()
+    track = tmp_path / "track.csv"
+    track.write_text("timestamp,lat,lon,alt\n0.0,49.0,8.4,100\n1.0,49.0,8.4001,100\n")  # east at ~7.3 m/s (0.0001 deg of longitude at 49 deg)
+    summary = prepare_video(video, tmp_path / "out", fps=10, hfov=80.0, static_threshold=0.0, gps=track)
+    assert summary.kept == 6
+    poses = np.loadtxt(tmp_path / "out" / "drive" / "poses.txt").reshape(-1, 3, 4)
+    step = np.linalg.norm(np.diff(poses[:, :, 3], axis=0), axis=1)
+    east = 0.0001 * math.pi / 180 * EARTH_RADIUS * math.cos(math.radians(49.0))  # the devkit's Mercator x over 1 s
+    np.testing.assert_allclose(step, east / 10, rtol=1e-6)
+    np.testing.assert_allclose(poses[:, :, :3], np.broadcast_to(np.eye(3), (6, 3, 3)))
+    assert read_gps(track)[0][-1] == 1.0
+    with pytest.raises(MotionError, match=r"track.csv: the track covers 0.00–1.00 s, but frame 5 is at 1.10 s"):
+        prepare_video(video, tmp_path / "out2", fps=10, hfov=80.0, static_threshold=0.0, gps=track, gps_offset=0.6)
+    assert not (tmp_path / "out2" / "drive").exists()  # nothing half-written
+    with pytest.raises(ValueError, match="either as speed= .* or as gps="):
+        prepare_video(video, tmp_path / "out3", fps=10, hfov=80.0, gps=track, speed=5.0)

@@ -31,14 +31,16 @@ def main(cfg: DictConfig) -> None:
     try:
         summaries = prepare_videos(cfg.input, cfg.output, fps=float(cfg.fps), K=K, hfov=cfg.hfov, width=cfg.width,
                                    static_threshold=float(cfg.static_threshold), ext=cfg.ext, force=bool(cfg.force),
-                                   speed=None if cfg.get("speed") is None else float(cfg.speed))
+                                   speed=None if cfg.get("speed") is None else float(cfg.speed), gps=cfg.get("gps"),
+                                   gps_offset=float(cfg.get("gps_offset") or 0.0))
     except (DataError, FileExistsError, ValueError, OSError) as err:
         sys.exit(f"depthbins-prepare-video: {err}")
     for s in summaries:
         print(s.line())
     kept = sum(s.kept for s in summaries)
     print(f"wrote {kept} frames in {len(summaries)} sequence(s) under {cfg.output} ({time.perf_counter() - t0:.1f} s); "
-          f"train with: depthbins-train data=folder data.root={cfg.output}" + (" supervision=mv (metric, from speed.csv)" if cfg.get("speed") is not None else ""))
+          f"train with: depthbins-train data=folder data.root={cfg.output}" + (" supervision=mv (metric, from speed.csv)" if cfg.get("speed") is not None else "")
+          + (" supervision=mv (metric, from the GPS track's poses.txt)" if cfg.get("gps") is not None else ""))
 
 
 if __name__ == "__main__":

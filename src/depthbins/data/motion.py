@@ -207,3 +207,80 @@ def odometry_trajectory(root: str | Path, sequence: str | int) -> Trajectory:
         offset = np.array([-P[0, 3] / P[0, 0], 0.0, 0.0, 1.0])
         centres[side] = (T @ offset)[:, :3]
     return Trajectory(str(path), centres=centres)
+
+
+def read_gps(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """A GPS track: ``(times (N,) seconds, lat_lon_alt (N, 3) degrees, degrees, metres)``.
+
+    - ``.csv``: ``timestamp,lat,lon[,alt]`` rows (seconds; an optional header line);
+    - ``.gpx``: every ``<trkpt lat= lon=>`` with its ``<time>`` (ISO 8601) and optional ``<ele>``,
+      times in seconds since the first point.
+
+    Timestamps must increase; a missing altitude is 0 (the distance is then the ground distance)."""
+    path = Path(path)
+    if not path.is_file():
+        raise MotionError(f"{path}: the GPS file is missing")
+    rows = []
+    if path.suffix.lower() == ".gpx":
+        import xml.etree.ElementTree as ET
+
+        try:
+            points = [e for e in ET.parse(path).iter() if e.tag.rsplit("}", 1)[-1] == "trkpt"]
+        except ET.ParseError as err:
+            raise MotionError(f"{path}: not a GPX file ({err})") from None
+        first = None
+        for number, p in enumerate(points, 1):
+            child = {c.tag.rsplit("}", 1)[-1]: (c.text or "").strip() for c in p}
+            if "time" not in child:
+                raise MotionError(f"{path}: track point {number} has no <time>")
+            try:
+                t = np.datetime64(child["time"].rstrip("Z").split("+")[0], "ns")
+                lat, lon, alt = float(p.attrib["lat"]), float(p.attrib["lon"]), float(child.get("ele", 0.0) or 0.0)
+            except (KeyError, ValueError) as err:
+                raise MotionError(f"{path}: track point {number} is malformed ({err})") from None
+            first = t if first is None else first
+            rows.append(((t - first).astype(np.int64) / 1e9, lat, lon, alt))
+    else:
+        for number, line in enumerate(path.read_text().splitlines(), 1):
+            cells = [c.strip() for c in line.split(",")]
+            if not line.strip() or (number == 1 and not all(map(_is_number, cells))):
+                continue
+            if len(cells) not in (3, 4) or not all(map(_is_number, cells)):
+                raise MotionError(f"{path}:{number}: expected 'timestamp,lat,lon[,alt]' (seconds, degrees, metres), got {line.strip()[:60]!r}")
+            values = [float(c) for c in cells] + ([0.0] if len(cells) == 3 else [])
+            rows.append(tuple(values))
+    if len(rows) < 2:
+        raise MotionError(f"{path}: a GPS track needs at least two points, found {len(rows)}")
+    data = np.array(rows, dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(data).all(1))
+    if bad.size:
+        raise MotionError(f"{path}: point {bad[0] + 1} holds a NaN or Inf")
+    return check_times(data[:, 0], str(path)), data[:, 1:]
+
+
+def gps_centres(frame_times: np.ndarray, gps_times: np.ndarray, lat_lon_alt: np.ndarray, source: str) -> np.ndarray:
+    """``(N, 3)`` metres (east, north, up) of the track at each frame time, interpolated linearly
+    and projected like KITTI's OXTS (Mercator with the first point's scale); a frame outside the
+    track's time span is refused."""
+    from depthbins.data.kitti.oxts import mercator
+
+    frame_times = np.asarray(frame_times, dtype=np.float64)
+    outside = np.flatnonzero((frame_times < gps_times[0] - 1e-9) | (frame_times > gps_times[-1] + 1e-9))
+    if outside.size:
+        raise MotionError(f"{source}: the track covers {gps_times[0]:.2f}–{gps_times[-1]:.2f} s, but frame {outside[0]} is at {frame_times[outside[0]]:.2f} s "
+                          "(gps_offset= shifts the video against the track)")
+    lat, lon, alt = (np.interp(frame_times, gps_times, lat_lon_alt[:, k]) for k in range(3))
+    x, y = mercator(lat, lon, np.cos(lat_lon_alt[0, 0] * np.pi / 180.0))
+    centres = np.stack([x, y, alt], 1)
+    return centres - centres[0]
+
+
+def write_pose_lines(path: str | Path, centres: np.ndarray) -> None:
+    """``poses.txt`` (KITTI odometry's layout) from camera centres with identity rotations: the
+    layout velocity supervision reads (it reads only the centres)."""
+    lines = []
+    for c in np.asarray(centres, dtype=np.float64):
+        T = np.eye(4)[:3]
+        T[:, 3] = c
+        lines.append(" ".join(f"{v:.9e}" for v in T.ravel()))
+    Path(path).write_text("\n".join(lines) + "\n")

@@ -222,7 +222,7 @@ class DepthModule(L.LightningModule):
         self.log("val/loss", out.losses.loss, prog_bar=True, batch_size=B, sync_dist=True)
         # the photometric loss and a constant-depth predictor's: what validation says without depth ground truth
         self.log("val/photometric", out.losses.terms["photometric/0"], batch_size=B, sync_dist=True)
-        for name in ("velocity", "translation_ratio"):  # with recorded motion (data.motion): how metric the poses are
+        for name in ("velocity", "translation_ratio", "metres_per_unit"):  # with recorded motion (data.motion): how metric the poses are
             if name in out.losses.terms:
                 self.log(f"val/{name}", out.losses.terms[name], batch_size=B, sync_dist=True)
         if "depth_gt" not in batch:
@@ -255,7 +255,16 @@ class DepthModule(L.LightningModule):
         if self.save_predictions:
             self._kept.append((torch.as_tensor(batch["index"]).cpu(), scaled[:, 0].float().cpu(), {k: v[:, 0].float().cpu() for k, v in (maps or {}).items()}))
 
+    def metres_per_unit(self) -> float:
+        """What the network's depth is multiplied by for metres beyond ``eval_scale_factor``: the
+        scale tracked from the recorded motion (``loss.velocity_scale=tracked``), else 1."""
+        return self.model.objective.metres_per_unit()
+
+    def on_validation_start(self) -> None:
+        self.val_metric.scale_factor = self._eval_scaling[1] * self.metres_per_unit()
+
     def on_test_start(self) -> None:
+        self.test_metric.scale_factor = self._eval_scaling[1] * self.metres_per_unit()
         self.drop_inference_net()
 
     def on_test_end(self) -> None:

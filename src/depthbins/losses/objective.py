@@ -40,7 +40,7 @@ from depthbins.losses.photometric import IDENTITY_NOISE, min_reprojection, photo
 from depthbins.losses.ssim import TargetStatistics, target_statistics
 from depthbins.losses.smoothness import edge_aware_smoothness, mean_normalise
 from depthbins.losses.uniformizing import NORMS, SCOPES, VARIANTS, mask_to_weights, uniformizing_loss
-from depthbins.losses.velocity import velocity_loss
+from depthbins.losses.velocity import SCALES, MotionScale, velocity_loss
 from depthbins.precision import float32_region
 
 
@@ -129,6 +129,10 @@ class SelfSupervisedObjective(nn.Module):
         velocity_weight: the weight of the velocity loss ``L_v`` (:mod:`depthbins.losses.velocity`;
             PackNet's 0.05 under ``supervision=mv``, 0 = not optimised; logged whenever the batch
             carries the distances).
+        velocity_scale: ``network`` (PackNet's literal L_v: the network's units must become metres)
+            or ``tracked`` (one tracked scalar turns them into metres, :class:`~depthbins.losses.velocity.MotionScale`);
+            :mod:`depthbins.losses.velocity` says why ``supervision=mv`` tracks it.
+        velocity_momentum: the tracked scale's moving-average momentum per step.
     """
 
     def __init__(self, ssim_weight: float = 0.85, smoothness_weight: float = 1e-3, uniformizing_weight: float = 1.0,
@@ -136,11 +140,17 @@ class SelfSupervisedObjective(nn.Module):
                  uniformizing_delta: float | None = None, uniformizing_warmup_steps: int = 0, automask: bool = True,
                  avg_reprojection: bool = False, v1_multiscale: bool = False, identity_noise: float = IDENTITY_NOISE,
                  align_corners: bool = False, min_depth: float | None = None, max_depth: float | None = None,
-                 keep_maps: bool = False, compile: bool = False, velocity_weight: float = 0.0):
+                 keep_maps: bool = False, compile: bool = False, velocity_weight: float = 0.0, velocity_scale: str = "network",
+                 velocity_momentum: float = 0.99):
         super().__init__()
         if not velocity_weight >= 0.0:
             raise ValueError(f"loss.velocity_weight must be >= 0, got {velocity_weight}")
+        if velocity_scale not in SCALES:
+            raise ValueError(f"loss.velocity_scale must be one of {SCALES}, got {velocity_scale!r}")
         self.velocity_weight = float(velocity_weight)
+        self.velocity_scale = velocity_scale
+        # a checkpoint's state dict has the scale only where it was tracked (older checkpoints load as before)
+        self.motion_scale = MotionScale(velocity_momentum) if velocity_scale == "tracked" else None
         if uniformizing_variant not in VARIANTS:
             raise ValueError(f"loss.uniformizing_variant must be one of {VARIANTS}, got {uniformizing_variant!r}")
         if uniformizing_norm not in NORMS:
@@ -273,21 +283,32 @@ class SelfSupervisedObjective(nn.Module):
             parts["uniformizing"] = sum(alpha3 * r.uniform for r in results.values() if r.uniform is not None) / n
         return LossOutput(loss=sum(r.loss for r in results.values()) / n, terms=terms, maps=maps, parts=parts)
 
+    def metres_per_unit(self) -> float:
+        """What the network's depth and translations are multiplied by to give metres: the tracked
+        scale (``velocity_scale=tracked``), else 1."""
+        return self.motion_scale.scale if self.motion_scale is not None else 1.0
+
     def add_velocity(self, losses: LossOutput, T: Tensor, distance: Tensor | None) -> LossOutput:
         """``losses`` with ``velocity_weight · L_v`` added to its loss (and ``parts["velocity"]``) and
-        ``L_v`` and the ratio of the predicted to the recorded mean distance in its terms
-        (``velocity``, ``translation_ratio``: 1 once the poses are metric), for the ``(B, S, 4, 4)`` poses ``T`` whose first
+        ``L_v`` and the ratio of the predicted (times :meth:`metres_per_unit`) to the recorded mean
+        distance in its terms (``velocity``, ``translation_ratio``: 1 once the poses are metric;
+        ``metres_per_unit`` where tracked), for the ``(B, S, 4, 4)`` poses ``T`` whose first
         ``distance.shape[1]`` sources are temporal and ``distance (B, S_t)`` metres. Without
         distances: ``losses`` unchanged, or ``ValueError`` when the term is weighted."""
         if distance is None:
             if self.velocity_weight:
                 raise ValueError("loss.velocity_weight > 0 needs the batches' recorded distances: data.motion=true (supervision=mv does both)")
             return losses
-        term = velocity_loss(T[:, : distance.shape[1]], distance)
+        T = T[:, : distance.shape[1]]
+        lengths = torch.linalg.vector_norm(T[..., :3, 3].detach(), dim=-1)
+        if self.motion_scale is not None and self.training and torch.is_grad_enabled():
+            self.motion_scale.update(lengths, distance)
+        scale = self.metres_per_unit()
+        term = velocity_loss(T, distance, scale)
         losses.terms["velocity"] = term.detach()
-        with torch.no_grad():
-            lengths = torch.linalg.vector_norm(T[:, : distance.shape[1], :3, 3], dim=-1)
-            losses.terms["translation_ratio"] = lengths.mean() / distance.to(lengths.dtype).mean().clamp_min(1e-6)
+        losses.terms["translation_ratio"] = scale * lengths.mean() / distance.to(lengths.dtype).mean().clamp_min(1e-6)
+        if self.motion_scale is not None:
+            losses.terms["metres_per_unit"] = torch.tensor(scale)
         if self.velocity_weight:
             weighted = self.velocity_weight * term
             losses.loss = losses.loss + weighted

@@ -7,21 +7,70 @@ predicted target → source transform and ``‖t‖`` the metres between the two
 the source camera, so its length is the distance between the two centres whatever the rotation.
 The photometric loss ties the depth's scale to the poses', so holding the poses to metres makes
 the depth metric. The stereo source (a fixed transform) is not a pose prediction and is not held.
+
+**Two readings of "the network's translation"** (``loss.velocity_scale``):
+
+- ``network`` (PackNet's literal loss): ``t̂`` in the network's own units, which must become metres.
+  From scratch the depth network's global scale barely moves at Adam's 1e-4: in the main job
+  (516 steps) the translations reached 2 % of metres with weight 0.05, and with weight 1 they
+  reached metres while the depth stayed at its initial scale and stopped learning (median-scaled
+  Abs Rel 0.49, a constant depth's 0.48). It suits long schedules, where the scale can drift.
+- ``tracked`` (the default of ``supervision=mv``): one scalar ``s`` turns the network's units into
+  metres, ``s = Σ‖t‖ / Σ‖t̂‖`` over the training batches (an exponential moving average of its
+  log, :class:`MotionScale`); ``L_v = mean |s‖t̂‖ − ‖t‖|`` with ``s`` held fixed, so the term
+  holds the translations proportional to the recorded distances (one scale for every frame pair)
+  and the metric depth is ``s · D``. The scale is in the checkpoint; evaluation and prediction
+  multiply by it.
 """
 
 from __future__ import annotations
 
+import math
+
 import torch
+import torch.nn as nn
 from torch import Tensor
 
+SCALES = ("network", "tracked")
 
-def velocity_loss(T: Tensor, distance: Tensor) -> Tensor:
+
+def velocity_loss(T: Tensor, distance: Tensor, scale: float | Tensor = 1.0) -> Tensor:
     """Args:
     T: ``(B, S, 4, 4)`` predicted target → source transforms (the temporal sources).
     distance: ``(B, S)`` metres between the target's and each source's camera centre.
+    scale: metres per network unit (1: the network's units are metres, PackNet's reading).
 
-    Returns the scalar ``mean |‖T[..., :3, 3]‖ − distance|``.
+    Returns the scalar ``mean |scale · ‖T[..., :3, 3]‖ − distance|``.
     """
     if T.dim() != 4 or T.shape[-2:] != (4, 4) or distance.shape != T.shape[:2]:
         raise ValueError(f"velocity_loss: T must be (B, S, 4, 4) and distance (B, S), got {tuple(T.shape)} and {tuple(distance.shape)}")
-    return (torch.linalg.vector_norm(T[..., :3, 3], dim=-1) - distance.to(T.dtype)).abs().mean()
+    return (scale * torch.linalg.vector_norm(T[..., :3, 3], dim=-1) - distance.to(T.dtype)).abs().mean()
+
+
+class MotionScale(nn.Module):
+    """Metres per network unit, tracked over training: ``log s ← m log s + (1 − m) log(Σ‖t‖ / Σ‖t̂‖)``
+    per training batch (the first batch sets it), ``m = momentum``; a buffer, so it is saved in
+    checkpoints and restored on resume. Under DDP each rank tracks its own batches (the ranks agree
+    to the spread of their batches' ratios; rank 0's is saved)."""
+
+    def __init__(self, momentum: float = 0.99):
+        super().__init__()
+        if not 0.0 <= momentum < 1.0:
+            raise ValueError(f"loss.velocity_momentum must lie in [0, 1), got {momentum}")
+        self.momentum = float(momentum)
+        self.register_buffer("log_scale", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("updates", torch.zeros((), dtype=torch.int64))
+
+    @property
+    def scale(self) -> float:
+        return math.exp(float(self.log_scale))
+
+    @torch.no_grad()
+    def update(self, lengths: Tensor, distance: Tensor) -> None:
+        """One training batch: ``lengths (B, S)`` the predicted translations' norms, ``distance (B, S)`` metres."""
+        ratio = distance.double().sum() / lengths.double().sum().clamp_min(1e-12)
+        if not bool(torch.isfinite(ratio)) or ratio <= 0:
+            return
+        m = self.momentum if int(self.updates) else 0.0
+        self.log_scale.mul_(m).add_((1 - m) * ratio.log().to(self.log_scale.device))
+        self.updates += 1

@@ -123,12 +123,16 @@ def _small_grey(frame: np.ndarray) -> np.ndarray:
 
 def prepare_video(video: str | Path, output: str | Path, fps: float = 10.0, K: np.ndarray | None = None, hfov: float | None = None,
                   width: int | None = None, static_threshold: float = 0.01, ext: str = "jpg", force: bool = False,
-                  speed: float | None = None) -> VideoSummary:
+                  speed: float | None = None, gps: str | Path | None = None, gps_offset: float = 0.0) -> VideoSummary:
     """One video → ``<output>/<stem>/`` (see the module docstring). ``K``: 3x3 in the video's
     pixels; ``hfov``: degrees, when there is no K. ``force``: replace an existing sequence folder
     (refused otherwise: nothing already written is replaced silently). ``speed``: the vehicle's
     constant speed in m/s: writes ``speed.csv`` (each kept frame's time in the video and the speed),
-    which velocity supervision (``supervision=mv``) reads for metric depth."""
+    which velocity supervision (``supervision=mv``) reads for metric depth. ``gps``: a track
+    (``.gpx``, or ``.csv`` of ``timestamp,lat,lon[,alt]``; :func:`~depthbins.data.motion.read_gps`)
+    whose time 0 is the video's first frame, shifted by ``gps_offset`` seconds (a frame at video time
+    ``t`` is at track time ``t + gps_offset``): writes ``poses.txt`` with the camera's positions
+    interpolated at each kept frame (identity rotations: only the positions are known)."""
     video, output = Path(video), Path(output)
     if (K is None) == (hfov is None):
         raise ValueError("give the camera either as fx, fy, cx, cy (in the video's pixels) or as hfov (degrees), not both or neither")
@@ -140,17 +144,24 @@ def prepare_video(video: str | Path, output: str | Path, fps: float = 10.0, K: n
         raise ValueError(f"ext must be jpg or png, got {ext!r}")
     if speed is not None and not (math.isfinite(speed) and speed > 0):
         raise ValueError(f"speed is the vehicle's constant speed in m/s and must be positive, got {speed}")
+    if speed is not None and gps is not None:
+        raise ValueError("give the motion either as speed= (m/s) or as gps= (a track), not both")
+    track = None
+    if gps is not None:
+        from depthbins.data.motion import read_gps
+
+        track = (str(gps), *read_gps(gps))  # read (and refused) before any frame is written
     if not video.is_file():
         raise DataError(f"{video}: the video does not exist")
     sequence = output / video.stem
     if sequence.exists() and any(sequence.iterdir()) and not force:
         raise FileExistsError(f"{sequence} exists and is not empty; pass force=true to replace it")
     with _OpenVideo(video) as opened:
-        return _convert(opened, sequence, fps, K, hfov, width, static_threshold, ext, speed)
+        return _convert(opened, sequence, fps, K, hfov, width, static_threshold, ext, speed, track, gps_offset)
 
 
 def _convert(opened: _OpenVideo, sequence: Path, fps: float, K: np.ndarray | None, hfov: float | None, width: int | None,
-             static_threshold: float, ext: str, speed: float | None = None) -> VideoSummary:
+             static_threshold: float, ext: str, speed: float | None = None, track: tuple | None = None, gps_offset: float = 0.0) -> VideoSummary:
     video = opened.path
     native_h, native_w = opened.size
     size = (int(round(native_h * width / native_w)), int(width)) if width and width != native_w else (native_h, native_w)
@@ -199,6 +210,11 @@ def _convert(opened: _OpenVideo, sequence: Path, fps: float, K: np.ndarray | Non
             from depthbins.data.motion import SPEED_FILE, write_speed_csv
 
             write_speed_csv(sequence / SPEED_FILE, times, [speed] * len(times))
+        if track is not None:
+            from depthbins.data.motion import POSES_FILE, gps_centres, write_pose_lines
+
+            source, gps_times, lat_lon_alt = track
+            write_pose_lines(sequence / POSES_FILE, gps_centres(np.asarray(times) + gps_offset, gps_times, lat_lon_alt, source))
     except BaseException:
         shutil.rmtree(sequence, ignore_errors=True)  # a half-written sequence would train on a fragment
         raise
