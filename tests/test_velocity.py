@@ -95,7 +95,9 @@ def test_the_tracked_scale_turns_proportional_translations_into_metres_and_follo
     # a batch whose translations are twice as long: the log-average moves half-way (momentum 0.5), and L_v sees the mismatch
     out = objective.add_velocity(base(), _poses([[[0.04, 0, 0], [0, 0, 0.08]]]).float(), distance)
     assert objective.metres_per_unit() == pytest.approx(50.0 / 2**0.5, rel=1e-6)
-    assert out.terms["velocity"].item() == pytest.approx(((0.04 * 50 / 2**0.5 - 1) + (0.08 * 50 / 2**0.5 - 2)) / 2, rel=1e-5)
+    s = 50.0 / 2**0.5
+    assert out.terms["velocity"].item() == pytest.approx(((0.04 * s - 1) + (0.08 * s - 2)) / 2, rel=1e-5)  # logged in metres
+    assert out.parts["velocity"].item() == pytest.approx(0.05 * ((0.04 - 1 / s) + (0.08 - 2 / s)) / 2, rel=1e-5)  # optimised in network units
     # evaluation (and no_grad) never moves it; the state dict carries it
     objective.eval()
     objective.add_velocity(base(), _poses([[[1.0, 0, 0], [1.0, 0, 0]]]).float(), distance)

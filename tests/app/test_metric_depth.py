@@ -26,9 +26,8 @@ def test_supervision_mv_trains_a_metric_model_that_eval_scores_in_metres_beside_
     ckpt = run_dir / "checkpoints" / "last.ckpt"
     saved = torch.load(ckpt, map_location="cpu", weights_only=True)
     assert saved["hyper_parameters"]["metric"] is True and saved["depthbins_config"]["loss"]["velocity_weight"] == 0.05
-    logged = (run_dir / "csv" / "metrics.csv").read_text() if (run_dir / "csv" / "metrics.csv").is_file() else "".join(
-        p.read_text() for p in run_dir.rglob("metrics.csv"))
-    assert "train/velocity" in logged and "train/translation_ratio" in logged and "val/velocity" in logged
+    header = (run_dir / "csv" / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert {"train/velocity", "train/translation_ratio", "train/metres_per_unit"} <= set(header), header
 
     scored = warm.run([str(BIN / "depthbins-eval"), f"ckpt_path={ckpt}", "uncertainty=none"], env=env(), timeout=300)
     assert scored.returncode == 0, scored.stderr[-2000:]
@@ -115,8 +114,8 @@ def test_own_footage_with_speed_csv_or_poses_txt_trains_a_metric_model(kitti_tre
     assert out.returncode == 0, out.stderr[-3000:]
     saved = torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
     assert saved["hyper_parameters"]["metric"] is True
-    logged = "".join(p.read_text() for p in run_dir.rglob("metrics.csv"))
-    assert "train/velocity" in logged and "val/velocity" in logged
+    header = (run_dir / "csv" / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert {"train/velocity", "train/translation_ratio", "train/metres_per_unit"} <= set(header), header
 
     (second / "poses.txt").unlink()
     refused = train("data=folder", f"data.root={mine}", "supervision=mv", *FAST, f"hydra.run.dir={tmp_path / 'run2'}")

@@ -81,3 +81,29 @@ def test_eval_pose_scores_a_trained_checkpoint(odom_tree, tmp_path):
     bad = warm.run([str(BIN / "depthbins-eval-pose"), f"ckpt_path={ckpt}", f"data.root={root}", f"data.split_dir={split_dir}", "sequence=10"],
                    env=env(), timeout=600)
     assert bad.returncode == 1 and "test_files_10.txt: split file is missing" in bad.stderr
+
+
+def test_the_odometry_poses_give_each_cameras_distances_for_velocity_supervision(odom_tree, tmp_path):
+    import shutil
+
+    from depthbins.data.check import check_dataset
+    from depthbins.data.datamodule import KittiDataModule
+    from depthbins.data.synthetic.generator import SynthConfig, SyntheticDrive
+
+    root, split_dir = odom_tree
+    drive = SyntheticDrive(SynthConfig(root=str(root), **ODOM), 1003)  # sequence 3's scene and trajectory
+    dm = KittiDataModule(str(root), str(split_dir), 64, 192, layout="odometry", img_ext="png", val_depth_gt=False, num_workers=0, resampler="fast",
+                         motion=True)
+    dm.setup("fit")
+    for i in (0, 3):
+        e, sample = dm.train_set.entries[i], dm.train_set[i]
+        camera = 2 if e.side == "l" else 3
+        expected = [np.linalg.norm(drive.camera_centre(e.frame + o, camera) - drive.camera_centre(e.frame, camera)) for o in (-1, 1)]
+        np.testing.assert_allclose(sample["distance"].numpy(), expected, rtol=1e-5)  # poses/<nn>.txt holds 7 digits
+    copy = tmp_path / "odom"
+    shutil.copytree(root, copy)
+    (copy / "poses" / "03.txt").unlink()
+    problems = [str(p) for p in check_dataset(copy, copy / "splits", img_ext="png", layout="odometry", workers=1, decode=False, motion=True)]
+    assert any("03.txt: ground-truth poses are missing for sequence 03" in p for p in problems), problems
+    with pytest.raises(Exception, match="ground-truth poses are missing for sequence 03"):
+        KittiDataModule(str(copy), str(copy / "splits"), 64, 192, layout="odometry", img_ext="png", val_depth_gt=False, num_workers=0, motion=True).setup("fit")

@@ -189,7 +189,8 @@ def test_prepare_video_writes_poses_from_a_gps_track_and_refuses_a_track_that_do
     writer.release()
     track = tmp_path / "track.csv"
     track.write_text("timestamp,lat,lon,alt\n0.0,49.0,8.4,100\n1.0,49.0,8.4001,100\n")  # east at ~7.3 m/s (0.0001 deg of longitude at 49 deg)
-    summary = prepare_video(video, tmp_path / "out", fps=10, hfov=80.0, static_threshold=0.0, gps=track)
+    with pytest.warns(UserWarning, match="intrinsics from hfov"):
+        summary = prepare_video(video, tmp_path / "out", fps=10, hfov=80.0, static_threshold=0.0, gps=track)
     assert summary.kept == 6
     poses = np.loadtxt(tmp_path / "out" / "drive" / "poses.txt").reshape(-1, 3, 4)
     step = np.linalg.norm(np.diff(poses[:, :, 3], axis=0), axis=1)
@@ -197,7 +198,7 @@ def test_prepare_video_writes_poses_from_a_gps_track_and_refuses_a_track_that_do
     np.testing.assert_allclose(step, east / 10, rtol=1e-6)
     np.testing.assert_allclose(poses[:, :, :3], np.broadcast_to(np.eye(3), (6, 3, 3)))
     assert read_gps(track)[0][-1] == 1.0
-    with pytest.raises(MotionError, match=r"track.csv: the track covers 0.00–1.00 s, but frame 5 is at 1.10 s"):
+    with pytest.raises(MotionError, match=r"track.csv: the track covers 0.00–1.00 s, but frame 5 is at 1.10 s"), pytest.warns(UserWarning):
         prepare_video(video, tmp_path / "out2", fps=10, hfov=80.0, static_threshold=0.0, gps=track, gps_offset=0.6)
     assert not (tmp_path / "out2" / "drive").exists()  # nothing half-written
     with pytest.raises(ValueError, match="either as speed= .* or as gps="):

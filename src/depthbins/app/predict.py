@@ -113,8 +113,10 @@ def predict_frame(module, rgb: np.ndarray, height: int, width: int, sources: tup
     maps = compute_sources(sources, UncertaintyInputs(scaled, out.prob, out.bins, module.depth_net.to_depth, flipped))
     up = lambda t: F.interpolate(t, (H, W), mode="bilinear", align_corners=False)[0, 0].cpu().numpy()  # noqa: E731
     scaled = up(scaled)
-    result = {"disp": scaled, "depth": depth_units(module)[1] / scaled}
-    result.update({f"uncertainty/{name}": up(m) for name, m in maps.items()})
+    factor = depth_units(module)[1]
+    result = {"disp": scaled, "depth": factor / scaled}
+    # a spread in depth is in the depth's unit (metres for a metric or stereo model)
+    result.update({f"uncertainty/{name}": up(m) * (factor if name == "depth_std" else 1.0) for name, m in maps.items()})
     return result
 
 

@@ -290,7 +290,7 @@ class SelfSupervisedObjective(nn.Module):
 
     def add_velocity(self, losses: LossOutput, T: Tensor, distance: Tensor | None) -> LossOutput:
         """``losses`` with ``velocity_weight · L_v`` added to its loss (and ``parts["velocity"]``) and
-        ``L_v`` and the ratio of the predicted (times :meth:`metres_per_unit`) to the recorded mean
+        ``L_v`` in metres and the ratio of the predicted (times :meth:`metres_per_unit`) to the recorded mean
         distance in its terms (``velocity``, ``translation_ratio``: 1 once the poses are metric;
         ``metres_per_unit`` where tracked), for the ``(B, S, 4, 4)`` poses ``T`` whose first
         ``distance.shape[1]`` sources are temporal and ``distance (B, S_t)`` metres. Without
@@ -305,7 +305,7 @@ class SelfSupervisedObjective(nn.Module):
             self.motion_scale.update(lengths, distance)
         scale = self.metres_per_unit()
         term = velocity_loss(T, distance, scale)
-        losses.terms["velocity"] = term.detach()
+        losses.terms["velocity"] = term.detach() * scale  # metres
         losses.terms["translation_ratio"] = scale * lengths.mean() / distance.to(lengths.dtype).mean().clamp_min(1e-6)
         if self.motion_scale is not None:
             losses.terms["metres_per_unit"] = torch.tensor(scale)

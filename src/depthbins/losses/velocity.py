@@ -17,10 +17,11 @@ the depth metric. The stereo source (a fixed transform) is not a pose prediction
   Abs Rel 0.49, a constant depth's 0.48). It suits long schedules, where the scale can drift.
 - ``tracked`` (the default of ``supervision=mv``): one scalar ``s`` turns the network's units into
   metres, ``s = Σ‖t‖ / Σ‖t̂‖`` over the training batches (an exponential moving average of its
-  log, :class:`MotionScale`); ``L_v = mean |s‖t̂‖ − ‖t‖|`` with ``s`` held fixed, so the term
-  holds the translations proportional to the recorded distances (one scale for every frame pair)
-  and the metric depth is ``s · D``. The scale is in the checkpoint; evaluation and prediction
-  multiply by it.
+  log, :class:`MotionScale`); ``L_v = mean |‖t̂‖ − ‖t‖ / s|`` with ``s`` held fixed — the same
+  loss in the network's units, so its weight means what PackNet's does whatever the units — holds
+  the translations proportional to the recorded distances (one scale for every frame pair), and
+  the metric depth is ``s · D``. The logged ``velocity`` is the error in metres, ``s · L_v``. The
+  scale is in the checkpoint; evaluation and prediction multiply by it.
 """
 
 from __future__ import annotations
@@ -40,11 +41,11 @@ def velocity_loss(T: Tensor, distance: Tensor, scale: float | Tensor = 1.0) -> T
     distance: ``(B, S)`` metres between the target's and each source's camera centre.
     scale: metres per network unit (1: the network's units are metres, PackNet's reading).
 
-    Returns the scalar ``mean |scale · ‖T[..., :3, 3]‖ − distance|``.
+    Returns the scalar ``mean |‖T[..., :3, 3]‖ − distance / scale|`` (network units).
     """
     if T.dim() != 4 or T.shape[-2:] != (4, 4) or distance.shape != T.shape[:2]:
         raise ValueError(f"velocity_loss: T must be (B, S, 4, 4) and distance (B, S), got {tuple(T.shape)} and {tuple(distance.shape)}")
-    return (scale * torch.linalg.vector_norm(T[..., :3, 3], dim=-1) - distance.to(T.dtype)).abs().mean()
+    return (torch.linalg.vector_norm(T[..., :3, 3], dim=-1) - distance.to(T.dtype) / scale).abs().mean()
 
 
 class MotionScale(nn.Module):
