@@ -98,10 +98,12 @@ def test_the_tracked_scale_turns_proportional_translations_into_metres_and_follo
     s = 50.0 / 2**0.5
     assert out.terms["velocity"].item() == pytest.approx(((0.04 * s - 1) + (0.08 * s - 2)) / 2, rel=1e-5)  # logged in metres
     assert out.parts["velocity"].item() == pytest.approx(0.05 * ((0.04 - 1 / s) + (0.08 - 2 / s)) / 2, rel=1e-5)  # optimised in network units
-    # evaluation (and no_grad) never moves it; the state dict carries it
+    # evaluation (and no_grad) does not move it until the validation settles; the state dict carries it
     objective.eval()
     objective.add_velocity(base(), _poses([[[1.0, 0, 0], [1.0, 0, 0]]]).float(), distance)
     assert objective.metres_per_unit() == pytest.approx(50.0 / 2**0.5, rel=1e-6)
+    assert objective.motion_scale.settle() == pytest.approx(3.0 / 2.0)  # the end of a validation: the pairs it saw, no moving average
+    assert objective.motion_scale.settle() is None and objective.metres_per_unit() == pytest.approx(1.5)  # nothing new observed: kept
     fresh = SelfSupervisedObjective(velocity_weight=0.05, velocity_scale="tracked")
     fresh.load_state_dict(objective.state_dict())
     assert fresh.metres_per_unit() == objective.metres_per_unit()

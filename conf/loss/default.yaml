@@ -16,5 +16,5 @@ align_corners: false         # Monodepth2 on current torch; true = consistent gr
 keep_maps: false
 velocity_weight: 0.0         # L_v, the pose translations held to the recorded motion (PackNet: 0.05; supervision=mv sets it)
 velocity_scale: network      # network: the network's units must become metres (PackNet); tracked: x one tracked scalar (supervision=mv)
-velocity_momentum: 0.99      # the tracked scale's moving average, per step
+velocity_momentum: 0.9       # the tracked scale's moving average per step (each validation then sets it from all its pairs)
 compile: ${accel.compile}     # an execution choice (conf/accel/): SSIM + L1 and the sampling grid through torch.compile

@@ -238,6 +238,9 @@ class DepthModule(L.LightningModule):
             # sync_dist=True averages equal numbers (a no-op) and keeps Lightning's DDP warning quiet.
             self.log_dict({f"val/{k}": v.float() for k, v in self.val_metric.compute().items()}, sync_dist=True)
         self.val_metric.reset()
+        tracked = self.model.objective.motion_scale
+        if tracked is not None and tracked.settle() is not None:  # the scale of the weights as they are (losses/velocity.py)
+            self.log("val/metres_per_unit_settled", tracked.scale, sync_dist=True)
 
     def test_step(self, batch: dict, batch_idx: int) -> None:
         image = batch["image"].float().div_(255)

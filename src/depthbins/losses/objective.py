@@ -141,7 +141,7 @@ class SelfSupervisedObjective(nn.Module):
                  avg_reprojection: bool = False, v1_multiscale: bool = False, identity_noise: float = IDENTITY_NOISE,
                  align_corners: bool = False, min_depth: float | None = None, max_depth: float | None = None,
                  keep_maps: bool = False, compile: bool = False, velocity_weight: float = 0.0, velocity_scale: str = "network",
-                 velocity_momentum: float = 0.99):
+                 velocity_momentum: float = 0.9):
         super().__init__()
         if not velocity_weight >= 0.0:
             raise ValueError(f"loss.velocity_weight must be >= 0, got {velocity_weight}")
@@ -301,8 +301,11 @@ class SelfSupervisedObjective(nn.Module):
             return losses
         T = T[:, : distance.shape[1]]
         lengths = torch.linalg.vector_norm(T[..., :3, 3].detach(), dim=-1)
-        if self.motion_scale is not None and self.training and torch.is_grad_enabled():
-            self.motion_scale.update(lengths, distance)
+        if self.motion_scale is not None:
+            if self.training and torch.is_grad_enabled():
+                self.motion_scale.update(lengths, distance)
+            else:
+                self.motion_scale.observe(lengths, distance)
         scale = self.metres_per_unit()
         term = velocity_loss(T, distance, scale)
         losses.terms["velocity"] = term.detach() * scale  # metres

@@ -49,12 +49,15 @@ def velocity_loss(T: Tensor, distance: Tensor, scale: float | Tensor = 1.0) -> T
 
 
 class MotionScale(nn.Module):
-    """Metres per network unit, tracked over training: ``log s ← m log s + (1 − m) log(Σ‖t‖ / Σ‖t̂‖)``
-    per training batch (the first batch sets it), ``m = momentum``; a buffer, so it is saved in
-    checkpoints and restored on resume. Under DDP each rank tracks its own batches (the ranks agree
-    to the spread of their batches' ratios; rank 0's is saved)."""
+    """Metres per network unit: ``log s ← m log s + (1 − m) log(Σ‖t‖ / Σ‖t̂‖)`` per training batch
+    (the first batch sets it), ``m = momentum``, which the training's L_v reads; and at the end of
+    every validation, ``s = Σ‖t‖ / Σ‖t̂‖`` over all its frame pairs (:meth:`observe`, :meth:`settle`):
+    the scale of the weights as they are, without the moving average's lag while the network's
+    units still drift — what the checkpoint, the test and predictions use. A buffer, so it is saved
+    in checkpoints and restored on resume. Under DDP the validation sums are reduced over ranks;
+    each rank's moving average follows its own batches."""
 
-    def __init__(self, momentum: float = 0.99):
+    def __init__(self, momentum: float = 0.9):
         super().__init__()
         if not 0.0 <= momentum < 1.0:
             raise ValueError(f"loss.velocity_momentum must lie in [0, 1), got {momentum}")
@@ -75,3 +78,25 @@ class MotionScale(nn.Module):
         m = self.momentum if int(self.updates) else 0.0
         self.log_scale.mul_(m).add_((1 - m) * ratio.log().to(self.log_scale.device))
         self.updates += 1
+
+    @torch.no_grad()
+    def observe(self, lengths: Tensor, distance: Tensor) -> None:
+        """Add a validation batch's pairs to the sums :meth:`settle` divides."""
+        sums = torch.stack([distance.double().sum(), lengths.double().sum()]).cpu()
+        self._sums = sums if getattr(self, "_sums", None) is None else self._sums + sums
+
+    @torch.no_grad()
+    def settle(self) -> float | None:
+        """Set the scale from the pairs observed since the last call (``None`` and unchanged without any)."""
+        sums, self._sums = getattr(self, "_sums", None), None
+        if sums is None:
+            return None
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            sums = sums.to(self.log_scale.device)
+            torch.distributed.all_reduce(sums)
+        distance, length = float(sums[0]), float(sums[1])
+        if not (distance > 0 and length > 0 and math.isfinite(distance / length)):
+            return None
+        self.log_scale.fill_(math.log(distance / length))
+        self.updates += 1
+        return self.scale
