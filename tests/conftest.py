@@ -21,7 +21,8 @@ torch.set_num_threads(1)
 RUN_FIRST = (
     "tests/app/test_cluster.py", "tests/app/test_own_footage.py", "tests/app/test_mini_tables.py", "tests/app/test_ddp.py",
     "tests/app/test_resume.py", "tests/app/test_predict_eval.py", "tests/app/test_train.py", "tests/app/test_checkpoint_trust.py",
-    "tests/app/test_multirun.py", "tests/app/test_notebooks.py", "tests/app/test_configs.py", "tests/test_precision.py", "tests/test_bench.py",
+    "tests/app/test_multirun.py", "tests/app/test_notebooks.py", "tests/app/test_configs.py", "tests/app/test_metric_depth.py", "tests/test_precision.py",
+    "tests/test_bench.py",
 )
 
 

@@ -28,11 +28,11 @@ def _batch(dtype, stereo=False, seed=1):
     return target, [frames[:, 1:]], K, frames[:, 0], frames[:, 1:], stereo_T
 
 
-def _step(overrides, batch, monitors=False):
+def _step(overrides, batch, monitors=False, distance=None):
     torch.manual_seed(0)
     model = build_model([*overrides, f"data.height={H}", f"data.width={W}"]).double()
     torch.manual_seed(1)  # the tie-breaking noise
-    out = model(*batch[:5], monitors=monitors, stereo_T=batch[5])
+    out = model(*batch[:5], monitors=monitors, stereo_T=batch[5], distance=distance)
     out.losses.loss.backward()
     return model, out, {n: p.grad for n, p in model.named_parameters() if p.grad is not None}
 
@@ -50,6 +50,7 @@ HEADS = {
     "sid": ["discretization=sid", "bins=6"],
     "addv": ["discretization=addv", "bins=6"],
     "addv_ms_v1": ["discretization=addv", "bins=6", "supervision=ms", "loss.v1_multiscale=true", "data.source_scales=[0,1,2,3]"],
+    "addv_mv": ["discretization=addv", "bins=6", "supervision=mv", "loss.velocity_weight=1.0"],  # the velocity term beside the staged loss
 }
 
 
@@ -64,8 +65,10 @@ def test_the_staged_step_has_the_loss_and_gradients_of_one_backward(head, stagin
         sources = [torch.nn.functional.interpolate(sources[0].flatten(0, 1), scale_factor=1 / 2**s, mode="area").unflatten(0, (B, -1))
                    if s else sources[0] for s in range(4)]
     batch = (target, sources, K, tgt_aug, src_aug, stereo_T)
-    _, out, grads = _step([*HEADS[head], "accel.staging=off"], batch)
-    _, staged, staged_grads = _step([*HEADS[head], f"accel.staging={staging}"], batch)
+    distance = torch.tensor([[0.9, 1.1]], dtype=torch.float64).repeat(B, 1) if "supervision=mv" in HEADS[head] else None
+    _, out, grads = _step([*HEADS[head], "accel.staging=off"], batch, distance=distance)
+    _, staged, staged_grads = _step([*HEADS[head], f"accel.staging={staging}"], batch, distance=distance)
+    assert ("velocity" in out.losses.terms) == (distance is not None)
     _assert_same(staged_grads, grads, staged.losses.loss, out.losses.loss)
     for k, v in out.losses.terms.items():
         torch.testing.assert_close(staged.losses.terms[k], v.detach(), rtol=1e-6 if v.dtype == torch.float32 else 1e-11, atol=1e-15, msg=k)
