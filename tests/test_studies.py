@@ -49,3 +49,15 @@ def test_the_monodepth2_study_trains_with_the_real_trainer(kitti_tree, tmp_path)
                  "--out", str(tmp_path / "md2.json"))
     assert out.returncode == 0, out.stderr[-3000:]
     assert json.loads((tmp_path / "md2.json").read_text())
+
+
+def test_the_metric_depth_study_trains_evaluates_and_records_both_rows(kitti_tree, tmp_path):
+    root, split_dir = kitti_tree
+    record = tmp_path / "metric.json"
+    out = _study("studies.metric_depth", "--seeds", "0", "--variants", "mv", "--out-dir", str(tmp_path / "runs"), "--out", str(record),
+                 "data=kitti", f"data.root={root}", f"data.split_dir={split_dir}", "debug=fast", "trainer.max_steps=2", "callbacks.epoch_checkpoint=null")
+    assert out.returncode == 0, out.stderr[-3000:]
+    data = json.loads(record.read_text())
+    (row,) = data["rows"]
+    assert row["variant"] == "mv" and row["abs_rel_unscaled"] > 0 and row["abs_rel_median_scaled"] > 0 and row["ratio_mean"] > 0
+    assert "median ratio" in data["table"] and "mv seed 0: ratio" in out.stdout and data["command"].startswith("python -m studies.metric_depth")
