@@ -64,7 +64,7 @@ def evaluate_checkpoint(cfg: DictConfig) -> dict[str, float]:
     seconds = time.perf_counter() - t0
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/")}
     sources = module.uncertainty_sources
-    scaling = scaling_name(*module._eval_scaling)
+    scaling = scaling_name(*module.eval_scaling)
     median_row = ""
     if "test/median_scaled/abs_rel" in metrics:
         median_row = "\n\nMedian-scaled (per-image median ratio applied):\n" + format_table(metrics, "test/median_scaled/")

@@ -124,7 +124,7 @@ def depth_units(module) -> tuple[str, float]:
     """``(unit, factor)`` of the depth a module predicts: ``("metres", 1)`` for a metric model
     (``supervision=mv``; its tracked metres per network unit where it has one), ``("metres", 5.4)`` for a stereo-trained one (KITTI's baseline over the
     training's 0.1), else ``("relative", 1)`` (monocular: scale-free, a median ratio away from metres)."""
-    median_scaling, factor = module._eval_scaling
+    median_scaling, factor = module.eval_scaling
     if getattr(module, "metric", False):
         return "metres", float(factor) * module.metres_per_unit()
     if not median_scaling and factor != 1.0:

@@ -258,6 +258,11 @@ class DepthModule(L.LightningModule):
         if self.save_predictions:
             self._kept.append((torch.as_tensor(batch["index"]).cpu(), scaled[:, 0].float().cpu(), {k: v[:, 0].float().cpu() for k, v in (maps or {}).items()}))
 
+    @property
+    def eval_scaling(self) -> tuple[bool, float]:
+        """``(median scaling, scale factor)`` of the Eigen protocol this module evaluates with."""
+        return self._eval_scaling
+
     def metres_per_unit(self) -> float:
         """What the network's depth is multiplied by for metres beyond ``eval_scale_factor``: the
         scale tracked from the recorded motion (``loss.velocity_scale=tracked``), else 1."""
