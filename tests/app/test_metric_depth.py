@@ -51,6 +51,11 @@ def test_supervision_mv_trains_a_metric_model_that_eval_scores_in_metres_beside_
     assert predicted.returncode == 0, predicted.stderr[-2000:]
     assert "depth in metres" in predicted.stdout
     assert json.loads((tmp_path / "pred" / "predictions.json").read_text())["depth_unit"] == "metres"
+    other = tmp_path / "other.ckpt"
+    shutil.copy(ckpt, other)
+    second = next(p for p in root.glob("*/*_sync/image_02/data/*.jpg") if p.name != image.name)
+    mixed = warm.run([str(BIN / "depthbins-predict"), f"ckpt_path={other}", f"input={second}", f"output_dir={tmp_path / 'pred'}"], env=env(), timeout=300)
+    assert mixed.returncode != 0 and "predictions.json describes the outputs of" in mixed.stderr  # one folder, one checkpoint's unit
 
 
 def test_supervision_mv_on_a_drive_without_oxts_is_refused_before_training_naming_the_drive(kitti_copy, tmp_path):

@@ -2,7 +2,9 @@
 
 Any input size: frames are resized to the model's training resolution (INTER_AREA), and the scaled
 disparity is resized back (bilinear) before inverting, so every output has the input's size. Depth
-is in the model's (self-supervised, scale-ambiguous) units. With uncertainty sources (``uncertainty=``,
+is in metres for a metric model (``supervision=mv``, its tracked scale applied) and a stereo-trained
+one (×5.4), else in the monocular model's scale-free units; ``predictions.json`` says which
+(:func:`depth_units`). With uncertainty sources (``uncertainty=``,
 by default the volume's for a discrete head: entropy, the bins' standard deviation and the same in
 metres; ``post`` for any head) each map is written too (:mod:`depthbins.discretization.uncertainty`).
 """
@@ -132,6 +134,30 @@ def depth_units(module) -> tuple[str, float]:
     return "relative", 1.0
 
 
+MANIFEST = "predictions.json"
+
+
+def _manifest(module, ckpt_path) -> dict:
+    unit, factor = depth_units(module)
+    return {"checkpoint": str(ckpt_path), "depth_unit": unit, "depth_factor": factor, "metric": bool(getattr(module, "metric", False))}
+
+
+def check_manifest(out_dir: Path, module, ckpt_path, force: bool) -> None:
+    """Refuse (``FileExistsError``) an output folder whose ``predictions.json`` describes another
+    checkpoint's outputs, unless ``force``: its depths would be mixed with these under one unit."""
+    import json
+
+    path = Path(out_dir) / MANIFEST
+    if force or not path.is_file():
+        return
+    try:
+        found = json.loads(path.read_text())
+    except (OSError, ValueError):
+        found = {}
+    if found != _manifest(module, ckpt_path):
+        raise FileExistsError(f"{path} describes the outputs of {found.get('checkpoint', 'another run')!r}; pass force=true or another output_dir")
+
+
 def write_manifest(out_dir: Path, module, ckpt_path) -> Path:
     """``predictions.json`` beside the outputs: the checkpoint and the depth's unit (``depth_unit``:
     ``metres`` or ``relative``) and factor, written atomically."""
@@ -139,9 +165,8 @@ def write_manifest(out_dir: Path, module, ckpt_path) -> Path:
 
     from depthbins.files import atomic_write_text
 
-    unit, factor = depth_units(module)
-    path = Path(out_dir) / "predictions.json"
-    atomic_write_text(path, json.dumps({"checkpoint": str(ckpt_path), "depth_unit": unit, "depth_factor": factor, "metric": bool(getattr(module, "metric", False))}, indent=2) + "\n")
+    path = Path(out_dir) / MANIFEST
+    atomic_write_text(path, json.dumps(_manifest(module, ckpt_path), indent=2) + "\n")
     return path
 
 

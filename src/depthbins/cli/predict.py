@@ -18,7 +18,7 @@ from depthbins.cli._hydra import hydra_app
 @hydra_app("predict")
 def main(cfg: DictConfig) -> None:
     from depthbins.config import ConfigError
-    from depthbins.app.predict import check_writable, depth_units, frames, predict_frame, write_manifest, write_outputs
+    from depthbins.app.predict import check_manifest, check_writable, depth_units, frames, predict_frame, write_manifest, write_outputs
     from depthbins.stack import load_module, resolve_device
 
     try:
@@ -32,6 +32,7 @@ def main(cfg: DictConfig) -> None:
     written, failed = 0, []
     try:
         check_writable(out_dir)
+        check_manifest(out_dir, module, cfg.ckpt_path, bool(cfg.force))
         for frame in frames(source, int(cfg.video_stride)):
             if frame.problem:
                 failed.append(f"{frame.source}: {frame.problem}")
