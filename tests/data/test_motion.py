@@ -118,18 +118,16 @@ def test_speed_csv_is_integrated_over_its_timestamps_and_checked(tmp_path):
     np.testing.assert_allclose(travelled(times, speeds), [0.0, 1.0, 2.1, 3.3])
     trajectory = Trajectory(str(path), travelled=travelled(times, speeds), times=times)
     np.testing.assert_allclose(trajectory.distances(1, [-1, 1]), [1.0, 1.1], rtol=1e-6)
-    path.write_text("timestamp,speed\n0.0,10\n0.1,nan\n")
-    with pytest.raises(MotionError, match=r"speed.csv:3: timestamp and speed must be finite"):
-        read_speed_csv(path)
-    path.write_text("0.0,10\n0.1,-1\n")
-    with pytest.raises(MotionError, match=r"speed.csv:2: a speed is a magnitude"):
-        read_speed_csv(path)
-    path.write_text("0.0,10\n0.2,10\n0.1,10\n")
-    with pytest.raises(MotionError, match=r"speed.csv: timestamps are not increasing: record 2"):
-        read_speed_csv(path)
-    path.write_text("0.0;10\n")
-    with pytest.raises(MotionError, match=r"speed.csv:1: expected 'timestamp,speed'"):
-        read_speed_csv(path)
+    bad = {
+        "timestamp,speed\n0.0,10\n0.1,nan\n": r"speed.csv:3: timestamp and speed must be finite",
+        "0.0,10\n0.1,-1\n": r"speed.csv:2: a speed is a magnitude",
+        "0.0,10\n0.2,10\n0.1,10\n": r"speed.csv: timestamps are not increasing: record 2",
+        "0.0;10\n": r"speed.csv:1: expected 'timestamp,speed'",
+    }
+    for text, message in bad.items():
+        path.write_text(text)
+        with pytest.raises(MotionError, match=message):
+            read_speed_csv(path)
 
 
 def test_a_folder_sequences_poses_txt_gives_the_camera_centres_and_a_wrong_count_is_refused(tmp_path):

@@ -46,26 +46,13 @@ def poses_path(root: str | Path, sequence: str | int) -> Path:
 
 def read_poses(path: str | Path) -> np.ndarray:
     """Ground-truth poses ``(M, 4, 4)`` (camera 0 → world, float64); a malformed line names the file
-    and line."""
+    and line (:func:`depthbins.data.motion.read_pose_lines`)."""
+    from depthbins.data.motion import read_pose_lines
+
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: ground-truth poses are missing (KITTI odometry has them for sequences 00-10)")
-    poses = []
-    for number, line in enumerate(path.read_text().splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            values = np.array([float(v) for v in line.split()], dtype=np.float64)
-        except ValueError:
-            raise DataError(f"{path}:{number}: expected 12 numbers, got {line.strip()[:60]!r}") from None
-        if values.size != 12 or not np.isfinite(values).all():
-            raise DataError(f"{path}:{number}: expected 12 finite numbers (a 3×4 matrix), got {values.size}")
-        T = np.eye(4)
-        T[:3] = values.reshape(3, 4)
-        poses.append(T)
-    if not poses:
-        raise DataError(f"{path}: no poses")
-    return np.stack(poses)
+    return read_pose_lines(path)
 
 
 def write_poses(path: str | Path, poses: np.ndarray) -> None:
