@@ -12,7 +12,7 @@ the depth metric. The stereo source (a fixed transform) is not a pose prediction
 
 - ``network`` (PackNet's literal loss): ``t̂`` in the network's own units, which must become metres.
   From scratch the depth network's global scale barely moves at Adam's 1e-4: in the main job
-  (516 steps) the translations reached 2 % of metres with weight 0.05, and with weight 1 they
+  (516 steps) the translations reached 2 % of metres with weight 0.05, and with weight 1 (250 steps) they
   reached metres while the depth stayed at its initial scale and stopped learning (median-scaled
   Abs Rel 0.49, a constant depth's 0.48). It suits long schedules, where the scale can drift.
 - ``tracked`` (the default of ``supervision=mv``): one scalar ``s`` turns the network's units into
