@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 # worker takes tests from the other's queue; tests/conftest.py starts the longest modules first).
 TEST_ENV := WANDB_MODE=offline WANDB_SILENT=true CUDA_VISIBLE_DEVICES= OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-.PHONY: install test test-fast bench train mini-core mini-tables clean
+.PHONY: install test test-fast bench train mini-core mini-tables docs docs-check chromium clean
 
 install: $(BIN)/depthbins-train
 
@@ -46,5 +46,22 @@ mini-core: install
 mini-tables: install
 	$(BIN)/python -m studies.mini_tables --rows 'glob(mini_*)' --seeds 0,1,2 --parallel 2 --out docs/results_all.md
 
+# The documentation site (docs/conf.py says why Sphinx): the guides in docs/ and an API reference from
+# every module's docstrings, into site/. Strict: a warning (a broken link, a missing page, a docstring
+# reference that does not resolve) fails the build. Offline: nothing is fetched, MathJax is local.
+SITE ?= site
+docs:
+	$(BIN)/python -m sphinx -b html -n -W --keep-going -q -d $(SITE)/.doctrees docs $(SITE)
+	@echo "built $(SITE)/index.html"
+
+# The built site opened in headless Chromium: navigation, an equation and a code block render on the
+# index, a guide and an API page, with no console errors (docs/check_site.py; the suite runs it too).
+docs-check: docs
+	$(BIN)/python docs/check_site.py $(SITE)
+
+# Debian's Chromium for docs-check (root; the browser Playwright drives, no download of its own)
+chromium:
+	command -v chromium >/dev/null || apt-get install -y -q chromium >/dev/null || (apt-get update -q && apt-get install -y -q chromium)
+
 clean:
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) .pytest_cache $(SITE) docs/api

@@ -84,6 +84,7 @@ def main() -> None:
         command = "python -m studies.mini_tables " + shlex.join(["--rows", args.rows, "--seeds", args.seeds, *(["--parallel", str(parts)] if parts > 1 else []), *args.overrides])
         text = (
             "# Mini reproduction of Tables 1 and 2 (generated)\n\n"
+            f"```bash\n{command}\n```\n\n"
             f"Written by `{command}` on {time.strftime('%Y-%m-%d')}: "
             f"{platform.machine()}, {os.cpu_count()} CPU cores, {minutes:.0f} min for the sweep "
             f"(exit {code}). Each row is an `experiment/mini_*` file: its Table 1/2 row at the main job's scale "

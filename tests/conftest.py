@@ -19,7 +19,7 @@ torch.set_num_threads(1)
 #: ``--dist worksteal`` (Makefile) the worker that runs out of tests takes over the other's queue:
 #: the two workers end together instead of one waiting minutes on the other's tail.
 RUN_FIRST = (
-    "tests/app/test_cluster.py", "tests/app/test_own_footage.py", "tests/app/test_mini_tables.py", "tests/app/test_ddp.py",
+    "tests/app/test_cluster.py", "tests/app/test_own_footage.py", "tests/app/test_readme.py", "tests/test_docs.py", "tests/app/test_mini_tables.py", "tests/app/test_ddp.py",
     "tests/app/test_resume.py", "tests/app/test_predict_eval.py", "tests/app/test_train.py", "tests/app/test_checkpoint_trust.py",
     "tests/app/test_multirun.py", "tests/app/test_notebooks.py", "tests/app/test_configs.py", "tests/app/test_metric_depth.py", "tests/test_precision.py",
     "tests/test_bench.py",

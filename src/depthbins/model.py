@@ -123,16 +123,18 @@ class DepthPoseModel(nn.Module):
 
     def forward(self, target: Sequence[Tensor], sources: Sequence[Tensor], K: Sequence[Tensor], target_aug: Tensor, sources_aug: Tensor, monitors: bool = False,
                 step: int | None = None, stereo_T: Tensor | None = None, distance: Tensor | None = None) -> StepOutput:
-        """Args:
-        target: per scale ``(B, 3, H/2^s, W/2^s)`` un-augmented target in [0, 1].
-        sources: per scale ``(B, S, 3, …)`` un-augmented sources (scale 0 suffices by default).
-        K: per scale ``(B, 4, 4)`` intrinsics.
-        target_aug, sources_aug: the colour-augmented scale-0 images the networks see.
-        monitors: compute the logging-only terms (see :class:`SelfSupervisedObjective`).
-        step: the optimiser step (the objective's α₃ warm-up reads it).
-        stereo_T: ``(B, 4, 4)`` for stereo models (see the class docstring).
-        distance: ``(B, S_t)`` metres the camera moved to each temporal source (``data.motion``):
-            the objective's velocity term (:meth:`~depthbins.losses.objective.SelfSupervisedObjective.add_velocity`).
+        """One training step's losses: both networks forward, every source warped into the target, the objective's terms.
+
+        Args:
+            target: per scale ``(B, 3, H/2^s, W/2^s)`` un-augmented target in [0, 1].
+            sources: per scale ``(B, S, 3, …)`` un-augmented sources (scale 0 suffices by default).
+            K: per scale ``(B, 4, 4)`` intrinsics.
+            target_aug, sources_aug: the colour-augmented scale-0 images the networks see.
+            monitors: compute the logging-only terms (see :class:`~depthbins.losses.objective.SelfSupervisedObjective`).
+            step: the optimiser step (the objective's α₃ warm-up reads it).
+            stereo_T: ``(B, 4, 4)`` for stereo models (see the class docstring).
+            distance: ``(B, S_t)`` metres the camera moved to each temporal source (``data.motion``):
+                the objective's velocity term (:meth:`~depthbins.losses.objective.SelfSupervisedObjective.add_velocity`).
         """
         if self.channels_last:
             target_aug = target_aug.contiguous(memory_format=torch.channels_last)

@@ -183,7 +183,7 @@ def checked(cfg: DictConfig | dict | Any, source: str, prefix: str = "", *, inte
 
 #: The parts of a checkpoint's config that rebuilding its model and data needs (besides its top-level values).
 EVALUATION_KEYS = ("model", "data", "discretization")
-#: Data keys that write files or choose where to: never taken from a file.
+#: Data keys that write files or choose where to — never taken from a file.
 DATA_WRITE_KEYS = ("cache_dir", "synth")
 
 

@@ -50,6 +50,12 @@ def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_proces
     Returns:
         ``(module in eval mode, the training config as a DictConfig)``.
 
+    Example::
+
+        module, cfg = load_module("logs/train/runs/<run>/checkpoints/last.ckpt")
+        head = module.depth_net(images)[0]        # images (B, 3, H, W) in [0, 1]: scale 0's HeadOutput
+        scaled, depth = module.depth_net.to_depth(head.disp)   # in the network's 0.1-100 range (scale-free when monocular)
+
     Raises:
         ConfigError: the file is missing, unsafe, corrupt or not written by ``depthbins-train``.
     """

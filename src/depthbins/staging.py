@@ -7,7 +7,7 @@ images' features at a time (detached copies, leaves of their own), compute those
 that scale (:meth:`~depthbins.losses.objective.SelfSupervisedObjective.scale_loss`), take its
 gradients down to the leaves with ``torch.autograd.grad`` and free its graph — the volume, the
 warped images, the SSIM maps — before the next stage. The step's loss is then a node
-(:class:`_Staged`) whose backward hands the summed gradients, times its incoming gradient, to
+(``_Staged``) whose backward hands the summed gradients, times its incoming gradient, to
 ``X_s``, the heads' parameters and ``T``: the networks' backward runs from there as without
 staging. Every term of a scale's loss is a mean over equally many pixels per image (or over images),
 so the batch's loss is its images' losses weighted by their share; values and gradients equal one

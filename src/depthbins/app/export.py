@@ -3,7 +3,7 @@
 :class:`ExportableDepthNet` returns plain tensors at scale 0, so neither exporter needs dataclasses:
 
 - ``disp`` ``(B, 1, H, W)``: normalised disparity in [0, 1] (``depthbins.geometry.disp_to_depth``
-  with the run's depth range turns it into depth; :data:`METADATA` records the range);
+  with the run's depth range turns it into depth; ``METADATA`` records the range);
 - for discrete heads also ``prob`` ``(B, N, H, W)``, ``bins`` ``(B, N)`` (``(B, N, H, W)`` for a per-pixel head) and the volume's
   uncertainty: ``entropy`` ``(B, 1, H, W)`` (nats) and ``std`` ``(B, 1, H, W)`` (the bins' standard
   deviation around the soft-argmax, in normalised disparity) — the ``entropy`` and ``std`` sources
@@ -29,7 +29,7 @@ from torch import Tensor
 from depthbins.files import atomic_write_bytes
 from depthbins.networks.depth_net import DepthNet
 
-#: ONNX opset: onnxruntime has run it since 1.14 (2023); the exporter's own default
+#: ONNX opset — onnxruntime has run it since 1.14 (2023); the exporter's own default
 ONNX_OPSET = 18
 FORMATS = ("torchscript", "onnx")
 

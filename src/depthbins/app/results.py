@@ -6,7 +6,7 @@ the disk fills up or the job is killed mid-write.
 
 ``status.json`` records ``status`` (``running`` → ``completed`` | ``failed`` | ``interrupted``), the
 error, the process (``pid``, ``host``) and a ``heartbeat`` time refreshed every
-:data:`HEARTBEAT_SECONDS` while the job lives, so that :mod:`depthbins.app.report` can tell a job that is
+``HEARTBEAT_SECONDS`` while the job lives, so that :mod:`depthbins.app.report` can tell a job that is
 still running from one that was killed (SIGKILL leaves ``running`` behind).
 """
 
@@ -32,7 +32,7 @@ HEARTBEAT_SECONDS = 30.0
 
 class Status:
     """``status.json`` of a run: ``update(**fields)`` rewrites it atomically; a daemon thread
-    refreshes ``heartbeat`` (and ``global_step`` when :attr:`step_source` is set) meanwhile."""
+    refreshes ``heartbeat`` (and ``global_step`` when ``step_source`` is set) meanwhile."""
 
     def __init__(self, run_dir: Path, **fields):
         self.path = Path(run_dir) / STATUS_FILE

@@ -96,10 +96,11 @@ def resume_config(cfg: DictConfig, run_dir: Path, overrides: list[str], earlier:
             from), applied first.
 
     Returns:
-        the run's config with the earlier and these overrides applied; ``{"optimizer": {...},
-        "scheduler": {...}}`` of *these* overrides for :class:`ApplyResumeOverrides` (earlier ones
-        are in the restored state already); and the record to store in the next checkpoints
-        (``[{"key": …, "value": …} | {"key": …, "delete": True}, …]``, earlier ones first).
+        The run's config with the earlier and these overrides applied; the optimiser and scheduler
+        keys of *these* overrides for :class:`ApplyResumeOverrides`, as
+        ``{"optimizer": {...}, "scheduler": {...}}`` (earlier ones are in the restored state
+        already); and the record to store in the next checkpoints, earlier ones first, as
+        ``[{"key": …, "value": …} | {"key": …, "delete": True}, …]``.
     """
     from hydra.core.override_parser.overrides_parser import OverridesParser
 

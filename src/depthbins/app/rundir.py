@@ -113,7 +113,7 @@ os.register_at_fork(after_in_child=_drop_inherited_locks)
 
 class RunLock:
     """An exclusive, process-lifetime lock on a run (or sweep) directory; see the module docstring.
-    The lock stays with this process: forked children drop their copy (:func:`_drop_inherited_locks`)
+    The lock stays with this process: forked children drop their copy (``_drop_inherited_locks``)
     and exec'd ones never get it (the descriptor is not inheritable)."""
 
     def __init__(self, folder: str | Path):

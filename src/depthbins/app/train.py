@@ -195,7 +195,7 @@ def task_wrapper(status: Status | None):
 
 
 # ---------------------------------------------------------------------------- the job
-#: Failures whose message says everything (a bad config value or data file, a health stop): a
+#: Failures whose message says everything (a bad config value or data file, a health stop) — a
 #: single run ends with that message and exit status 1, without a traceback.
 USER_ERRORS: tuple[type[BaseException], ...] = (ConfigError, DataError, HealthError)
 

@@ -1,7 +1,9 @@
 """``depthbins-eval``: evaluate a checkpoint with the Eigen protocol.
+::
 
     depthbins-eval ckpt_path=logs/train/runs/<run>/checkpoints/last.ckpt            # its own data
     depthbins-eval ckpt_path=… data=kitti data.root=/data/kitti_raw data.split_dir=/data/splits/eigen
+
 Prints the table in the paper's column order and writes ``<ckpt stem>.eval/metrics.json`` and
 ``metrics.csv`` next to the checkpoint (an existing result is kept: a new one gets a time stamp).
 """

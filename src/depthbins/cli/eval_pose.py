@@ -1,6 +1,8 @@
 """``depthbins-eval-pose``: Monodepth2's pose evaluation of a checkpoint on a KITTI odometry sequence.
+::
 
     depthbins-eval-pose ckpt_path=…/last.ckpt data.root=/data/kitti_odom data.split_dir=/data/splits/odom sequence=9
+
 Prints the 5-frame-snippet ATE (mean, std) and writes ``<ckpt stem>.pose_<nn>/metrics.json``,
 ``metrics.csv`` and ``poses.npy`` next to the checkpoint (an existing result is kept).
 """

@@ -1,7 +1,9 @@
 """``depthbins-export``: the depth network with its head as ONNX or TorchScript.
+::
 
     depthbins-export ckpt_path=logs/train/runs/<run>/checkpoints/last.ckpt format=onnx output=model.onnx
     depthbins-export ckpt_path=… format=torchscript
+
 examples/onnx_predict.py runs the ONNX file with onnxruntime, numpy and OpenCV only.
 """
 

@@ -1,10 +1,12 @@
 """``depthbins-export-gt``: write ``gt_depths.npz`` (plain arrays, no pickles) for ``test_files.txt`` into
 ``data.split_dir``, as Monodepth2's ``export_gt_depth.py`` (camera 2, Velodyne forward depth).
+::
 
     depthbins-export-gt data=kitti data.root=/data/kitti_raw data.split_dir=/data/splits/eigen
     depthbins-export-gt … variant=corrected      # standard duplicate handling
     depthbins-export-gt … gt_source=improved improved_dir=/data/data_depth_annotated
     depthbins-export-gt … format=monodepth2      # the object-array file Monodepth2's evaluate_depth.py reads
+
 An existing file is never replaced without force=true.
 """
 

@@ -1,7 +1,9 @@
 """``depthbins-make-split``: build train/val/test split files from any KITTI-layout root.
+::
 
     depthbins-make-split data=kitti data.root=/data/raw data.split_dir=/data/splits/mine \
         'test_drives=[2011_09_26_drive_0002_sync]' val_fraction=0.1
+
 Frames whose neighbours (data.frame_offsets) exist become train/val lines; every test_stride-th
 left frame of the held-out drives becomes a test line. Existing split files are kept unless force=true.
 """

@@ -30,8 +30,10 @@ Pyramid = list[np.ndarray]
 
 
 class PyramidCache:
-    """Args:
-    cache_dir: folder for the cache (created on first write).
+    """An on-disk cache of resized image pyramids (``data.cache_dir``), keyed by the source file's identity.
+
+    Args:
+        cache_dir: folder for the cache (created on first write).
     """
 
     def __init__(self, cache_dir: str | Path):

@@ -96,7 +96,7 @@ class KittiDataModule(L.LightningDataModule):
         root: KITTI raw root; split_dir: folder with ``train_files.txt``, ``val_files.txt`` and
             optionally ``test_files.txt`` + ``gt_depths.npz``.
         height, width: training resolution; frame_offsets: ``[0, -1, 1]``.
-        batch_size (12, Monodepth2's default), num_workers, pin_memory, persistent_workers.
+        batch_size, num_workers, pin_memory, persistent_workers: the loader's (batch 12 is Monodepth2's default).
         img_ext, resampler (``exact``/``fast``), intrinsics (``averaged``/``per_drive``).
         num_scales: pyramid levels; source_scales: levels needed for the sources.
         val_depth_gt: load Velodyne depth for validation metrics (shape ``depth_gt_shape``).

@@ -1,17 +1,17 @@
 """Output heads of the depth decoder: one module per discretisation strategy.
 
-=================  ==============================================  =====================
-strategy           module                                          paper
-=================  ==============================================  =====================
-``continuous``     :mod:`~depthbins.discretization.continuous`     Monodepth2 baseline
-``ud``             :mod:`~depthbins.discretization.uniform`        UD (Table 1)
-``sid``            :mod:`~depthbins.discretization.spacing_increasing`  SID (Table 1)
-``addv``           :mod:`~depthbins.discretization.adaptive`       ADDV, Sec. 3.2, Eq. 11
-``per_pixel``      :mod:`~depthbins.discretization.per_pixel`      bins placed per pixel
-=================  ==============================================  =====================
+=================  ====================================================  =====================
+strategy           module                                                paper
+=================  ====================================================  =====================
+``continuous``     :mod:`~depthbins.discretization.continuous`           Monodepth2 baseline
+``ud``             :mod:`~depthbins.discretization.uniform`              UD (Table 1)
+``sid``            :mod:`~depthbins.discretization.spacing_increasing`   SID (Table 1)
+``addv``           :mod:`~depthbins.discretization.adaptive`             ADDV, Sec. 3.2, Eq. 11
+``per_pixel``      :mod:`~depthbins.discretization.per_pixel`            bins placed per pixel
+=================  ====================================================  =====================
 
-All heads map decoder features ``(B, C, H, W)`` to a :class:`HeadOutput` whose ``disp`` is the
-normalised disparity in ``[0, 1]`` (fed to :func:`~depthbins.geometry.disp_to_depth`).
+All heads map decoder features ``(B, C, H, W)`` to a :class:`~depthbins.discretization.base.HeadOutput` whose ``disp`` is the
+normalised disparity in ``[0, 1]`` (fed to :func:`~depthbins.geometry.disparity.disp_to_depth`).
 """
 
 from depthbins.discretization.adaptive import AdaptiveBinsHead

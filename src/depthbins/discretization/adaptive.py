@@ -45,7 +45,7 @@ def reflect_window_means(features: Tensor) -> Tensor:
 
     Entry ``(i, j)`` is the mean of ``pad(X)[..., i : i + H, j : j + W]`` — the input a 3×3
     convolution's tap ``(i, j)`` sees. It is ``Aᵢᵀ X Bⱼ`` with the small reflection weights of
-    :func:`_reflect_window_weights`: two matrix products over the features as they are stored
+    ``_reflect_window_weights``: two matrix products over the features as they are stored
     (channels-last or not), and a backward of the same two products (no padded copy, no full-size
     zero-filled gradient per window, as slicing the padded tensor would make).
     """
@@ -97,7 +97,7 @@ class BinsGenerator(nn.Module):
 
 
 class AdaptiveBinsHead(VolumeHead):
-    """ADDV head: :class:`ProbabilityEstimator` + :class:`BinsGenerator` + soft-argmax.
+    """ADDV head: :class:`~depthbins.discretization.base.ProbabilityEstimator` + :class:`BinsGenerator` + soft-argmax.
 
     Args:
         in_channels: decoder channels C at this scale.

@@ -2,7 +2,7 @@
 
 Bins live in **normalised disparity** ``[0, 1]``, the space of Monodepth2's sigmoid output: the
 soft-argmax ``disp = Σₙ bₙ Pₙ`` therefore goes through the same
-:func:`~depthbins.geometry.disp_to_depth` as the continuous head, and every strategy is evaluated
+:func:`~depthbins.geometry.disparity.disp_to_depth` as the continuous head, and every strategy is evaluated
 through one code path.
 
 A head is plain differentiable operations — logits, softmax (Eqs. 4, 11), soft-argmax (Eq. 6) —
@@ -45,7 +45,14 @@ class HeadOutput:
 
 def soft_argmax(prob: Tensor, bins: Tensor) -> Tensor:
     """Soft-argmax ``d(u,v) = Σₙ bₙ · Pⁿ(u,v)`` (paper Eq. 6): probabilities ``prob (B, N, H, W)`` and
-    bins ``(B, N)`` per image, ``(N,)`` shared by the batch or ``(B, N, H, W)`` per pixel → ``(B, 1, H, W)``."""
+    bins ``(B, N)`` per image, ``(N,)`` shared by the batch or ``(B, N, H, W)`` per pixel → ``(B, 1, H, W)``.
+
+    Example:
+        >>> import torch
+        >>> prob = torch.tensor([0.5, 0.5]).view(1, 2, 1, 1)   # one pixel, two bins
+        >>> soft_argmax(prob, torch.tensor([0.2, 1.0])).flatten()
+        tensor([0.6000])
+    """
     bins = bins.expand(prob.shape[0], -1) if bins.dim() == 1 else bins
     if prob.dim() != 4 or bins.shape not in (prob.shape, prob.shape[:2]):
         raise ValueError(f"soft_argmax takes prob (B, N, H, W) and bins (B, N), (N,) or (B, N, H, W) of the same B and N, "
@@ -98,8 +105,8 @@ class DiscretizationHead(nn.Module):
         raise NotImplementedError
 
 
-#: Initialisations of the logits convolution: PyTorch's default (Kaiming-uniform, a nearly uniform
-#: volume) or zeros (an exactly uniform one, whose |·| uniformizing gradient is 0 at the start).
+#: Initialisations of the logits convolution — PyTorch's default (Kaiming-uniform, a nearly uniform
+#: volume) or zeros (an exactly uniform one, whose ``|·|`` uniformizing gradient is 0 at the start).
 LOGITS_INITS = ("default", "zero")
 
 

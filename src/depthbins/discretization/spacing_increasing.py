@@ -18,7 +18,7 @@ def sid_bins(num_bins: int, depth_range: DepthRange, endpoints: str = "inclusive
     same set as log-uniform in (scaled) disparity, because ``log(1/d) = −log d``, so SID needs no
     choice of space: the depths ``dₙ = max_depth · (min_depth / max_depth)^tₙ`` over the network's
     range are converted to normalised disparity with that range's inverse of
-    :func:`~depthbins.geometry.disp_to_depth`, so each bin decodes to the metres it names. With
+    :func:`~depthbins.geometry.disparity.disp_to_depth`, so each bin decodes to the metres it names. With
     ``endpoints="inclusive"`` the first value is exactly 0 and the last exactly 1, like UD. Widths
     grow with depth (shrink with disparity ordering reversed): fine bins far away in metres, coarse
     bins near.
@@ -34,7 +34,7 @@ def sid_bins(num_bins: int, depth_range: DepthRange, endpoints: str = "inclusive
 class SpacingIncreasingHead(FixedBinsHead):
     """SID head: probability estimator over fixed :func:`sid_bins` + soft-argmax.
 
-    ``depth_range``: the network's (:class:`~depthbins.networks.DepthNet` passes its own; a head
+    ``depth_range``: the network's (:class:`~depthbins.networks.depth_net.DepthNet` passes its own; a head
     built by hand must be given one). ``min_depth`` / ``max_depth`` are accepted only to read older
     configs, and must equal the range.
     """

@@ -17,7 +17,7 @@ def ud_bins(num_bins: int, space: str = "disparity", endpoints: str = "inclusive
     ``endpoints="inclusive"`` the values are ``linspace(0, 1, N)``.
 
     ``space="depth"``: uniform in metric depth over the network's ``depth_range`` (required; DORN's
-    UD), converted to that range's normalised disparity (:func:`~depthbins.geometry.disp_to_depth`),
+    UD), converted to that range's normalised disparity (:func:`~depthbins.geometry.disparity.disp_to_depth`),
     so each bin decodes to the metres it names — nearly all values then crowd at small disparity.
 
     The paper does not say which space its UD used; disparity is the default because the paper calls
@@ -37,7 +37,7 @@ def ud_bins(num_bins: int, space: str = "disparity", endpoints: str = "inclusive
 class UniformHead(FixedBinsHead):
     """UD head: probability estimator over fixed :func:`ud_bins` + soft-argmax.
 
-    ``depth_range``: the network's (:class:`~depthbins.networks.DepthNet` passes its own; needed by
+    ``depth_range``: the network's (:class:`~depthbins.networks.depth_net.DepthNet` passes its own; needed by
     ``space="depth"`` only). ``min_depth`` / ``max_depth`` are accepted only to read older configs,
     and must equal the range.
     """

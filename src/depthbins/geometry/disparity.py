@@ -6,10 +6,10 @@ from dataclasses import dataclass
 
 from torch import Tensor
 
-#: Monodepth2's network depth range (metres): ``disp = 0`` is ``NET_MAX_DEPTH``, ``disp = 1``
+#: Monodepth2's network depth range (metres) — ``disp = 0`` is ``NET_MAX_DEPTH``, ``disp = 1``
 #: ``NET_MIN_DEPTH``. The default of the ``min_depth`` / ``max_depth`` config keys
-#: (``conf/train.yaml``) and of :class:`~depthbins.networks.DepthNet` — a run's range is owned by
-#: its depth network (:attr:`DepthNet.depth_range`), which hands it to the heads and the objective.
+#: (``conf/train.yaml``) and of :class:`~depthbins.networks.depth_net.DepthNet` — a run's range is owned by
+#: its depth network (``DepthNet.depth_range``), which hands it to the heads and the objective.
 #: Not the evaluation's 1e-3–80 m cap (:data:`depthbins.metrics.depth_errors.EVAL_MIN_DEPTH`).
 NET_MIN_DEPTH = 0.1
 NET_MAX_DEPTH = 100.0
@@ -58,6 +58,12 @@ def disp_to_depth(disp: Tensor, min_depth: float, max_depth: float) -> tuple[Ten
     ``scaled = 1/max_depth + (1/min_depth − 1/max_depth) · disp`` and ``depth = 1/scaled``, so
     ``disp = 0`` gives ``max_depth`` and ``disp = 1`` gives ``min_depth``. The range has no default:
     a run's is its depth network's (:class:`DepthRange`, ``DepthNet.to_depth``).
+
+    Example:
+        >>> import torch
+        >>> scaled, depth = disp_to_depth(torch.tensor([0.0, 1.0]), 0.1, 100.0)
+        >>> depth
+        tensor([100.0000,   0.1000])
 
     Args:
         disp: normalised disparity, any shape (typically ``(B, 1, H, W)``).

@@ -42,9 +42,11 @@ def first_non_finite(named: Mapping[str, Tensor] | list[tuple[str, Tensor]]) -> 
 
 
 class NonFiniteGuard:
-    """Args:
-    nonfinite: ``"stop"`` | ``"skip"`` | ``"off"`` (see the module docstring).
-    max_consecutive_skips: in ``skip`` mode, stop after this many skipped steps in a row.
+    """Stops (or skips) a training step whose loss, gradients or warping grids are not finite.
+
+    Args:
+        nonfinite: ``"stop"`` | ``"skip"`` | ``"off"`` (see the module docstring).
+        max_consecutive_skips: in ``skip`` mode, stop after this many skipped steps in a row.
     """
 
     def __init__(self, nonfinite: str = "stop", max_consecutive_skips: int = 25):

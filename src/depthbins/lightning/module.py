@@ -35,35 +35,37 @@ def step_seed(seed: int, rank: int, step: int) -> int:
 
 
 class DepthModule(L.LightningModule):
-    """Args:
-    depth_net, pose_net, objective: the networks and the loss (built by Hydra).
-    optimizer: ``params -> Optimizer`` (Adam, lr 1e-4); scheduler: ``optimizer -> LRScheduler`` or
-        ``None`` (MultiStepLR at epoch 15, ×0.1).
-    step_lr_at_epoch_start: reproduce Monodepth2 on current torch, which calls ``scheduler.step()``
-        at the start of each epoch and so drops the LR one epoch early (after 14 of 20).
-    augment: colour jitter for the networks' inputs (``None`` disables it).
-    frame_offsets: ``[0, -1, 1]``.
-    monitor_every_n_steps: how often the gradient-free monitors (L_u^(i)) are computed.
-    guard: the non-finite guard (:mod:`depthbins.lightning.guard`); ``None`` checks nothing.
-    channels_last: train both networks on channels-last tensors (see :class:`~depthbins.model.DepthPoseModel`).
-    staging: how the training step's backward is scheduled (:mod:`depthbins.staging`, ``accel.staging``).
-    product_weight_grad: the CPU weight gradient of 3×3 convolutions as one product (:mod:`depthbins.networks.cpu_conv`).
-    compile: the discrete heads' softmax and soft-argmax through ``torch.compile`` in training (``accel.compile``).
-    stereo: the batches carry the other camera's frame as the last source (``data.stereo``).
-    eval_median_scaling, eval_scale_factor: the Eigen protocol's scaling of val/test predictions.
-    metric: the depth is in metres (trained with velocity supervision, ``supervision=mv``): stored
-        in the checkpoint's hyper-parameters; ``depthbins-eval`` then evaluates without median
-        scaling and ``depthbins-predict`` writes metres.
-    post_process: Monodepth2's flip post-processing in ``test_step`` (``depthbins-eval post_process=true``).
-    fast_inference: test/predict on an :func:`~depthbins.networks.inference.inference_copy`
-        (``depthbins-eval fast_inference=false`` runs the plain network).
-    uncertainty: the uncertainty sources the test scores with AUSE/AURG
-        (:mod:`~depthbins.discretization.uncertainty`): ``auto`` (the volume's sources for a
-        discrete head, none for the continuous one), ``none``, or names; see :meth:`set_uncertainty`.
-    save_predictions: keep the test's scaled disparities and uncertainty maps in
-        :attr:`test_predictions` (``depthbins-eval save_predictions=true`` writes them).
-    drop_samples: the passes of the ``drop`` source (Monte Carlo dropout; Poggi et al. take 8),
-        their masks seeded by ``(seed, the batch's position in the run)``: an evaluation repeats.
+    """The LightningModule: depth and pose networks, the objective, the optimiser, and the val/test/predict steps.
+
+    Args:
+        depth_net, pose_net, objective: the networks and the loss (built by Hydra).
+        optimizer: ``params -> Optimizer`` (Adam, lr 1e-4); scheduler: ``optimizer -> LRScheduler`` or
+            ``None`` (MultiStepLR at epoch 15, ×0.1).
+        step_lr_at_epoch_start: reproduce Monodepth2 on current torch, which calls ``scheduler.step()``
+            at the start of each epoch and so drops the LR one epoch early (after 14 of 20).
+        augment: colour jitter for the networks' inputs (``None`` disables it).
+        frame_offsets: ``[0, -1, 1]``.
+        monitor_every_n_steps: how often the gradient-free monitors (L_u^(i)) are computed.
+        guard: the non-finite guard (:mod:`depthbins.lightning.guard`); ``None`` checks nothing.
+        channels_last: train both networks on channels-last tensors (see :class:`~depthbins.model.DepthPoseModel`).
+        staging: how the training step's backward is scheduled (:mod:`depthbins.staging`, ``accel.staging``).
+        product_weight_grad: the CPU weight gradient of 3×3 convolutions as one product (:mod:`depthbins.networks.cpu_conv`).
+        compile: the discrete heads' softmax and soft-argmax through ``torch.compile`` in training (``accel.compile``).
+        stereo: the batches carry the other camera's frame as the last source (``data.stereo``).
+        eval_median_scaling, eval_scale_factor: the Eigen protocol's scaling of val/test predictions.
+        metric: the depth is in metres (trained with velocity supervision, ``supervision=mv``): stored
+            in the checkpoint's hyper-parameters; ``depthbins-eval`` then evaluates without median
+            scaling and ``depthbins-predict`` writes metres.
+        post_process: Monodepth2's flip post-processing in ``test_step`` (``depthbins-eval post_process=true``).
+        fast_inference: test/predict on an :func:`~depthbins.networks.inference.inference_copy`
+            (``depthbins-eval fast_inference=false`` runs the plain network).
+        uncertainty: the uncertainty sources the test scores with AUSE/AURG
+            (:mod:`~depthbins.discretization.uncertainty`): ``auto`` (the volume's sources for a
+            discrete head, none for the continuous one), ``none``, or names; see :meth:`set_uncertainty`.
+        save_predictions: keep the test's scaled disparities and uncertainty maps in
+            ``test_predictions`` (``depthbins-eval save_predictions=true`` writes them).
+        drop_samples: the passes of the ``drop`` source (Monte Carlo dropout; Poggi et al. take 8),
+            their masks seeded by ``(seed, the batch's position in the run)``: an evaluation repeats.
 
     An ensemble (the ``boot`` / ``snap`` sources) is given after construction, :meth:`set_ensemble`.
     """
@@ -199,7 +201,7 @@ class DepthModule(L.LightningModule):
         return target, sources, K
 
     def inference_net(self) -> DepthNet:
-        """The depth net that tests and predictions run: with :attr:`fast_inference` an
+        """The depth net that tests and predictions run: with ``fast_inference`` an
         :func:`~depthbins.networks.inference.inference_copy` (same outputs, BatchNorm folded,
         channels-last), made on first use and dropped at the start and end of each test/predict run
         so that it never outlives the weights it was copied from; otherwise the net itself."""

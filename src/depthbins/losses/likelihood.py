@@ -4,7 +4,7 @@ uncertainty of self-supervised monocular depth estimation"), for every head.
 - **Log** (``trained_uncertainty=log``): the decoder predicts a per-pixel scale ``σ`` at every scale
   (``model.depth_net.sigma``) and the photometric error enters as a Laplacian negative
   log-likelihood, ``pe/σ + log σ`` on the per-pixel minimum reprojection error after auto-masking
-  (:func:`laplacian_nll`; ``loss.log_likelihood=true`` in :class:`~depthbins.losses.SelfSupervisedObjective`).
+  (:func:`laplacian_nll`; ``loss.log_likelihood=true`` in :class:`~depthbins.losses.objective.SelfSupervisedObjective`).
   With ``σ ≡ 1`` it is the plain loss. The evaluation source ``log`` is that σ.
 - **Self-Teaching** (``trained_uncertainty=self``, :class:`SelfTeachingObjective`): a student is trained on a
   teacher checkpoint's disparities with ``|d_s − d_t|/σ + log σ`` and no photometric term. The
@@ -57,7 +57,7 @@ class SelfTeachingObjective(SelfSupervisedObjective):
             (:func:`depthbins.stack.load_module`; a pickle or a foreign ``_target_`` is refused). Its
             head may differ from the student's; its resolution and depth range must not.
         teach_scales: ``all`` | ``finest`` (module docstring).
-        **kwargs: :class:`~depthbins.losses.SelfSupervisedObjective`'s (α₃ and the uniformizing keys
+        **kwargs: :class:`~depthbins.losses.objective.SelfSupervisedObjective`'s (α₃ and the uniformizing keys
             are read; the photometric ones are kept for validation's photometric monitor only).
 
     The teacher is read by :func:`depthbins.stack.load_teacher` (``depthbins-train`` calls it before
@@ -77,7 +77,7 @@ class SelfTeachingObjective(SelfSupervisedObjective):
 
     def set_teacher(self, net, trained_at: tuple[int, int], student_range=None, height: int | None = None, width: int | None = None) -> None:
         """Take the teacher's frozen depth net, trained at ``trained_at = (height, width)``
-        (:func:`depthbins.stack.load_teacher` reads it from :attr:`teacher_path`), after checking it
+        (:func:`depthbins.stack.load_teacher` reads it from ``teacher_path``), after checking it
         against the student: the same depth range as ``student_range`` and, given, the resolution
         ``height × width``; ``ConfigError`` naming ``loss.teacher`` otherwise."""
         from depthbins.config import ConfigError
@@ -96,7 +96,7 @@ class SelfTeachingObjective(SelfSupervisedObjective):
     @torch.no_grad()
     def teacher_disparity(self, image: Tensor, scales=None) -> dict[int, Tensor]:
         """The teacher's normalised disparity ``{scale: (B, 1, H/2^s, W/2^s)}`` of ``image (B, 3, H, W)``
-        at ``scales`` (default: those :attr:`teach_scales` reads of the teacher's)."""
+        at ``scales`` (default: those ``teach_scales`` reads of the teacher's)."""
         if "net" not in self._teacher_state:
             raise RuntimeError(f"the teacher {self.teacher_path!r} is not loaded: depthbins.stack.load_teacher(objective, …) reads it "
                                "(depthbins-train does so before the first step)")

@@ -3,8 +3,8 @@
 Per scale s (Monodepth2's ``compute_losses``):
 
 1. the head's disparity is upsampled (bilinear) to the input size (``v1_multiscale=False``, the
-   default) and turned into depth with :func:`~depthbins.geometry.disp_to_depth`;
-2. every source frame is warped into the target (:func:`~depthbins.geometry.synthesize`);
+   default) and turned into depth with :func:`~depthbins.geometry.disparity.disp_to_depth`;
+2. every source frame is warped into the target (:func:`~depthbins.geometry.view_synthesis.synthesize`);
 3. ``L_p`` = mean of the per-pixel minimum over identity and reprojection errors (auto-masking);
 4. ``L_smooth`` uses the *decoder-scale* disparity divided by its per-image mean and the colour
    image at that scale, weighted by ``1/2^s``;
@@ -111,7 +111,7 @@ class SelfSupervisedObjective(nn.Module):
         ssim_weight: α₁ (0.85).
         smoothness_weight: α₂ (1e-3).
         uniformizing_weight: α₃ (1.0); 0 disables the term (it is still logged for discrete heads).
-        uniformizing_variant / uniformizing_norm / uniformizing_scope / uniformizing_delta: see
+        uniformizing_variant, uniformizing_norm, uniformizing_scope, uniformizing_delta: see
             :mod:`depthbins.losses.uniformizing`.
         uniformizing_warmup_steps: ramp α₃ linearly from 0 to its value over the first steps
             (0 = the paper's constant α₃; ``docs/uniformizing.md`` measures why a ramp helps).
@@ -201,16 +201,18 @@ class SelfSupervisedObjective(nn.Module):
     @float32_region
     def forward(self, outputs: Mapping[int, HeadOutput], target: Sequence[Tensor], sources: Sequence[Tensor], T: Tensor, K: Sequence[Tensor],
                 monitors: bool = False, step: int | None = None) -> LossOutput:
-        """Args:
-        outputs: ``{scale: HeadOutput}`` from the depth net.
-        target: per scale, the un-augmented target ``(B, 3, H/2^s, W/2^s)``.
-        sources: per scale, the un-augmented sources ``(B, S, 3, H/2^s, W/2^s)`` (only scale 0 is read
-            unless ``v1_multiscale``).
-        T: ``(B, S, 4, 4)`` target → source transforms.
-        K: per scale, ``(B, 4, 4)`` intrinsics.
-        monitors: also compute ``uniformizing_argmax/{s}`` (the gradient-free L_u^(i)); an argmax
-            over the volume, so only at logging steps.
-        step: the optimiser step (for ``uniformizing_warmup_steps``; ``None`` = after the warm-up).
+        """The paper's L_final (Eq. 10) for one batch: photometric, smoothness and uniformizing terms over the scales.
+
+        Args:
+            outputs: ``{scale: HeadOutput}`` from the depth net.
+            target: per scale, the un-augmented target ``(B, 3, H/2^s, W/2^s)``.
+            sources: per scale, the un-augmented sources ``(B, S, 3, H/2^s, W/2^s)`` (only scale 0 is read
+                unless ``v1_multiscale``).
+            T: ``(B, S, 4, 4)`` target → source transforms.
+            K: per scale, ``(B, 4, 4)`` intrinsics.
+            monitors: also compute ``uniformizing_argmax/{s}`` (the gradient-free L_u^(i)); an argmax
+                over the volume, so only at logging steps.
+            step: the optimiser step (for ``uniformizing_warmup_steps``; ``None`` = after the warm-up).
         """
         inputs = self.scale_inputs(sorted(outputs), target, sources, T, K)
         alpha3 = self.alpha3(step)

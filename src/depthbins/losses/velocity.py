@@ -36,10 +36,12 @@ SCALES = ("network", "tracked")
 
 
 def velocity_loss(T: Tensor, distance: Tensor, scale: float | Tensor = 1.0) -> Tensor:
-    """Args:
-    T: ``(B, S, 4, 4)`` predicted target → source transforms (the temporal sources).
-    distance: ``(B, S)`` metres between the target's and each source's camera centre.
-    scale: metres per network unit (1: the network's units are metres, PackNet's reading).
+    """PackNet-SfM's weak velocity supervision: the pose network's translation held to the distance travelled.
+
+    Args:
+        T: ``(B, S, 4, 4)`` predicted target → source transforms (the temporal sources).
+        distance: ``(B, S)`` metres between the target's and each source's camera centre.
+        scale: metres per network unit (1: the network's units are metres, PackNet's reading).
 
     Returns the scalar ``mean |‖T[..., :3, 3]‖ − distance / scale|`` (network units).
     """

@@ -126,7 +126,7 @@ def evaluate_image(
     Args:
         pred_disp: ``(h, w)`` scaled disparity (``disp_to_depth``'s first output).
         gt_depth: ``(H, W)`` ground-truth depth (0 = none).
-        median_scaling / scale_factor: see the module docstring.
+        median_scaling, scale_factor: see the module docstring.
         crop: ``"garg"`` (Eigen split) or ``"none"`` (``gt > 0`` only).
         index: :func:`valid_indices` of ``gt_depth`` if already computed.
 

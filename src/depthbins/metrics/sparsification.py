@@ -38,7 +38,7 @@ from torchmetrics import Metric
 #: The metrics whose errors the uncertainty should rank (Poggi's ``uncertainty_metrics``).
 UNCERTAINTY_METRICS = ("abs_rel", "rmse", "a1")
 INTERVALS = 50
-#: The x of the curves: the removed fraction 0, 0.02, …, 1.
+#: The x of the curves — the removed fraction 0, 0.02, …, 1.
 FRACTIONS = np.linspace(0.0, 1.0, INTERVALS + 1)
 _QUANTS = np.array([100.0 / INTERVALS * t for t in range(INTERVALS)])
 

@@ -21,7 +21,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 from torch import Tensor
 
-#: Output channels from which a convolution takes the product by default: the discrete heads' logits
+#: Output channels from which a convolution takes the product by default — the discrete heads' logits
 #: convolutions (N >= 32 bins). DepthPoseModel asks 64 of the networks, whose 16- and 32-channel
 #: decoder convolutions had as fast a weight gradient from oneDNN (bench/README.md).
 MIN_OUT_CHANNELS = 32

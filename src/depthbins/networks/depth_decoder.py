@@ -2,11 +2,11 @@
 
 Five up-convolution blocks (i = 4 … 0): ConvBlock → nearest ×2 upsampling → concat the encoder skip
 (for i > 0) → ConvBlock. After blocks 3, 2, 1, 0 a head (a
-:class:`~depthbins.discretization.DiscretizationHead`) produces that scale's output — the paper puts
+:class:`~depthbins.discretization.base.DiscretizationHead`) produces that scale's output — the paper puts
 ADDV in four of the five blocks, all but the lowest-resolution one.
 
 Modules live in one ``decoder`` ModuleList in Monodepth2's order (upconvs 4,0 … 0,1, then the heads
-for scales 0 … 3), so with :class:`~depthbins.discretization.ContinuousHead` the parameter names are
+for scales 0 … 3), so with :class:`~depthbins.discretization.continuous.ContinuousHead` the parameter names are
 exactly those of the released ``depth.pth``.
 
 Two options serve the trainable uncertainties of Poggi et al. (CVPR 2020; :mod:`depthbins.losses.likelihood`):
@@ -45,13 +45,15 @@ _SOFTPLUS_SHIFT = math.log(math.e - 1.0)  # softplus(0 + shift) = 1
 
 
 class DepthDecoder(nn.Module):
-    """Args:
-    num_ch_enc: encoder channels (5 values).
-    head: callable ``in_channels -> DiscretizationHead`` (e.g. a ``functools.partial`` or a Hydra
-        ``_partial_`` config of a head class).
-    scales: output scales, subset of 0..3.
-    sigma: ``None`` (no σ), ``exp`` or ``softplus`` (module docstring).
-    dropout: the decoder's dropout probability in ``[0, 1)`` (module docstring).
+    """Monodepth2's depth decoder (five upsampling stages with skips), with a discretisation head at each output scale.
+
+    Args:
+        num_ch_enc: encoder channels (5 values).
+        head: callable ``in_channels -> DiscretizationHead`` (e.g. a ``functools.partial`` or a Hydra
+            ``_partial_`` config of a head class).
+        scales: output scales, subset of 0..3.
+        sigma: ``None`` (no σ), ``exp`` or ``softplus`` (module docstring).
+        dropout: the decoder's dropout probability in ``[0, 1)`` (module docstring).
     """
 
     def __init__(self, num_ch_enc: Sequence[int], head: Callable[[int], DiscretizationHead], scales: Sequence[int] = (0, 1, 2, 3), use_skips: bool = True,
@@ -90,7 +92,7 @@ class DepthDecoder(nn.Module):
     def forward(self, features: Sequence[Tensor], scales: Sequence[int] | None = None) -> dict[int, HeadOutput]:
         """Encoder features → ``{scale: HeadOutput}``; scale s has resolution ``H/2^s × W/2^s``.
 
-        ``scales`` (default: all of :attr:`scales`) limits which heads run — evaluation and
+        ``scales`` (default: all of ``scales``) limits which heads run — evaluation and
         prediction need scale 0 only."""
         outputs = {}
         for s, x in self.head_inputs(features, scales).items():

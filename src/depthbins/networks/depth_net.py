@@ -35,7 +35,7 @@ class DepthNet(nn.Module):
 
     ``forward(image (B, 3, H, W) in [0, 1])`` → ``{scale: HeadOutput}``. ``encoder`` / ``decoder``
     load Monodepth2's ``encoder.pth`` / ``depth.pth`` respectively. The network owns its depth range
-    (``min_depth``, ``max_depth``: 0.1–100 m by default, Monodepth2's) as :attr:`depth_range`: it
+    (``min_depth``, ``max_depth``: 0.1–100 m by default, Monodepth2's) as ``depth_range``: it
     converts with it (:meth:`to_depth`), hands it to the heads that place bins in metres (UD in
     depth, SID) and :class:`~depthbins.model.DepthPoseModel` hands it to the objective.
 
@@ -74,7 +74,7 @@ class DepthNet(nn.Module):
         return self.decoder(self.encoder(image), scales)
 
     def head_inputs(self, image: Tensor, scales: Sequence[int] | None = None) -> dict[int, Tensor]:
-        """``{scale: the features its head reads}`` (:meth:`DepthDecoder.head_inputs`), for a step
+        """``{scale: the features its head reads}`` (:meth:`DepthDecoder.head_inputs <depthbins.networks.depth_decoder.DepthDecoder.head_inputs>`), for a step
         that runs the heads itself (:mod:`depthbins.staging`)."""
         return self.decoder.head_inputs(self.encoder(image), scales)
 

@@ -1,6 +1,6 @@
 """An inference copy of the depth network: the same function, faster on CPU (and no slower on GPU).
 
-:func:`inference_copy` returns a frozen copy of a :class:`~depthbins.networks.DepthNet` in eval mode
+:func:`inference_copy` returns a frozen copy of a :class:`~depthbins.networks.depth_net.DepthNet` in eval mode
 with
 
 - every BatchNorm of the encoder folded into the convolution before it
@@ -17,7 +17,7 @@ Outputs equal the eager network's within float32 round-off (≤ 1e-6 on the disp
 ``bench/evaluation.py`` times it against the eager network.
 
 Training keeps the plain network: a folded BatchNorm has no batch statistics. The copy does not follow later changes to the original's weights;
-:class:`~depthbins.lightning.DepthModule` makes a fresh one at the start of each test or predict run.
+:class:`~depthbins.lightning.module.DepthModule` makes a fresh one at the start of each test or predict run.
 """
 
 from __future__ import annotations

@@ -58,7 +58,7 @@ class ResnetEncoder(nn.Module):
         num_input_images: images concatenated along channels (1 for depth, 2 for pose).
         weights_path: optional local ImageNet state dict (skips the download).
 
-    Shapes: ``forward(x (B, 3n, H, W))`` → list of 5 tensors, channels :attr:`num_ch_enc`, at
+    Shapes: ``forward(x (B, 3n, H, W))`` → list of 5 tensors, channels ``num_ch_enc``, at
     ``H/2, H/4, H/8, H/16, H/32``.
     """
 

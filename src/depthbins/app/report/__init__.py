@@ -9,7 +9,7 @@ over the seeds (sample std), with the number of seeds. With ``baseline=<k=v,…>
 overrides include those), every other row gets a **paired** comparison of AbsRel with it: the
 per-image differences ``AbsRel_row(s, i) − AbsRel_baseline(s, i)`` over the seeds ``s`` both rows
 ran and the test images ``i`` (``per_image.csv`` of each job), their mean, and a two-way bootstrap
-95 % interval that resamples seeds and images (:func:`paired_difference`). Only a difference
+95 % interval that resamples seeds and images (:func:`~depthbins.app.report.statistics.paired_difference`). Only a difference
 whose interval excludes 0 is marked (✓); with one seed the interval covers the images only, and the
 table says so.
 

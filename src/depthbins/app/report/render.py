@@ -232,7 +232,7 @@ def render_any(jobs: list[Job], fmt: str = "markdown", baseline: str | None = No
 
 
 def write_report(sweep_dir, out_dir: str | Path | None = None, baseline: str | None = None) -> dict[str, Path]:
-    """report.md/.tex/.csv of one sweep (or a list of sweeps, see :func:`collect_many`) in ``out_dir``
+    """report.md/.tex/.csv of one sweep (or a list of sweeps, see :func:`~depthbins.app.report.collect.collect_many`) in ``out_dir``
     (default: the sweep directory; for several, their common parent)."""
     jobs = collect_many(sweep_dir)
     if out_dir is None:

@@ -22,21 +22,25 @@ log = logging.getLogger("depthbins")
 
 
 class FolderDataModule(KittiDataModule):
-    """Args (besides KITTI's loader options, which mean the same here):
-    root: ``<root>/<sequence>/<frame>.{jpg,png}`` with ``cam.txt`` per sequence or ``<root>/intrinsics.yaml``.
-    split_dir: optional folder with Monodepth2-style ``train_files.txt`` / ``val_files.txt``
-        (``<sequence> <position> l``); without it the split is by sequence.
-    val_sequences: sequence names held out for validation; val_fraction: without them, the share
-        of sequences (or, with one sequence, of its last frames) held out.
-    crop: ``none`` (resize to ``height × width``, K scaled per axis) or ``center`` (first the
-        largest centred window of the training aspect, so the pixels keep their shape).
-    img_exts: the file endings that count as frames.
-    motion: each sequence's ``poses.txt`` or ``speed.csv`` gives every sample the distance the
-        camera moved (:mod:`depthbins.data.motion`), for ``supervision=mv``; a sequence without
-        either is refused at set-up.
+    """Your own footage (``data=folder``): image sequences with their intrinsics, as KITTI-style triplets.
+
+    KITTI's loader options (:class:`~depthbins.data.datamodule.KittiDataModule`) mean the same here.
+
+    Args:
+        root: ``<root>/<sequence>/<frame>.{jpg,png}`` with ``cam.txt`` per sequence or ``<root>/intrinsics.yaml``.
+        split_dir: optional folder with Monodepth2-style ``train_files.txt`` / ``val_files.txt``
+            (``<sequence> <position> l``); without it the split is by sequence.
+        val_sequences: sequence names held out for validation; val_fraction: without them, the share
+            of sequences (or, with one sequence, of its last frames) held out.
+        crop: ``none`` (resize to ``height × width``, K scaled per axis) or ``center`` (first the
+            largest centred window of the training aspect, so the pixels keep their shape).
+        img_exts: the file endings that count as frames.
+        motion: each sequence's ``poses.txt`` or ``speed.csv`` gives every sample the distance the
+            camera moved (:mod:`depthbins.data.motion`), for ``supervision=mv``; a sequence without
+            either is refused at set-up.
     """
 
-    #: no Eigen test list: the training job skips its test stage
+    #: no Eigen test list — the training job skips its test stage
     has_test_split = False
 
     def __init__(self, root: str, split_dir: str | None = None, val_sequences: Sequence[str] | None = None, val_fraction: float = 0.1,

@@ -51,7 +51,7 @@ def _variant(seq: FolderSequence) -> str:
 
 
 class FolderTripletDataset(KittiRawDataset):
-    """Args: ``sequences`` (name → :class:`FolderSequence`), ``entries`` (``<sequence> <position> l``),
+    """Args: ``sequences`` (name → :class:`~depthbins.data.folder.layout.FolderSequence`), ``entries`` (``<sequence> <position> l``),
     and KITTI raw's options (no stereo, no depth ground truth)."""
 
     def __init__(self, sequences: dict[str, FolderSequence], entries: Sequence[SplitEntry], *args, **kwargs):

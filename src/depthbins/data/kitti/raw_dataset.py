@@ -52,23 +52,25 @@ def _chw(img: np.ndarray) -> Tensor:
 
 
 class KittiRawDataset(Dataset):
-    """Args:
-    root: KITTI raw root.
-    entries: split lines.
-    height, width: training resolution (scale 0).
-    frame_offsets: e.g. ``(0, -1, 1)``; 0 first.
-    num_scales: pyramid levels for the target (and K).
-    source_scales: pyramid levels needed for the sources (``(0,)`` unless ``v1_multiscale``).
-    is_train: random horizontal flips (p = 0.5).
-    img_ext: ``jpg`` (Monodepth2's converted images) or ``png`` (KITTI's originals).
-    resampler: ``exact`` or ``fast`` (:mod:`depthbins.data.resample`).
-    intrinsics: ``averaged`` (Monodepth2's K, default) or ``per_drive`` (from ``P_rect_02/03``).
-    depth_gt_shape: if set, each sample carries the Velodyne depth map resized (nearest) to this
-        ``(H, W)`` — Monodepth2's validation depth (it uses 375×1242).
-    stereo: add the other camera's frame as the last source, with Monodepth2's fixed transform
-        (:func:`stereo_transform`).
-    trajectories: ``{folder: Trajectory}`` of every folder the entries name: each sample then
-        carries the recorded ``distance`` to its temporal sources (velocity supervision).
+    """KITTI raw triplets (target and temporal/stereo sources) as Monodepth2's loader yields them.
+
+    Args:
+        root: KITTI raw root.
+        entries: split lines.
+        height, width: training resolution (scale 0).
+        frame_offsets: e.g. ``(0, -1, 1)``; 0 first.
+        num_scales: pyramid levels for the target (and K).
+        source_scales: pyramid levels needed for the sources (``(0,)`` unless ``v1_multiscale``).
+        is_train: random horizontal flips (p = 0.5).
+        img_ext: ``jpg`` (Monodepth2's converted images) or ``png`` (KITTI's originals).
+        resampler: ``exact`` or ``fast`` (:mod:`depthbins.data.resample`).
+        intrinsics: ``averaged`` (Monodepth2's K, default) or ``per_drive`` (from ``P_rect_02/03``).
+        depth_gt_shape: if set, each sample carries the Velodyne depth map resized (nearest) to this
+            ``(H, W)`` — Monodepth2's validation depth (it uses 375×1242).
+        stereo: add the other camera's frame as the last source, with Monodepth2's fixed transform
+            (:func:`stereo_transform`).
+        trajectories: ``{folder: Trajectory}`` of every folder the entries name: each sample then
+            carries the recorded ``distance`` to its temporal sources (velocity supervision).
     """
 
     def __init__(
@@ -119,7 +121,7 @@ class KittiRawDataset(Dataset):
 
     def load_frame(self, entry: SplitEntry, offset: int, sizes: list[tuple[int, int]], flip: bool, native: tuple[int, int], side: str | None = None) -> list[np.ndarray]:
         """The resized pyramid of frame ``entry.frame + offset`` at ``sizes`` (a prefix of
-        :attr:`sizes`: the chained pyramid's first scales do not depend on the later ones, so with
+        ``sizes``: the chained pyramid's first scales do not depend on the later ones, so with
         a cache the full pyramid is stored once and serves targets and sources alike)."""
         path = self.image_path(entry, entry.frame + offset, side or entry.side)
         if self.cache is None or sizes != self.sizes[: len(sizes)]:
@@ -237,7 +239,7 @@ def missing_frames(entries: Sequence[SplitEntry], offsets: Sequence[int], path_o
 
 
 def check_entries_exist(root: str | Path, entries: Sequence[SplitEntry], offsets: Sequence[int], img_ext: str, source: str, stereo: bool = False, path_of=None) -> None:
-    """Cheap existence check of every image a split needs; raises one :class:`DataError` listing them."""
+    """Cheap existence check of every image a split needs; raises one :class:`~depthbins.errors.DataError` listing them."""
     path_of = path_of or (lambda e, frame, side: image_path(root, e.folder, frame, side, img_ext))
     missing = [f"{where}: {what}" for where, what in missing_frames(entries, offsets, path_of, source, stereo)]
     if missing:

@@ -29,7 +29,7 @@ VARIANTS = ("monodepth2", "corrected")
 
 def load_velodyne_points(path: str | Path) -> np.ndarray:
     """``(N, 4)`` float32 points ``x, y, z, reflectance``; a file whose size is not a multiple of 16
-    bytes is truncated and raises :class:`DataError`."""
+    bytes is truncated and raises :class:`~depthbins.errors.DataError`."""
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: Velodyne file is missing")

@@ -33,7 +33,7 @@ CAMERA_X = {2: -0.0622, 3: 0.4706}
 #: KITTI's velo→cam rotation and translation (2011_09_26).
 VELO_R = np.array([7.533745e-03, -9.999714e-01, -6.166020e-04, 1.480249e-02, 7.280733e-04, -9.998902e-01, 9.998621e-01, 7.523790e-03, 1.480755e-02]).reshape(3, 3)
 VELO_T = np.array([-4.069766e-03, -7.631618e-02, -2.717806e-01])
-#: KITTI's IMU→velo rotation and translation (2011_09_26): the OXTS unit 0.81 m behind, 0.32 m left
+#: KITTI's IMU→velo rotation and translation (2011_09_26) — the OXTS unit 0.81 m behind, 0.32 m left
 #: of and 0.80 m below the Velodyne.
 IMU_R = np.array([9.999976e-01, 7.553071e-04, -2.035826e-03, -7.854027e-04, 9.998898e-01, -1.482298e-02, 2.024406e-03, 1.482454e-02, 9.998881e-01]).reshape(3, 3)
 IMU_T = np.array([-8.086759e-01, 3.195559e-01, -7.997231e-01])
@@ -44,14 +44,16 @@ BEAMS = 64
 
 @dataclass
 class SynthConfig:
-    """Args:
-    root: output KITTI-layout root.
-    drives, frames: how many drives and frames per drive.
-    test_drives: the last drives, held out as the test split (others give train/val).
-    image_scale: image size relative to KITTI's (~1242×375); 1.0 for realism, smaller for tests.
-    ext: ``jpg`` (Monodepth2's format) or ``png``.
-    azimuth_step: Velodyne azimuth resolution in degrees (HDL-64E: 0.08–0.35).
-    workers: processes (drives are rendered in parallel).
+    """What ``depthbins-synth`` generates: drives, frames, resolution and scene content.
+
+    Args:
+        root: output KITTI-layout root.
+        drives, frames: how many drives and frames per drive.
+        test_drives: the last drives, held out as the test split (others give train/val).
+        image_scale: image size relative to KITTI's (~1242×375); 1.0 for realism, smaller for tests.
+        ext: ``jpg`` (Monodepth2's format) or ``png``.
+        azimuth_step: Velodyne azimuth resolution in degrees (HDL-64E: 0.08–0.35).
+        workers: processes (drives are rendered in parallel).
     """
 
     root: str = "data/synthetic_kitti"
