@@ -151,17 +151,40 @@ COMPARISONS = (
 )
 
 
-def compare(sweep: Path) -> list[dict]:
+def run_rows(folder: Path) -> dict:
+    """Single runs named ``<row>_seed<k>`` in one folder (``depthbins-train hydra.run.dir=…``, one
+    per seed, as when a study's rows are run job by job) grouped into the report's rows by ``<row>``."""
+    import re
+
+    from depthbins.app.report.collect import collect
+    from depthbins.app.report.statistics import Row
+
+    rows: dict = {}
+    for job in collect(folder):
+        match = re.fullmatch(r"(.+)_seed(\d+)", job.path.name)
+        if match and job.metrics:
+            job.overrides.setdefault("seed", match.group(2))
+            rows.setdefault(match.group(1), Row(match.group(1), {}, [])).jobs.append(job)
+    return rows
+
+
+def compare(sweep: Path, runs: bool = False) -> list[dict]:
     """Each of :data:`COMPARISONS` for AUSE AbsRel, RMSE and δ<1.25: the mean per-image difference
     (row − against) over the seeds and test images both have, with the report's two-way bootstrap
-    95 % interval (:func:`depthbins.app.report.statistics.paired_difference`)."""
+    95 % interval (:func:`depthbins.app.report.statistics.paired_difference`). ``runs``: ``sweep``
+    is a folder of single runs (:func:`run_rows`); comparisons of rows it lacks are left out."""
     from depthbins.app.report.collect import collect_many
     from depthbins.app.report.statistics import group_by_seed, paired_difference
     from depthbins.metrics.sparsification import UNCERTAINTY_METRICS
 
-    rows = {r.jobs[0].path.parent.name: r for r in group_by_seed(collect_many([sweep / n for lane in lanes(sweep) for n, _, _ in lane])) if r.jobs}
+    if runs:
+        rows = run_rows(sweep)
+    else:
+        rows = {r.jobs[0].path.parent.name: r for r in group_by_seed(collect_many([sweep / n for lane in lanes(sweep) for n, _, _ in lane])) if r.jobs}
     out = []
     for a, src_a, b, src_b in COMPARISONS:
+        if a not in rows or b not in rows:
+            continue
         for m in UNCERTAINTY_METRICS:
             v = paired_difference(rows[a], rows[b], f"ause_{m}/{src_a}", base_metric=f"ause_{m}/{src_b}")
             out.append({"row": f"{a}:{src_a}", "against": f"{b}:{src_b}", "metric": f"ause_{m}", **(
@@ -176,6 +199,7 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=2)
     ap.add_argument("--out", default="", help="a folder to copy report.md and boot.json into (e.g. studies/records/uncertainty)")
     ap.add_argument("--compare", action="store_true", help="only print the paired comparisons of an existing --sweep-dir (as JSON)")
+    ap.add_argument("--runs", action="store_true", help="with --compare: --sweep-dir is a folder of single runs named <row>_seed<k>")
     ap.add_argument("--figure", default="", help="only draw the reliability diagram of an existing --sweep-dir into this PNG")
     ap.add_argument("overrides", nargs="*", help="extra Hydra overrides for every job (trainer.max_steps=3 for a smoke run)")
     args = ap.parse_args()
@@ -184,7 +208,7 @@ def main() -> None:
         print(f"wrote {figure(sweep, Path(args.figure))}")
         return
     if args.compare:
-        print(json.dumps(compare(sweep), indent=1))
+        print(json.dumps(compare(sweep, runs=args.runs), indent=1))
         return
     sweep.mkdir(parents=True, exist_ok=True)
     seeds = args.seeds.split(",")
