@@ -120,10 +120,7 @@ def write_api_pages(app=None) -> None:
         if stale.name not in wanted:
             stale.unlink()
     for m in modules:
-        text = f"{m}\n{'=' * len(m)}\n\n.. automodule:: {m}\n"
-        page = API / f"{m}.rst"
-        if not page.is_file() or page.read_text() != text:  # unchanged pages keep Sphinx's cache
-            page.write_text(text)
+        _write(API / f"{m}.rst", f"{m}\n{'=' * len(m)}\n\n.. automodule:: {m}\n")
     groups: dict[str, list[str]] = {}
     for m in modules:
         top = m.split(".")[1] if m.count(".") else "depthbins"
@@ -136,10 +133,18 @@ def write_api_pages(app=None) -> None:
         lines += [title, "-" * len(title), "", ".. toctree::", "   :maxdepth: 1", ""]
         lines += [f"   {m}" for m in members]
         lines.append("")
-    text = "\n".join(lines)
-    index = API / "index.rst"
-    if not index.is_file() or index.read_text() != text:
-        index.write_text(text)
+    _write(API / "index.rst", "\n".join(lines))
+
+
+def _write(page: Path, text: str) -> None:
+    """An unchanged page is left alone (it keeps Sphinx's cache); a changed one is replaced whole, so
+    that two builds at once never read half a page."""
+    import os
+
+    if not page.is_file() or page.read_text() != text:
+        tmp = page.with_name(f".{page.name}.{os.getpid()}")
+        tmp.write_text(text)
+        os.replace(tmp, page)
 
 
 def setup(app):

@@ -31,11 +31,18 @@ def make_docs(site: Path, cwd: Path = REPO, **env_extra: str) -> subprocess.Comp
 
 
 @pytest.fixture(scope="module")
-def site(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("docs") / "site"
-    built = make_docs(out)
-    assert built.returncode == 0, (built.stdout + built.stderr)[-4000:]
-    assert f"built {out}/index.html" in built.stdout
+def site(tmp_path_factory, worker_id) -> Path:
+    """The site, built once per test session: xdist workers share one build (under a lock), since
+    each build also writes the API pages into docs/api/."""
+    from depthbins.files import exclusive_lock
+
+    base = tmp_path_factory.getbasetemp()
+    out = (base if worker_id == "master" else base.parent) / "docs_site"
+    with exclusive_lock(out.with_suffix(".lock")):
+        if not (out / "index.html").is_file():
+            built = make_docs(out)
+            assert built.returncode == 0, (built.stdout + built.stderr)[-4000:]
+            assert f"built {out}/index.html" in built.stdout
     return out
 
 
