@@ -95,6 +95,14 @@ def test_make_docs_builds_every_page_offline_and_the_api_lists_every_public_clas
     assert 'href="depthbins.discretization.base.html#depthbins.discretization.base.ProbabilityEstimator"' in adaptive
 
 
+def test_every_page_of_docs_starts_with_the_command_a_user_runs():
+    pages = sorted((REPO / "docs").glob("*.md"))
+    assert len(pages) >= 12
+    for page in pages:
+        lines = [line for line in page.read_text().splitlines() if line.strip()]
+        assert lines[0].startswith("# ") and lines[1] == "```bash", f"{page.name}: a title, then a bash block of its commands"
+
+
 def test_a_broken_link_fails_the_strict_build(tmp_path):
     """The same configuration on a copy of one guide with a link to a page that does not exist (and the
     API reference cut to one module, via DEPTHBINS_DOCS_MODULES, to keep it quick)."""

@@ -1,6 +1,6 @@
 # Your own footage: <root>/<sequence>/<frame>.{jpg,png} with <root>/<sequence>/cam.txt (3x3 K in
 # the stored images' pixels) or one <root>/intrinsics.yaml (fx, fy, cx, cy, width, height,
-# optional distortion). src/depthbins/data/folder/ says the rules; the README has the three commands.
+# optional distortion). src/depthbins/data/folder/ says the rules; the README has the three commands (docs/data.md the options).
 #   depthbins-prepare-video input=drive.mp4 output=/data/mine fps=10 fx=… fy=… cx=… cy=…
 #   depthbins-train data=folder data.root=/data/mine
 # Validation has no depth ground truth: val/photometric (and a constant-depth predictor's

@@ -55,7 +55,7 @@ def parse_split_lines(lines: Iterable[str], source: str) -> list[SplitEntry]:
 def read_split_file(path: str | Path) -> list[SplitEntry]:
     path = Path(path)
     if not path.is_file():
-        raise DataError(f"{path}: split file is missing (see the README for where the standard splits come from)")
+        raise DataError(f"{path}: split file is missing (the standard splits are in Monodepth2's repository, github.com/nianticlabs/monodepth2, under splits/)")
     return parse_split_lines(path.read_text().splitlines(), str(path))
 
 
