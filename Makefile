@@ -61,7 +61,7 @@ docs-check: docs
 
 # Debian's Chromium for docs-check (root; the browser Playwright drives, no download of its own)
 chromium:
-	command -v chromium >/dev/null || apt-get install -y -q chromium >/dev/null || (apt-get update -q && apt-get install -y -q chromium)
+	command -v chromium >/dev/null || DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium >/dev/null || (DEBIAN_FRONTEND=noninteractive apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium)
 
 clean:
 	rm -rf $(VENV) .pytest_cache $(SITE) docs/api
