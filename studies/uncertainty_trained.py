@@ -148,6 +148,7 @@ COMPARISONS = (
     ("addv32_log", "log", "addv32", "depth_std"),
     ("continuous_log", "log", "continuous", "post"),
     ("continuous_drop", "drop", "continuous", "post"),
+    ("addv32", "depth_std", "continuous_log", "log"),  # the volume, free, against the continuous head's learned σ
 )
 
 
