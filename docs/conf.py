@@ -32,8 +32,7 @@ extensions = [
 
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 root_doc = "index"
-exclude_patterns = ["_build", "img/README*"]
-templates_path = ["_templates"]
+exclude_patterns = ["_build"]
 
 # --- Markdown pages (MyST): $…$ and $$…$$ maths, definition lists, heading anchors for [](#links)
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
@@ -46,7 +45,6 @@ napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 # "Attributes:" sections as fields of their class, not as second descriptions of a dataclass's fields
 napoleon_use_ivar = True
-autodoc_member_order = "bysource"
 autodoc_typehints = "signature"
 autodoc_typehints_format = "short"
 autodoc_preserve_defaults = True
