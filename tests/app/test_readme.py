@@ -13,7 +13,9 @@ newcomer would type them. What the test adds, and only this:
   the embedded data generated at a fifth of KITTI's size, no ImageNet download, no compiling).
 
 The blocks without the marker are the install and test commands (what CI runs), the KITTI-scale
-sweeps of the paper's tables and the docs commands (tests/test_docs.py builds the site).
+sweeps of the paper's tables, the trained-uncertainty commands (tests/app/test_trained_uncertainty.py
+trains the same groups; its Boot line names checkpoints by placeholder) and the docs commands
+(tests/test_docs.py builds the site).
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ def runnable_blocks(text: str) -> list[list[list[str]]]:
     blocks = []
     for body in RUNNABLE.findall(text):
         joined = re.sub(r"\\\n\s*", " ", body)
-        blocks.append([shlex.split(line, comments=True) for line in joined.splitlines() if shlex.split(line, comments=True)])
+        blocks.append([cmd for line in joined.splitlines() if (cmd := shlex.split(line, comments=True))])
     return blocks
 
 
