@@ -98,3 +98,24 @@ def test_an_output_folder_that_cannot_take_a_file_is_refused_before_the_checkpoi
     out = warm.run([str(BIN / "depthbins-export"), f"ckpt_path={tmp_path / 'absent.ckpt'}", f"output={blocker / 'm.onnx'}"], env=env(), timeout=120)
     assert out.returncode == 1
     assert f"{blocker / 'm.onnx'}" in out.stderr and "does not exist" not in out.stderr, out.stderr[-1500:]
+
+
+@pytest.mark.parametrize("strategy", ["continuous", "addv"])
+def test_a_decoder_that_predicts_sigma_exports_it_last_equal_to_the_eager_sigma(strategy, tmp_path):
+    from depthbins.stack import build_model
+
+    net = build_model([f"discretization={strategy}", "bins=8", "trained_uncertainty=log", "data.height=64", "data.width=192"]).depth_net.eval()
+    for conv in net.decoder.decoder[10 + len(net.decoder.scales):]:  # the σ convolutions, zero at the start: σ ≢ 1
+        torch.nn.init.normal_(conv.conv.weight, std=0.1)
+    module = export_module.ExportableDepthNet(net, uncertainty=True)
+    want = (["disp", "sigma"] if strategy == "continuous" else ["disp", "prob", "bins", "entropy", "std", "sigma"])
+    assert module.output_names() == want
+    image = torch.rand(2, 3, 64, 192)
+    with torch.no_grad():
+        sigma = net(image, scales=(0,))[0].sigma
+    assert sigma.std() > 0
+    torch.testing.assert_close(module(image)[-1], sigma)
+    path, errors = export_module.export_onnx(net, tmp_path / "model.onnx", 64, 192)
+    assert list(errors) == want and max(errors.values()) <= 1e-4
+    traced = torch.jit.load(str(export_module.export_torchscript(net, tmp_path / "model.pt", 64, 192)))
+    torch.testing.assert_close(traced(image)[-1], sigma, atol=1e-5, rtol=1e-4)

@@ -1,23 +1,19 @@
 """Your own footage end to end: a synthetic street video → depthbins-prepare-video → depthbins-train
-data=folder → depth better than a constant on ground truth kept aside → depthbins-export
-format=onnx → examples/onnx_predict.py; and ONNX against the eager model for two heads."""
+data=folder → depth better than a constant on ground truth kept aside; and ONNX against the eager
+model for two heads. The README's own-footage block (``tests/app/test_readme.py``) runs the same
+commands on to depthbins-export and ``examples/onnx_predict.py``, at two steps."""
 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import cv2
-import numpy as np
 import pytest
 import torch
 
 from tests.app import warm
 from tests.app.helpers import BIN, env, status, train
-
-REPO = Path(__file__).resolve().parents[2]
 
 
 def _video(frames: list[Path], path: Path, still_at: int | None = None, still: int = 0) -> None:
@@ -32,7 +28,7 @@ def _video(frames: list[Path], path: Path, still_at: int | None = None, still: i
 
 
 @pytest.mark.slow
-def test_a_street_video_trains_a_model_that_beats_a_constant_depth_and_exports_to_onnx(tmp_path):
+def test_a_street_video_trains_a_model_that_beats_a_constant_depth(tmp_path):
     from depthbins.data.kitti.splits import read_split_file
     from depthbins.data.synthetic.generator import SynthConfig, generate_dataset
 
@@ -74,18 +70,12 @@ def test_a_street_video_trains_a_model_that_beats_a_constant_depth_and_exports_t
     test = json.loads((ckpt.parent / "last.eval" / "metrics.json").read_text())["metrics"]
     assert test["test/abs_rel"] < test["test/const_abs_rel"], test  # measured: 0.42 vs 0.50 (this street, seed 3), 0.37 vs 0.47 (seed 4)
 
+    # an export never writes over a file that is there, and says so before loading anything
     onnx_file = tmp_path / "model.onnx"
-    exported = warm.run([str(BIN / "depthbins-export"), f"ckpt_path={ckpt}", "format=onnx", f"output={onnx_file}"], env=env(), timeout=300)
-    assert exported.returncode == 0, exported.stderr[-2000:]
-    assert "onnxruntime agrees with the eager model: disp" in exported.stdout and "entropy" in exported.stdout
+    onnx_file.write_bytes(b"an earlier export")
     again = warm.run([str(BIN / "depthbins-export"), f"ckpt_path={ckpt}", "format=onnx", f"output={onnx_file}"], env=env(), timeout=300)
     assert again.returncode != 0 and "exists; pass force=true" in again.stderr
-    image = next(raw.glob(f"{sorted(aside)[0]}/image_02/data/*.jpg"))
-    shown = subprocess.run([sys.executable, str(REPO / "examples" / "onnx_predict.py"), str(onnx_file), str(image), str(tmp_path / "disp.png")],
-                           capture_output=True, text=True, timeout=120)
-    assert shown.returncode == 0, shown.stderr[-2000:]
-    assert "outputs: disp, prob, bins, entropy, std" in shown.stdout
-    assert cv2.imread(str(tmp_path / "disp.png")).shape == (64, 192, 3)
+    assert onnx_file.read_bytes() == b"an earlier export"
 
 
 @pytest.mark.parametrize("strategy", ["continuous", "addv"])

@@ -96,3 +96,16 @@ def test_bad_inputs_are_refused_before_any_step(trained, kitti_tree, tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     drop = _eval(f"ckpt_path={exported}", "uncertainty=drop")
     assert drop.returncode != 0 and "is an exported ONNX model" in drop.stderr and "an exported graph runs without dropout" in drop.stderr
+
+
+def test_the_students_sigma_is_exported_with_its_source_and_unit(trained, tmp_path):
+    import onnx
+
+    path = tmp_path / "self.onnx"
+    done = warm.run([str(BIN / "depthbins-export"), f"ckpt_path={trained['self']}", f"output={path}"], env=env(), timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "onnxruntime agrees with the eager model: disp" in done.stdout and "sigma" in done.stdout.split("agrees")[1]
+    model = onnx.load(str(path))
+    assert [o.name for o in model.graph.output][-1] == "sigma"
+    meta = {p.key: p.value for p in model.metadata_props}
+    assert (meta["depthbins.sigma"], meta["depthbins.sigma_unit"]) == ("self", "normalised disparity")

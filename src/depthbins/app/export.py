@@ -7,7 +7,10 @@
 - for discrete heads also ``prob`` ``(B, N, H, W)``, ``bins`` ``(B, N)`` (``(B, N, H, W)`` for a per-pixel head) and the volume's
   uncertainty: ``entropy`` ``(B, 1, H, W)`` (nats) and ``std`` ``(B, 1, H, W)`` (the bins' standard
   deviation around the soft-argmax, in normalised disparity) — the ``entropy`` and ``std`` sources
-  of :mod:`depthbins.discretization.uncertainty`, written with operators every runtime has.
+  of :mod:`depthbins.discretization.uncertainty`, written with operators every runtime has;
+- for a decoder that predicts one (``trained_uncertainty=log|self``), any head, last: ``sigma``
+  ``(B, 1, H, W)``, the trained σ — the ``log`` or ``self`` source (``depthbins-export`` records
+  which, and its unit, in the ONNX metadata).
 
 ONNX: the ``torch.export``-based exporter (``dynamo=True``) at opset :data:`ONNX_OPSET`, a dynamic
 batch axis, and a check with onnxruntime against the eager module when onnxruntime is installed
@@ -41,29 +44,31 @@ class ExportableDepthNet(nn.Module):
         self.uncertainty = bool(uncertainty)
 
     def output_names(self) -> list[str]:
-        if not self.depth_net.decoder.head(0).is_discrete:
-            return ["disp"]
-        return ["disp", "prob", "bins"] + (["entropy", "std"] if self.uncertainty else [])
+        names = ["disp"]
+        if self.depth_net.decoder.head(0).is_discrete:
+            names += ["prob", "bins"] + (["entropy", "std"] if self.uncertainty else [])
+        return names + (["sigma"] if self.depth_net.decoder.sigma is not None else [])
 
     def forward(self, image: Tensor) -> tuple[Tensor, ...]:
-        with torch.no_grad():  # the plain volume path (the fused one is for training's backward)
+        with torch.no_grad():
             out = self.depth_net(image, scales=(0,))[0]
+        sigma = () if out.sigma is None else (out.sigma,)
         if out.prob is None:
-            return (out.disp,)
+            return (out.disp, *sigma)
         if not self.uncertainty:
-            return out.disp, out.prob, out.bins
+            return (out.disp, out.prob, out.bins, *sigma)
         prob, bins = out.prob, out.bins
         if bins.dim() == 1:
             bins = bins[None].expand(prob.shape[0], -1)
         entropy = -(prob * torch.log(prob.clamp_min(1e-30))).sum(1, keepdim=True)
         spread = (bins if bins.dim() == 4 else bins[:, :, None, None]) - out.disp  # per-pixel or per-image bins
         std = (prob * spread * spread).sum(1, keepdim=True).clamp_min(0).sqrt()
-        return out.disp, prob, bins, entropy, std
+        return (out.disp, prob, bins, entropy, std, *sigma)
 
 
 def export_torchscript(depth_net: DepthNet, path: str | Path, height: int, width: int) -> Path:
     """Trace the depth net at ``height × width`` and save it; returns the path. Its outputs are
-    ``disp`` and, for discrete heads, ``prob`` and ``bins``.
+    ``disp`` and, for discrete heads, ``prob`` and ``bins``; ``sigma`` last where the decoder predicts one.
 
     The file appears under ``path`` only complete and verified (written to a temporary name in the
     same folder, loaded back and run against the eager module, then renamed): a full disk or a

@@ -53,6 +53,11 @@ def main(cfg: DictConfig) -> None:
                     "depthbins.height": str(height), "depthbins.width": str(width), "depthbins.checkpoint": ckpt.name,
                     "depthbins.metric": str(bool(module.metric)).lower(), "depthbins.depth_unit": depth_units(module)[0],
                     "depthbins.depth_factor": str(depth_units(module)[1])}
+        sigma = module.trained_uncertainty().sigma
+        if sigma is not None:  # the sigma output: which trained source it is, in which unit
+            from depthbins.discretization.uncertainty import SOURCES
+
+            metadata.update({"depthbins.sigma": sigma, "depthbins.sigma_unit": SOURCES[sigma].unit})
         _, errors = export_onnx(net, output, height, width, int(cfg.opset), metadata, check=bool(cfg.check))
     except WriteError as err:
         sys.exit(f"depthbins-export: {err}; {'the earlier ' + output.name + ' is kept' if output.exists() else 'no file was left'}")
