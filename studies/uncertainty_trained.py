@@ -19,7 +19,9 @@ ensemble (``boot``, ``boot+log``), and ``depthbins-report`` over every sweep wit
 as baseline (paired per-image intervals for AUSE AbsRel, RMSE and δ). Writes ``report.md`` in the sweep
 directory and ``boot.json`` beside it; ``--out`` copies both into ``studies/records/uncertainty/``;
 ``--figure <png>`` draws the reliability diagram of a finished sweep directory, ``--compare`` prints
-the paired comparisons the reading rests on (Self's σ against the volume that taught it, …).
+the paired comparisons the reading rests on (Self's σ against the volume that taught it, …),
+``--boot`` runs only the Boot evaluations; with ``--runs`` these three read a folder of single
+runs named ``<row>_seed<k>`` instead (one ``depthbins-train hydra.run.dir=…`` per row and seed).
 """
 
 from __future__ import annotations
@@ -82,8 +84,18 @@ def run_lane(k: int, lane, sweep: Path, seeds: str, extra: list[str], env: dict)
     return code
 
 
-def boot(sweep: Path, name: str, seeds: list[str], sources: str, env: dict) -> dict:
-    ckpts = [sweep / name / str(k) / "checkpoints" / "last.ckpt" for k in range(len(seeds))]
+#: The Boot evaluations: ``(row, sources)``, each over the row's seeds as one ensemble.
+BOOTS = (("continuous", "[boot]"), ("addv32", "[boot]"), ("continuous_log", "[boot,boot+log]"), ("addv32_log", "[boot,boot+log]"))
+
+
+def run_folders(sweep: Path, name: str, seeds: list[str], runs: bool = False) -> list[Path]:
+    """The row's job folders, one per seed: ``<sweep>/<name>/<k>`` of a sweep, or with ``runs``
+    the single runs ``<sweep>/<name>_seed<seed>``."""
+    return [sweep / f"{name}_seed{seed}" if runs else sweep / name / str(k) for k, seed in enumerate(seeds)]
+
+
+def boot(sweep: Path, name: str, seeds: list[str], sources: str, env: dict, runs: bool = False) -> dict:
+    ckpts = [folder / "checkpoints" / "last.ckpt" for folder in run_folders(sweep, name, seeds, runs)]
     cmd = [str(BIN / "depthbins-eval"), f"ckpt_path={ckpts[0]}", f"ensemble=[{','.join(map(str, ckpts[1:]))}]", f"uncertainty={sources}"]
     print("$ " + shlex.join(cmd), flush=True)
     out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True)
@@ -94,21 +106,16 @@ def boot(sweep: Path, name: str, seeds: list[str], sources: str, env: dict) -> d
     return {"command": shlex.join(cmd), "metrics": json.loads((folder / "metrics.json").read_text())["metrics"]}
 
 
-def figure(sweep: Path, out: Path) -> Path:
-    """The reliability diagram of every calibrated source of every sweep, coverage averaged over its
-    seeds (the boot evaluations' from ``boot.json``), as ``out`` (a PNG)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
+def coverage_curves(sweep: Path, runs: bool = False) -> dict[str, list[list[float]]]:
+    """``{"<row>: <source>": [coverage at each calibration level, one list per seed]}`` of every
+    calibrated source of every row, and the Boot evaluations' of ``boot.json`` (one list each);
+    ``runs``: ``sweep`` is a folder of single runs named ``<row>_seed<k>``."""
     from depthbins.metrics.calibration import LEVELS, level_name
 
     curves: dict[str, list[list[float]]] = {}
     for lane in lanes(sweep):
         for name, _, _ in lane:
-            for metrics_file in sorted((sweep / name).glob("*/metrics.json")):
+            for metrics_file in sorted(sweep.glob(f"{name}_seed*/metrics.json") if runs else (sweep / name).glob("*/metrics.json")):
                 metrics = json.loads(metrics_file.read_text())["metrics"]
                 for key in metrics:
                     if key.startswith("test/cover50/"):
@@ -116,10 +123,25 @@ def figure(sweep: Path, out: Path) -> Path:
                         curves.setdefault(f"{name}: {src}", []).append([metrics[f"test/cover{level_name(p)}/{src}"] for p in LEVELS])
     boots = json.loads((sweep / "boot.json").read_text())["boot"] if (sweep / "boot.json").is_file() else {}
     for name, result in boots.items():
-        for key, value in result.get("metrics", {}).items():
+        for key in result.get("metrics", {}):
             if key.startswith("test/cover50/"):
                 src = key.split("/", 2)[2]
                 curves[f"{name}: {src} (3 seeds as one ensemble)"] = [[result["metrics"][f"test/cover{level_name(p)}/{src}"] for p in LEVELS]]
+    return curves
+
+
+def figure(sweep: Path, out: Path, runs: bool = False) -> Path:
+    """The reliability diagram of :func:`coverage_curves` (coverage averaged over the seeds), as
+    ``out`` (a PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from depthbins.metrics.calibration import LEVELS
+
+    curves = coverage_curves(sweep, runs)
     fig, ax = plt.subplots(figsize=(8, 6))
     colours = plt.cm.tab20(np.linspace(0, 1, 20))
     for k, (label, runs) in enumerate(curves.items()):
@@ -200,14 +222,20 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=2)
     ap.add_argument("--out", default="", help="a folder to copy report.md and boot.json into (e.g. studies/records/uncertainty)")
     ap.add_argument("--compare", action="store_true", help="only print the paired comparisons of an existing --sweep-dir (as JSON)")
-    ap.add_argument("--runs", action="store_true", help="with --compare: --sweep-dir is a folder of single runs named <row>_seed<k>")
+    ap.add_argument("--runs", action="store_true", help="with --compare, --boot or --figure: --sweep-dir is a folder of single runs named <row>_seed<k>")
+    ap.add_argument("--boot", action="store_true", help="only run the Boot evaluations of an existing --sweep-dir and write its boot.json")
     ap.add_argument("--figure", default="", help="only draw the reliability diagram of an existing --sweep-dir into this PNG")
     ap.add_argument("overrides", nargs="*", help="extra Hydra overrides for every job (trainer.max_steps=3 for a smoke run)")
     args = ap.parse_args()
     sweep = Path(args.sweep_dir or ROOT / "logs" / "uncertainty_trained" / time.strftime("%Y-%m-%d_%H-%M-%S")).resolve()
     if args.figure:
-        print(f"wrote {figure(sweep, Path(args.figure))}")
+        print(f"wrote {figure(sweep, Path(args.figure), runs=args.runs)}")
         return
+    if args.boot:
+        boots = {name: boot(sweep, name, args.seeds.split(","), sources, {**os.environ, "WANDB_MODE": "offline"}, runs=args.runs) for name, sources in BOOTS}
+        (sweep / "boot.json").write_text(json.dumps({"boot": boots}, indent=1) + "\n")
+        print(f"wrote {sweep / 'boot.json'}")
+        sys.exit(1 if any("error" in b for b in boots.values()) else 0)
     if args.compare:
         print(json.dumps(compare(sweep, runs=args.runs), indent=1))
         return
@@ -228,8 +256,7 @@ def main() -> None:
     minutes = (time.perf_counter() - t0) / 60
     print(f"lanes exited {codes} after {minutes:.1f} min", flush=True)
     env2 = {**os.environ, "WANDB_MODE": "offline"}
-    boots = {name: boot(sweep, name, seeds, sources, env2) for name, sources in
-             (("continuous", "[boot]"), ("addv32", "[boot]"), ("continuous_log", "[boot,boot+log]"), ("addv32_log", "[boot,boot+log]"))}
+    boots = {name: boot(sweep, name, seeds, sources, env2) for name, sources in BOOTS}
     (sweep / "boot.json").write_text(json.dumps({"train_minutes": minutes, "boot": boots}, indent=1) + "\n")
     dirs = [sweep / name for lane in lanes(sweep) for name, _, _ in lane]
     report = [str(BIN / "depthbins-report"), *map(str, dirs), "--out", str(sweep), "--baseline", f"{CONT},trained_uncertainty=none"]

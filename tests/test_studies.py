@@ -36,7 +36,7 @@ def test_the_uniformizing_study_trains_and_its_plot_draws_the_record(kitti_tree,
     assert image is not None and image.shape[0] > 100 and image.std() > 0
 
 
-@pytest.mark.parametrize("study", ["monodepth2_train", "monodepth2_step_check", "mono_uncertainty_check", "mini_tables"])
+@pytest.mark.parametrize("study", ["monodepth2_train", "monodepth2_step_check", "mono_uncertainty_check", "mini_tables", "uncertainty_trained"])
 def test_every_study_module_starts_from_its_documented_command(study):
     out = _study(f"studies.{study}", "--help", timeout=120)
     assert out.returncode == 0 and "usage:" in out.stdout, out.stderr[-2000:]
@@ -61,3 +61,23 @@ def test_the_metric_depth_study_trains_evaluates_and_records_both_rows(kitti_tre
     (row,) = data["rows"]
     assert row["variant"] == "mv" and row["abs_rel_unscaled"] > 0 and row["abs_rel_median_scaled"] > 0 and row["ratio_mean"] > 0
     assert "median ratio" in data["table"] and "mv seed 0: ratio" in out.stdout and data["command"].startswith("python -m studies.metric_depth")
+
+
+def test_the_trained_uncertainty_figure_reads_a_folder_of_single_runs_by_row_and_seed(tmp_path):
+    from depthbins.metrics.calibration import LEVELS, level_name
+
+    for row, seed, share in (("addv32", 0, 0.9), ("addv32", 1, 0.7), ("continuous_log", 0, 0.2), ("elsewhere", 0, 0.5)):
+        folder = tmp_path / (f"{row}_seed{seed}" if row != "elsewhere" else "notes")
+        folder.mkdir()
+        metrics = {f"test/cover{level_name(p)}/depth_std": share * p for p in LEVELS}
+        (folder / "metrics.json").write_text(json.dumps({"metrics": metrics}))
+    from studies.uncertainty_trained import coverage_curves, figure, run_folders
+
+    curves = coverage_curves(tmp_path, runs=True)
+    assert list(curves) == ["continuous_log: depth_std", "addv32: depth_std"]  # the lanes' order; the folder of no row is not read
+    assert [len(c) for c in curves.values()] == [1, 2] and curves["addv32: depth_std"][1][4] == pytest.approx(0.7 * 0.5)
+    assert run_folders(tmp_path, "addv32", ["0", "2"], runs=True) == [tmp_path / "addv32_seed0", tmp_path / "addv32_seed2"]
+    assert run_folders(tmp_path, "addv32", ["0", "2"]) == [tmp_path / "addv32" / "0", tmp_path / "addv32" / "1"]
+    png = figure(tmp_path, tmp_path / "reliability.png", runs=True)
+    image = cv2.imread(str(png))
+    assert image is not None and image.shape[0] > 100 and image.std() > 0
