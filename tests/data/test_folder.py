@@ -96,6 +96,28 @@ def test_intrinsics_yaml_serves_every_sequence_and_its_distortion_is_undistorted
     np.testing.assert_array_equal(FolderTripletDataset(bent, entries, H, W, resampler="fast", cache_dir=cache)[0]["target"][0], b)
 
 
+@pytest.mark.parametrize(("crop", "reduce"), [((0, 12, 74, 224), 2), ((0, 11, 75, 225), 1), (None, 2)])
+def test_a_crop_decodes_at_a_reduced_scale_only_where_it_falls_on_whole_reduced_pixels(folder_tree, monkeypatch, crop, reduce):
+    import dataclasses
+
+    from depthbins.data.folder import dataset as folder_dataset
+
+    seq = scan_folder(folder_tree)["seq_a"]
+    seq = dataclasses.replace(seq, crop=crop or (0, 0, *seq.size))
+    used = []
+    monkeypatch.setattr(folder_dataset, "decode_image", lambda path, r=1: used.append(r) or decode_image(path, r))
+    got = folder_dataset.load_folder_pyramid(seq, seq.frames[0], [(32, 96), (16, 48)], "fast", flip=True)
+    assert used == [reduce]
+    top, left, h, w = seq.crop
+    native = np.ascontiguousarray(decode_image(seq.frames[0])[top : top + h, left : left + w])
+    want = [x[:, ::-1] for x in fast_pyramid(native, [(32, 96), (16, 48)])]
+    assert [g.shape for g in got] == [(32, 96, 3), (16, 48, 3)]
+    if reduce == 1:
+        np.testing.assert_array_equal(got[0], want[0])
+    else:  # libjpeg's 1/2 scale, then the same resize: the same picture to a few grey levels
+        assert np.abs(got[0].astype(float) - want[0]).mean() < 4
+
+
 def test_centre_crop_keeps_the_training_aspect_and_moves_the_principal_point(folder_tree):
     assert centre_crop((75, 248), W / H) == (0, 11, 75, 225)
     assert centre_crop((200, 300), W / H) == (50, 0, 100, 300)
@@ -272,10 +294,13 @@ def test_each_video_is_decoded_once_to_convert_it_and_once_more_to_check_a_folde
     assert opened == ["a.avi", "b.avi", "a.avi", "b.avi"] and [s.kept for s in both] == [6, 6]
 
 
-def test_the_same_frames_give_the_same_tensors_through_data_folder_and_data_kitti(kitti_tree, tmp_path):
+@pytest.mark.parametrize(("height", "width"), [(H, W), (32, 96)])
+def test_the_same_frames_give_the_same_tensors_through_data_folder_and_data_kitti(kitti_tree, tmp_path, height, width):
     """A KITTI drive seen as a folder of frames with its P_rect_02 as cam.txt: the folder samples equal
     KITTI's (per-drive intrinsics, the same resampler, seed and order), pixel for pixel — the two
-    paths differ only in how they find the files and the camera (issue 35 §5)."""
+    paths differ only in how they find the files and the camera (issue 35 §5). At 32×96 the frames
+    are over twice that size, so both decode the JPEGs at 1/2 (``reduce_factor``)."""
+    from depthbins.data.resample import reduce_factor
     from depthbins.data.datamodule import KittiDataModule
     from depthbins.data.kitti.calibration import load_calibration
 
@@ -296,7 +321,9 @@ def test_the_same_frames_give_the_same_tensors_through_data_folder_and_data_kitt
     as_folder = [f"{drive.name} {int(line.split()[1])} l" for line in lines]
     (folder_split / "train_files.txt").write_text("\n".join(as_folder) + "\n")
     (folder_split / "val_files.txt").write_text(as_folder[0] + "\n")
-    common = dict(height=H, width=W, batch_size=2, num_workers=0, resampler="fast", seed=3)
+    native = cv2.imread(str(_frames(kitti_tree)[0])).shape[:2]
+    assert reduce_factor(native, (height, width), "fast", "jpg") == (2 if height == 32 else 1)
+    common = dict(height=height, width=width, batch_size=2, num_workers=0, resampler="fast", seed=3)
     kitti = KittiDataModule(root=str(root), split_dir=str(kitti_split), intrinsics="per_drive", val_depth_gt=False, **common)
     mine = FolderDataModule(root=str(folder), split_dir=str(folder_split), **common)
     kitti.setup("fit"), mine.setup("fit")
