@@ -171,6 +171,8 @@ COMPARISONS = (
     ("continuous_log", "log", "continuous", "post"),
     ("continuous_drop", "drop", "continuous", "post"),
     ("addv32", "depth_std", "continuous_log", "log"),  # the volume, free, against the continuous head's learned σ
+    ("addv32", "depth_std", "continuous_self", "self"),  # … against the continuous head's Self-Teaching σ
+    ("addv32", "depth_std", "continuous_drop", "drop"),
 )
 
 
