@@ -109,3 +109,12 @@ def test_the_students_sigma_is_exported_with_its_source_and_unit(trained, tmp_pa
     assert [o.name for o in model.graph.output][-1] == "sigma"
     meta = {p.key: p.value for p in model.metadata_props}
     assert (meta["depthbins.sigma"], meta["depthbins.sigma_unit"]) == ("self", "normalised disparity")
+
+
+def test_predict_writes_the_trained_sigma_under_its_source_name(trained, kitti_tree, tmp_path):
+    image = next(kitti_tree[0].glob("*/*_sync/image_02/data/*.jpg"))
+    out = warm.run([str(BIN / "depthbins-predict"), f"ckpt_path={trained['self']}", f"input={image}", f"output_dir={tmp_path}"], env=env(), timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    maps = np.load(tmp_path / f"{image.stem}_uncertainty.npz")
+    assert "self" in maps.files and "log" not in maps.files  # auto: the student's σ beside its volume's sources
+    assert (tmp_path / f"{image.stem}_self.png").is_file() and np.all(maps["self"] > 0)
