@@ -69,44 +69,57 @@ def round_line(r: int, version: str, shape: str, head: str, step_s: float, rss: 
     return f"  round {r} {version} {shape} {head}: step {step_s:.3f} s, rss {rss:.0f} MiB"
 
 
+def paired(a: dict, b: dict) -> list[float]:
+    """``a / b`` of the rounds both ran (``{round: value}`` each; a pooled round is ``(log, round)``)."""
+    return [a[k] / b[k] for k in a if k in b]
+
+
 def report(times: dict, rss: dict, versions: list[str], shapes: list[str], heads: list[str]) -> None:
     """The tables: per shape and head, this checkout's step (and steps/s), its ratio to each
-    baseline's, its ratio to the continuous head's, its peak RSS and its ratio to each baseline's."""
+    baseline's, its ratio to the continuous head's (each ratio of the same round), its peak RSS and
+    its ratio to each baseline's. ``times`` and ``rss``: ``{(version, shape, head): {round: value}}``."""
     this, bases = versions[0], versions[1:]
-    print(f"\nMedian [bootstrap 95 % interval] over {len(next(iter(times.values())))} rounds; load {load_average()}")
+    print(f"\nMedian [bootstrap 95 % interval] over {len(times[(this, shapes[0], heads[0])])} rounds; load {load_average()}")
     head = f"{'shape':>11} {'head':>10} | {'step s':>7} {'steps/s':>7} | " + " | ".join(f"{'vs ' + b:>28}" for b in bases)
     print(head + f" | {'vs continuous':>28} | {'RSS MiB':>7} " + " ".join(f"{'vs ' + b:>12}" for b in bases))
     for shape in shapes:
         for name in heads:
+            if (this, shape, name) not in times:
+                continue
             mine = times[(this, shape, name)]
-            step = statistics.median(mine)
+            step = statistics.median(mine.values())
             cells = [f"{shape:>11} {name:>10} | {step:7.2f} {1 / step:7.3f}"]
             for base in bases:
-                med, lo, hi = ratio_interval([a / b for a, b in zip(mine, times[(base, shape, name)])])
+                if (base, shape, name) not in times:  # pooled logs: a version that did not run this row
+                    cells.append(f"{'—':>28}")
+                    continue
+                med, lo, hi = ratio_interval(paired(mine, times[(base, shape, name)]))
                 ok = "met" if med <= BASELINE_TARGET[0] and hi <= BASELINE_TARGET[1] else verdict(lo, hi, BASELINE_TARGET[1])
                 cells.append(f"{med:.3f} [{lo:.3f}, {hi:.3f}] {ok:>12}")
             if name in HEAD_TARGETS and (this, shape, HEAD_TARGETS[name][0]) in times:
                 yard, target = HEAD_TARGETS[name]
-                med, lo, hi = ratio_interval([a / b for a, b in zip(mine, times[(this, shape, yard)])])
+                med, lo, hi = ratio_interval(paired(mine, times[(this, shape, yard)]))
                 cells.append(f"{med:.3f} [{lo:.3f}, {hi:.3f}] {verdict(lo, hi, target):>12}")
             else:
                 cells.append(f"{'':>28}")
             peak = rss[(this, shape, name)]
-            cells.append(f"{statistics.median(peak):7.0f} " + " ".join(
-                f"{statistics.median([a / b for a, b in zip(peak, rss[(base, shape, name)])]):12.3f}" for base in bases))
+            cells.append(f"{statistics.median(peak.values()):7.0f} " + " ".join(
+                f"{statistics.median(paired(peak, rss[(base, shape, name)])):12.3f}" if (base, shape, name) in rss else f"{'—':>12}"
+                for base in bases))
             print(" | ".join(cells))
 
 
 def parse_rounds(text: str) -> tuple[dict, dict]:
-    """The per-round step times and peak RSS of a log this script printed (to pool or re-report runs)."""
+    """The step times and peak RSS of a log this script printed, ``{(version, shape, head): {round:
+    value}}`` (to pool or re-report runs)."""
     times: dict = {}
     rss: dict = {}
     for line in text.splitlines():
         m = ROUND_LINE.match(line)
         if m:
-            key = (m.group(2), m.group(3), m.group(4))
-            times.setdefault(key, []).append(float(m.group(5)))
-            rss.setdefault(key, []).append(float(m.group(6)))
+            key, r = (m.group(2), m.group(3), m.group(4)), int(m.group(1))
+            times.setdefault(key, {})[r] = float(m.group(5))
+            rss.setdefault(key, {})[r] = float(m.group(6))
     return times, rss
 
 
@@ -144,14 +157,16 @@ def main() -> None:
     shapes, heads = args.shapes.split(","), args.heads.split(",")
     if args.pool:
         times, rss = {}, {}
-        for path in args.pool:
+        for i, path in enumerate(args.pool):
             t, r = parse_rounds(Path(path).read_text())
             if not t:
                 raise SystemExit(f"{path}: no round lines of bench/train_step.py in it")
-            for k in t:
-                times.setdefault(k, []).extend(t[k])
-                rss.setdefault(k, []).extend(r[k])
+            for k in t:  # a round of one log pairs only with the same round of that log
+                times.setdefault(k, {}).update({(i, n): v for n, v in t[k].items()})
+                rss.setdefault(k, {}).update({(i, n): v for n, v in r[k].items()})
         versions = list(dict.fromkeys(k[0] for k in times))
+        shapes = [s for s in shapes if any(k[1] == s for k in times)]  # the rows the logs hold
+        heads = [h for h in heads if any(k[2] == h for k in times)]
         report(times, rss, versions, shapes, heads)
         return
     versions = {"this": ROOT / "src"}
@@ -162,14 +177,14 @@ def main() -> None:
     overrides = {v: tuple(v.split("+")[1:]) for v in versions}
     rows = [(v, s, h) for s in shapes for h in heads for v in versions]
     print(f"Training steps: {len(rows)} rows x {args.rounds} rounds, {args.steps} timed steps a process; load {load_average()}", flush=True)
-    times: dict = {row: [] for row in rows}
-    rss: dict = {row: [] for row in rows}
+    times: dict = {row: {} for row in rows}
+    rss: dict = {row: {} for row in rows}
     for r in range(args.rounds):
         for version, shape, head in rotated(rows, r):
             result = run_row(versions[version], head, shape, args.steps, overrides[version])
-            times[(version, shape, head)].append(statistics.median(result["step_s"]))
-            rss[(version, shape, head)].append(result["rss_mib"])
-            print(round_line(r + 1, version, shape, head, times[(version, shape, head)][-1], result["rss_mib"]), flush=True)
+            times[(version, shape, head)][r] = statistics.median(result["step_s"])
+            rss[(version, shape, head)][r] = result["rss_mib"]
+            print(round_line(r + 1, version, shape, head, times[(version, shape, head)][r], result["rss_mib"]), flush=True)
     if args.rounds:
         report(times, rss, list(versions), shapes, heads)
     if args.train:

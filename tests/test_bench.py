@@ -47,6 +47,19 @@ def test_the_training_step_bench_runs_its_rounds_and_reports_them_again_from_its
     assert refused.returncode != 0 and f"{not_a_log}: no round lines" in refused.stderr
 
 
+def test_pooled_logs_pair_each_round_only_with_the_same_round_of_its_own_log(tmp_path):
+    line = "  round {r} this 64x192x4 {head}: step {t:.3f} s, rss 1000 MiB\n"
+    first = tmp_path / "first.log"  # the continuous head alone, on a slow day
+    first.write_text("".join(line.format(r=r, head="continuous", t=1.0) for r in (1, 2)))
+    second = tmp_path / "second.log"  # both heads, on a fast one
+    second.write_text("".join(line.format(r=r, head=h, t=t) for r in (1, 2) for h, t in (("continuous", 0.5), ("addv-32", 0.55))))
+    out = subprocess.run([sys.executable, str(BENCH / "train_step.py"), "--pool", str(first), str(second)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    addv = next(row for row in out.stdout.splitlines() if "addv-32 |" in row)
+    assert "1.100 [1.100, 1.100]" in addv, out.stdout  # its own rounds' continuous step, not the first log's
+    assert "over 4 rounds" in out.stdout and "192x640x12" not in out.stdout  # only the rows the logs hold
+
+
 def test_a_baseline_is_a_worktree_of_its_commit():
     train_step = _bench_module("train_step")
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True)
