@@ -69,9 +69,13 @@ def load_pyramid(path: str | Path, sizes: Sequence[tuple[int, int]], resampler: 
     if native_shape is not None and any(abs(got * reduce - int(n)) >= reduce for got, n in zip(native.shape[:2], native_shape)):  # 1/reduce, rounded
         size = f"{native.shape[1]}x{native.shape[0]}" if reduce == 1 else f"{native.shape[1]}x{native.shape[0]} at 1/{reduce} scale"
         raise DataError(f"{path}: image is {size}, the calibration says {native_shape[1]}x{native_shape[0]}")
+    return resized_pyramid(native, sizes, resampler, flip)
+
+
+def resized_pyramid(native: np.ndarray, sizes: Sequence[tuple[int, int]], resampler: str, flip: bool) -> list[np.ndarray]:
+    """``native`` resized to ``sizes`` and mirrored with ``flip``: before resizing in ``exact`` mode
+    (Monodepth2's order), after it in ``fast`` mode (cheaper; the same for a symmetric filter)."""
     if resampler == "exact":
-        if flip:
-            native = np.ascontiguousarray(native[:, ::-1])
-        return exact_pyramid(native, sizes)
+        return exact_pyramid(np.ascontiguousarray(native[:, ::-1]) if flip else native, sizes)
     out = fast_pyramid(native, sizes)
     return [np.ascontiguousarray(x[:, ::-1]) for x in out] if flip else out

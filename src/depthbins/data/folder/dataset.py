@@ -18,7 +18,7 @@ from depthbins.data.errors import DataError
 from depthbins.data.folder.layout import FolderSequence
 from depthbins.data.kitti.raw_dataset import KittiRawDataset
 from depthbins.data.kitti.splits import SplitEntry
-from depthbins.data.resample import decode_image, exact_pyramid, fast_pyramid, reduce_factor
+from depthbins.data.resample import decode_image, reduce_factor, resized_pyramid
 from depthbins.geometry.camera import scale_intrinsics
 
 
@@ -29,12 +29,12 @@ def _undistort_maps(K: tuple, distortion: tuple, height: int, width: int) -> tup
 
 
 def load_folder_pyramid(seq: FolderSequence, path: Path, sizes: Sequence[tuple[int, int]], resampler: str, flip: bool) -> list[np.ndarray]:
-    """Decode ``path``, check its size, undistort (when the camera has a distortion), crop, flip,
-    resize to ``sizes`` (``exact``: flip, then chained LANCZOS; ``fast``: INTER_AREA, then flip) — the
-    order of :func:`~depthbins.data.resample.load_pyramid`. With ``fast`` a JPEG is decoded at 1/2,
-    1/4 or 1/8 in libjpeg's DCT domain, as KITTI's frames are, where the largest size allows it, the
-    camera has no distortion (undistortion needs the native pixels) and the crop falls on whole
-    reduced pixels: the same pixels as ``data=kitti`` for the same frames, for a fraction of the decode."""
+    """Decode ``path``, check its size, undistort (when the camera has a distortion), crop, then
+    resize to ``sizes`` and flip as KITTI's loader does (:func:`~depthbins.data.resample.resized_pyramid`).
+    With ``fast`` a JPEG is decoded at 1/2, 1/4 or 1/8 in libjpeg's DCT domain, as KITTI's frames
+    are, where the largest size allows it, the camera has no distortion (undistortion needs the
+    native pixels) and the crop falls on whole reduced pixels: the same pixels as ``data=kitti``
+    for the same frames, for a fraction of the decode."""
     top, left, h, w = seq.crop
     whole = (top, left, h, w) == (0, 0, *seq.size)
     reduce = 1 if seq.camera.distortion else reduce_factor((h, w), sizes[0], resampler, path.suffix.lstrip("."))
@@ -49,10 +49,7 @@ def load_folder_pyramid(seq: FolderSequence, path: Path, sizes: Sequence[tuple[i
         img = cv2.remap(img, *maps, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     if not whole:
         img = np.ascontiguousarray(img[top // reduce : (top + h) // reduce, left // reduce : (left + w) // reduce])
-    if resampler == "exact":
-        return exact_pyramid(np.ascontiguousarray(img[:, ::-1]) if flip else img, sizes)
-    out = fast_pyramid(img, sizes)
-    return [np.ascontiguousarray(x[:, ::-1]) for x in out] if flip else out
+    return resized_pyramid(img, sizes, resampler, flip)
 
 
 def _variant(seq: FolderSequence) -> str:
