@@ -66,10 +66,18 @@ def load_pyramid(path: str | Path, sizes: Sequence[tuple[int, int]], resampler: 
         raise ValueError(f"data.resampler must be one of {RESAMPLERS}, got {resampler!r}")
     reduce = reduce_factor(native_shape, sizes[0], resampler, Path(path).suffix.lstrip(".")) if native_shape else 1
     native = decode_image(path, reduce)
-    if native_shape is not None and any(abs(got * reduce - int(n)) >= reduce for got, n in zip(native.shape[:2], native_shape)):  # 1/reduce, rounded
-        size = f"{native.shape[1]}x{native.shape[0]}" if reduce == 1 else f"{native.shape[1]}x{native.shape[0]} at 1/{reduce} scale"
+    size = None if native_shape is None else wrong_size(native, reduce, native_shape)
+    if size:
         raise DataError(f"{path}: image is {size}, the calibration says {native_shape[1]}x{native_shape[0]}")
     return resized_pyramid(native, sizes, resampler, flip)
+
+
+def wrong_size(decoded: np.ndarray, reduce: int, native_shape: tuple[int, int]) -> str | None:
+    """``None`` when ``decoded`` (at 1/``reduce``, which libjpeg rounds up) has the size
+    ``native_shape = (H, W)``; else its size for an error message (``"620x188 at 1/2 scale"``)."""
+    if all(abs(got * reduce - int(n)) < reduce for got, n in zip(decoded.shape[:2], native_shape)):
+        return None
+    return f"{decoded.shape[1]}x{decoded.shape[0]}" + (f" at 1/{reduce} scale" if reduce > 1 else "")
 
 
 def resized_pyramid(native: np.ndarray, sizes: Sequence[tuple[int, int]], resampler: str, flip: bool) -> list[np.ndarray]:

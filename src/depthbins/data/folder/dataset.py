@@ -18,7 +18,7 @@ from depthbins.data.errors import DataError
 from depthbins.data.folder.layout import FolderSequence
 from depthbins.data.kitti.raw_dataset import KittiRawDataset
 from depthbins.data.kitti.splits import SplitEntry
-from depthbins.data.resample import decode_image, reduce_factor, resized_pyramid
+from depthbins.data.resample import decode_image, reduce_factor, resized_pyramid, wrong_size
 from depthbins.geometry.camera import scale_intrinsics
 
 
@@ -41,8 +41,8 @@ def load_folder_pyramid(seq: FolderSequence, path: Path, sizes: Sequence[tuple[i
     while reduce > 1 and not whole and any(v % reduce for v in seq.crop):
         reduce //= 2
     img = decode_image(path, reduce)
-    if any(abs(got * reduce - n) >= reduce for got, n in zip(img.shape[:2], seq.size)):  # 1/reduce, rounded up by libjpeg
-        size = f"{img.shape[1]}x{img.shape[0]}" + (f" at 1/{reduce} scale" if reduce > 1 else "")
+    size = wrong_size(img, reduce, seq.size)
+    if size:
         raise DataError(f"{path}: image is {size}, the other frames of {seq.name!r} are {seq.size[1]}x{seq.size[0]}")
     if seq.camera.distortion:
         maps = _undistort_maps(tuple(seq.camera.K.ravel()), seq.camera.distortion, *seq.size)
