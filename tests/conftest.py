@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import shutil
+import tempfile
+from pathlib import Path
 
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("WANDB_SILENT", "true")
@@ -24,6 +26,27 @@ RUN_FIRST = (
     "tests/app/test_multirun.py", "tests/app/test_notebooks.py", "tests/app/test_configs.py", "tests/app/test_metric_depth.py", "tests/test_precision.py",
     "tests/test_bench.py",
 )
+
+
+#: The most the suite holds on disk at once (checkpoints of ~0.3 GB each, two workers), as measured;
+#: ``DEPTHBINS_TESTS_DISK_GB`` overrides it (0: no check).
+DISK_NEEDED_GB = 5.0
+
+
+def pytest_configure(config):
+    """Refuse to start when the temporary folder's disk cannot hold the suite's runs: a full disk
+    fails every end-to-end test at its first checkpoint, minutes in, with twenty copies of the error."""
+    if hasattr(config, "workerinput"):  # xdist workers: the controller has checked
+        return
+    base = Path(config.option.basetemp or tempfile.gettempdir())
+    while not base.exists():
+        base = base.parent
+    needed, free_gb = float(os.environ.get("DEPTHBINS_TESTS_DISK_GB", DISK_NEEDED_GB)), shutil.disk_usage(base).free / 1e9
+    if free_gb < needed:
+        raise pytest.UsageError(
+            f"the suite writes up to {needed:g} GB of checkpoints under {base}, and {free_gb:.1f} GB is free there: "
+            "free some space, or point --basetemp at a larger disk (DEPTHBINS_TESTS_DISK_GB=0 skips this check)"
+        )
 
 
 def pytest_collection_modifyitems(session, config, items):
@@ -50,6 +73,19 @@ def kitti_tree(tmp_path_factory):
     root = tmp_path_factory.mktemp("kitti") / "raw"
     split_dir = generate_dataset(SynthConfig(root=str(root), **TINY), progress=False)
     return root, split_dir
+
+
+@pytest.fixture(scope="module")
+def module_dir(request, tmp_path_factory):
+    """A folder for the runs a module's tests share, deleted when the module ends unless one of its
+    tests failed (then kept for reading, as pytest keeps a failed test's ``tmp_path``). Each training
+    writes a ~0.3 GB ``last.ckpt`` (two ResNet-18s with Adam's moments); kept to the session's end, the
+    modules' runs filled a CI disk."""
+    path = tmp_path_factory.mktemp(request.module.__name__.rpartition(".")[2])
+    failed = request.session.testsfailed
+    yield path
+    if request.session.testsfailed == failed:
+        shutil.rmtree(path, ignore_errors=True)
 
 
 @pytest.fixture

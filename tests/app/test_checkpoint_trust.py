@@ -23,8 +23,8 @@ KEY = "model.depth_net.weights_path._target_='torch.load'"
 
 
 @pytest.fixture(scope="module")
-def trained(kitti_tree, tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp("trust") / "run"
+def trained(kitti_tree, module_dir):
+    run_dir = module_dir / "run"
     out = train(*data_args(kitti_tree), "debug=fast", "bins=8", "test=false", f"hydra.run.dir={run_dir}")
     assert out.returncode == 0, out.stderr[-2000:]
     return run_dir

@@ -25,9 +25,9 @@ def _ckpt(run_dir):
 
 
 @pytest.fixture(scope="module")
-def one_node(kitti_tree, tmp_path_factory):
+def one_node(kitti_tree, module_dir):
     """``trainer=ddp``: Lightning starts the second process itself; 6 steps, then the test split."""
-    run_dir = tmp_path_factory.mktemp("ddp") / "run"
+    run_dir = module_dir / "run"
     out = train(*data_args(kitti_tree), *STEPS, "trainer=ddp", f"hydra.run.dir={run_dir}", timeout=900)
     assert out.returncode == 0, out.stderr[-3000:]
     return run_dir, out.stdout + out.stderr  # the job's log lines go to stdout, Python warnings to stderr

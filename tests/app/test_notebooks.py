@@ -17,8 +17,8 @@ NOTEBOOKS = sorted((Path(__file__).resolve().parents[2] / "notebooks").glob("*.i
 
 
 @pytest.fixture(scope="module")
-def artifacts(kitti_tree, tmp_path_factory):
-    base = tmp_path_factory.mktemp("nb")
+def artifacts(kitti_tree, module_dir):
+    base = module_dir
     run_dir = base / "run"
     out = train(*data_args(kitti_tree), "debug=fast", "bins=8", "test=false", f"hydra.run.dir={run_dir}")
     assert out.returncode == 0, out.stderr[-2000:]

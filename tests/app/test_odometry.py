@@ -16,10 +16,10 @@ ODOM = dict(drives=1, frames=8, image_scale=0.2, ext="png", workers=1, val_fract
 
 
 @pytest.fixture(scope="module")
-def odom_tree(tmp_path_factory):
+def odom_tree(module_dir):
     from depthbins.data.synthetic.generator import SynthConfig, generate_odometry
 
-    root = tmp_path_factory.mktemp("odom") / "kitti_odom"
+    root = module_dir / "kitti_odom"
     split_dir = generate_odometry(SynthConfig(root=str(root), **ODOM), sequences=(9,), train_sequences=(3,))
     return root, split_dir
 

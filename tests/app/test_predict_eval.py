@@ -16,8 +16,8 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def tiny_ckpt(kitti_tree, tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp("trained") / "run"
+def tiny_ckpt(kitti_tree, module_dir):
+    run_dir = module_dir / "run"
     out = train(*data_args(kitti_tree), "debug=fast", "bins=8", "test=false", f"hydra.run.dir={run_dir}")
     assert out.returncode == 0, out.stderr[-2000:]
     return run_dir / "checkpoints" / "last.ckpt"

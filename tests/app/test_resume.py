@@ -16,11 +16,12 @@ from tests.app.helpers import data_args, status, train
 
 pytestmark = pytest.mark.slow
 
-# 10 training lines / batch 2 = 5 steps per epoch; 8 steps = an epoch and a half; a checkpoint every 2
+# 10 training lines / batch 2 = 5 steps per epoch; 8 steps = an epoch and a half; a checkpoint every 2,
+# of which the newest step_*.ckpt is kept (each full state is ~0.3 GB; the fallback needs one)
 COMMON = [
     "debug=fast", "test=false", "data.limit_train=10", "trainer.max_steps=8", "trainer.max_epochs=5",
     "++trainer.limit_val_batches=0", "trainer.deterministic=true", "callbacks.last_checkpoint.every_n_train_steps=2",
-    "model.scheduler.milestones=[1]",
+    "callbacks.step_checkpoint.save_top_k=1", "model.scheduler.milestones=[1]",
 ]
 
 
@@ -38,9 +39,9 @@ def _assert_same_state(ref, res):
 
 
 @pytest.fixture(scope="module")
-def reference(kitti_tree, tmp_path_factory):
+def reference(kitti_tree, module_dir):
     """The uninterrupted 8-step run's last state."""
-    run_dir = tmp_path_factory.mktemp("reference") / "full"
+    run_dir = module_dir / "full"
     out = train(*data_args(kitti_tree), *COMMON, f"hydra.run.dir={run_dir}")
     assert out.returncode == 0, out.stderr[-3000:]
     assert [p.name for p in (run_dir / "checkpoints").glob("last*")] == ["last.ckpt"]  # one owner, no last-v1

@@ -27,9 +27,9 @@ def _latest_metrics(ckpt):
 
 
 @pytest.fixture(scope="module")
-def trained(kitti_tree, tmp_path_factory):
+def trained(kitti_tree, module_dir):
     """A Log model (continuous head), a Self-Teaching student of it (ADDV, 8 bins) and a Drop model."""
-    root = tmp_path_factory.mktemp("trained_uncertainty")
+    root = module_dir
     runs = {}
     for name, args in (("log", ["trained_uncertainty=log", "discretization=continuous"]),
                        ("drop", ["trained_uncertainty=drop", "bins=8"])):
