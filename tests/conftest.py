@@ -28,9 +28,9 @@ RUN_FIRST = (
 )
 
 
-#: The most the suite holds on disk at once (checkpoints of ~0.3 GB each, two workers), as measured;
+#: The most the suite holds on disk at once (checkpoints of ~0.3 GB each, two workers: 3.6 GB measured);
 #: ``DEPTHBINS_TESTS_DISK_GB`` overrides it (0: no check).
-DISK_NEEDED_GB = 5.0
+DISK_NEEDED_GB = 4.0
 
 
 def pytest_configure(config):

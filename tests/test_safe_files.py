@@ -230,3 +230,30 @@ def test_a_partial_checkpoint_left_by_a_killed_save_is_removed_by_the_next_save(
     AtomicCheckpointIO().save_checkpoint({"state_dict": {"w": torch.ones(3)}, "global_step": 1}, tmp_path / "last.ckpt")
     assert not stale.exists() and mine.exists() and notes.exists() and (tmp_path / "last.ckpt").is_file()
     assert remove_stale_temporaries(tmp_path) == []
+
+
+def test_a_run_without_room_for_one_checkpoint_is_refused_before_its_first_step(tmp_path, monkeypatch, caplog):
+    import depthbins.lightning.checkpointing as ckpt
+
+    model = torch.nn.Sequential(torch.nn.Conv2d(3, 64, 3), torch.nn.BatchNorm2d(64), torch.nn.Conv2d(64, 512, 3))  # ~3 MB
+    optimizer = torch.optim.Adam(model.parameters())
+    model(torch.rand(2, 3, 8, 8)).mean().backward()
+    optimizer.step()  # Adam's two moments now exist, as in every checkpoint after the first step
+    saved = tmp_path / "state.pt"
+    torch.save({"state_dict": model.state_dict(), "optimizer_states": [optimizer.state_dict()]}, saved)
+    needed = ckpt.state_bytes(model)
+    assert 0.9 < needed / saved.stat().st_size < 1.1  # the estimate made before any step
+
+    callback = ckpt.LastCheckpoint(str(tmp_path / "checkpoints"))
+    monkeypatch.setattr(ckpt, "free_bytes", lambda folder: needed - 1)
+    with pytest.raises(WriteError, match=rf"no room for a checkpoint in {tmp_path / 'checkpoints'}: one is about 3 MB, and 3 MB is free there; free some space"):
+        callback.on_fit_start(None, model)
+    monkeypatch.setattr(ckpt, "free_bytes", lambda folder: 2 * needed)
+    with caplog.at_level("WARNING", logger="depthbins"):
+        callback.on_fit_start(None, model)
+    assert "has room for 2 checkpoint(s)" in caplog.text and "the run keeps up to 4" in caplog.text
+    caplog.clear()
+    monkeypatch.setattr(ckpt, "free_bytes", lambda folder: ckpt.KEPT * needed)
+    with caplog.at_level("WARNING", logger="depthbins"):
+        callback.on_fit_start(None, model)
+    assert caplog.text == ""

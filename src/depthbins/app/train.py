@@ -32,7 +32,7 @@ from depthbins.app.resume import ApplyResumeOverrides, find_resume_checkpoint, r
 from depthbins.app.rundir import RunLocked, lock_job_dir, run_member
 from depthbins.config import ConfigError, drop_retired, validate
 from depthbins.errors import DataError
-from depthbins.files import load_torch_file
+from depthbins.files import WriteError, load_torch_file
 from depthbins.lightning import preemption
 from depthbins.lightning.health import HealthError
 from depthbins.lightning.checkpointing import AtomicCheckpointIO, remove_stale_temporaries
@@ -195,9 +195,9 @@ def task_wrapper(status: Status | None):
 
 
 # ---------------------------------------------------------------------------- the job
-#: Failures whose message says everything (a bad config value or data file, a health stop) — a
-#: single run ends with that message and exit status 1, without a traceback.
-USER_ERRORS: tuple[type[BaseException], ...] = (ConfigError, DataError, HealthError)
+#: Failures whose message says everything (a bad config value or data file, a health stop, a full
+#: disk) — a single run ends with that message and exit status 1, without a traceback.
+USER_ERRORS: tuple[type[BaseException], ...] = (ConfigError, DataError, HealthError, WriteError)
 
 
 def train(cfg: DictConfig) -> float | None:

@@ -9,11 +9,13 @@
   optimiser, schedulers, loops, DataModule position) every ``every_n_train_steps`` steps, at the
   end of every epoch, at the end of training and when :mod:`~depthbins.lightning.preemption` asks.
   So ``last.ckpt`` is always the newest state, and no ``last-v1.ckpt`` ever appears. (The step and
-  epoch ``ModelCheckpoint`` callbacks keep ``save_last: false``.)
+  epoch ``ModelCheckpoint`` callbacks keep ``save_last: false``.) Before the first step it checks
+  that the checkpoints' disk has room for one (:func:`check_room`).
 """
 
 from __future__ import annotations
 
+import errno
 import logging
 import os
 from pathlib import Path
@@ -24,7 +26,7 @@ import torch
 from lightning.pytorch.callbacks import Checkpoint
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from depthbins.files import WriteError, describe_write_failure
+from depthbins.files import WriteError, describe_write_failure, free_bytes
 
 LAST = "last.ckpt"
 log = logging.getLogger("depthbins")
@@ -76,6 +78,32 @@ def remove_stale_temporaries(folder: Path) -> list[Path]:
             except OSError:
                 pass
     return removed
+
+
+#: How many full checkpoints a run holds at once with the shipped callbacks (``last.ckpt``, the
+#: 3 newest ``step_*.ckpt``), under which :func:`check_room` warns.
+KEPT = 4
+
+
+def state_bytes(module: torch.nn.Module, moments: int = 2) -> int:
+    """About the bytes of a full checkpoint of ``module`` trained by an optimiser holding ``moments``
+    tensors per parameter (Adam's two), before any step has made that state."""
+    params = sum(p.numel() * p.element_size() for p in module.parameters())
+    return params * (1 + moments) + sum(b.numel() * b.element_size() for b in module.buffers())
+
+
+def check_room(folder: Path, needed: int) -> None:
+    """Refuse to start a run whose first checkpoint cannot fit in ``folder``'s disk (it would fail
+    there after minutes or hours of training), and warn when fewer than :data:`KEPT` fit."""
+    free = free_bytes(folder)
+    if free is None:
+        return
+    if free < needed:
+        raise WriteError(errno.ENOSPC, f"no room for a checkpoint in {folder}: one is about {needed / 2**20:.0f} MB, and "
+                         f"{free / 2**20:.0f} MB is free there; free some space or write elsewhere (paths.log_dir=…)")
+    if free < KEPT * needed:
+        log.warning("%s has room for %d checkpoint(s) of about %.0f MB; the run keeps up to %d: it may stop at a full disk",
+                    folder, free // needed, needed / 2**20, KEPT)
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):
@@ -149,6 +177,9 @@ class LastCheckpoint(Checkpoint):
         loop = trainer.fit_loop.epoch_loop
         reached = getattr(loop, "_num_ready_batches_reached", None)
         return bool(reached()) if callable(reached) else bool(loop.batch_progress.is_last_batch)
+
+    def on_fit_start(self, trainer, pl_module) -> None:
+        check_room(self.dirpath, state_bytes(pl_module))
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
         if self.epoch_complete(trainer):
