@@ -140,7 +140,6 @@ def test_a_ground_truth_array_of_non_arrays_is_refused(tmp_path):
 def test_the_command_line_paths_refuse_payloads(kitti_tree, tmp_path, marker):
     """depthbins-eval, depthbins-train ckpt_path=… and depthbins-check-data, as a user runs them."""
     import shutil
-    import subprocess
 
     from tests.app.helpers import BIN, data_args, env
 

@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import hydra
 import pytest
 from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 from depthbins.cli._hydra import CONFIG_DIR
 from depthbins.config import ConfigError, validate

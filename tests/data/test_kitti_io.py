@@ -18,7 +18,7 @@ from depthbins.data.kitti.layout import calib_dir, velodyne_path
 from depthbins.data.kitti.ground_truth import export_gt_depths, load_gt_depths
 from depthbins.data.kitti.make_split import build_split
 from depthbins.data.kitti.splits import parse_split_lines, read_split_file
-from depthbins.data.kitti.velodyne import generate_depth_map, load_velodyne_points, project_points, rasterise, velo_to_image
+from depthbins.data.kitti.velodyne import generate_depth_map, load_velodyne_points, rasterise
 from depthbins.data.synthetic.generator import SynthConfig, SyntheticDrive, calibration
 from tests.conftest import TINY
 from tests.monodepth2_ref import monodepth2_rasterise

@@ -9,7 +9,7 @@ import shutil
 import numpy as np
 import pytest
 
-from depthbins.data.kitti.oxts import EARTH_RADIUS, oxts_poses, oxts_trajectory, poses_to_records, read_record, read_timestamps, write_oxts
+from depthbins.data.kitti.oxts import EARTH_RADIUS, oxts_poses, oxts_trajectory, poses_to_records, read_record, read_timestamps
 from depthbins.data.motion import MotionError, Trajectory, check_triplets, folder_trajectory, read_speed_csv, travelled, write_speed_csv
 
 

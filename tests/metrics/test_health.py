@@ -10,7 +10,6 @@ import pytest
 import torch
 
 from depthbins.discretization import AdaptiveBinsHead
-from depthbins.discretization.base import HeadOutput
 from depthbins.lightning.health import HealthError, HealthMonitor
 from depthbins.metrics.health import PIN_EPS, disparity_health, head_health, volume_health
 

@@ -218,7 +218,7 @@ class SyntheticDrive:
 
     def _velo_candidates(self, origin, R_wv, elevation, azimuth):
         corners = (self.scene.boxes.corners() - origin) @ R_wv  # velodyne frame
-        A, E = len(azimuth), len(elevation)
+        A = len(azimuth)
         out = []
         step = azimuth[1] - azimuth[0]
         for k in range(len(corners)):
