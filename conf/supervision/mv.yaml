@@ -9,7 +9,7 @@ data:
   frame_offsets: [0, -1, 1]
   motion: true
 loss:
-  velocity_weight: 0.05      # PackNet's weight of L_v
+  velocity_weight: 0.5       # L_v in the network's units, which the tracked scale makes metres (docs/metric_depth.md: why not PackNet's 0.05)
   velocity_scale: tracked    # one tracked scalar turns the network's units into metres (network: PackNet's literal reading; src/depthbins/losses/velocity.py)
 model:
   eval_median_scaling: false

@@ -25,7 +25,7 @@ def test_supervision_mv_trains_a_metric_model_that_eval_scores_in_metres_beside_
     assert status(run_dir)["status"] == "completed"
     ckpt = run_dir / "checkpoints" / "last.ckpt"
     saved = torch.load(ckpt, map_location="cpu", weights_only=True)
-    assert saved["hyper_parameters"]["metric"] is True and saved["depthbins_config"]["loss"]["velocity_weight"] == 0.05
+    assert saved["hyper_parameters"]["metric"] is True and saved["depthbins_config"]["loss"]["velocity_weight"] == 0.5
     header = (run_dir / "csv" / "metrics.csv").read_text().splitlines()[0].split(",")
     assert {"train/velocity", "train/translation_ratio", "train/metres_per_unit"} <= set(header), header
 

@@ -17,11 +17,14 @@ the depth metric. The stereo source (a fixed transform) is not a pose prediction
   Abs Rel 0.49, a constant depth's 0.48). It suits long schedules, where the scale can drift.
 - ``tracked`` (the default of ``supervision=mv``): one scalar ``s`` turns the network's units into
   metres, ``s = Σ‖t‖ / Σ‖t̂‖`` over the training batches (an exponential moving average of its
-  log, :class:`MotionScale`); ``L_v = mean |‖t̂‖ − ‖t‖ / s|`` with ``s`` held fixed — the same
-  loss in the network's units, so its weight means what PackNet's does whatever the units — holds
-  the translations proportional to the recorded distances (one scale for every frame pair), and
-  the metric depth is ``s · D``. The logged ``velocity`` is the error in metres, ``s · L_v``. The
-  scale is in the checkpoint; evaluation and prediction multiply by it.
+  log, :class:`MotionScale`); ``L_v = mean |‖t̂‖ − ‖t‖ / s|`` with ``s`` held fixed, in the
+  network's units, holds the translations proportional to the recorded distances (one scale for
+  every frame pair), and the metric depth is ``s · D``. The logged ``velocity`` is the error in
+  metres, ``s · L_v``. The scale is in the checkpoint; evaluation and prediction multiply by it.
+  PackNet's weight 0.05 is not PackNet's balance here: the photometric loss's gradient per network
+  unit of translation is ``s`` times its gradient per metre. ``supervision=mv`` weights it 0.5.
+  Written in metres (``s · L_v``, ``s`` times stronger), the term stopped the main job from
+  learning depth; ``docs/metric_depth.md`` has both measurements.
 """
 
 from __future__ import annotations
