@@ -36,15 +36,15 @@ DISK_NEEDED_GB = 4.0
 def pytest_configure(config):
     """Refuse to start when the temporary folder's disk cannot hold the suite's runs: a full disk
     fails every end-to-end test at its first checkpoint, minutes in, with twenty copies of the error."""
+    from depthbins.files import free_bytes
+
     if hasattr(config, "workerinput"):  # xdist workers: the controller has checked
         return
     base = Path(config.option.basetemp or tempfile.gettempdir())
-    while not base.exists():
-        base = base.parent
-    needed, free_gb = float(os.environ.get("DEPTHBINS_TESTS_DISK_GB", DISK_NEEDED_GB)), shutil.disk_usage(base).free / 1e9
-    if free_gb < needed:
+    needed, free = float(os.environ.get("DEPTHBINS_TESTS_DISK_GB", DISK_NEEDED_GB)), free_bytes(base)
+    if free is not None and free / 1e9 < needed:
         raise pytest.UsageError(
-            f"the suite writes up to {needed:g} GB of checkpoints under {base}, and {free_gb:.1f} GB is free there: "
+            f"the suite writes up to {needed:g} GB of checkpoints under {base}, and {free / 1e9:.1f} GB is free there: "
             "free some space, or point --basetemp at a larger disk (DEPTHBINS_TESTS_DISK_GB=0 skips this check)"
         )
 
