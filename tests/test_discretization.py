@@ -222,6 +222,18 @@ def test_bins_generator_pooled_conv_equals_conv_then_pool(size, channels_last):
     assert g_fast.is_contiguous(memory_format=torch.channels_last if channels_last else torch.contiguous_format)
 
 
+@pytest.mark.parametrize("activation", ["elu", "relu"])
+def test_bins_generator_with_an_activation_pools_after_it(activation):
+    """``hidden_activation`` sits between the conv and the pooling (the paper's order), so the
+    widths are those of GAP(act(conv(X))), not of act(GAP(conv(X)))."""
+    gen = AdaptiveBinsHead(6, num_bins=8, hidden_activation=activation).bins.double()
+    x = torch.randn(2, 6, 5, 7, dtype=torch.float64)
+    paper = torch.sigmoid(gen.widths(gen.act(gen.conv(x)).mean(dim=(2, 3), keepdim=True))).flatten(1)
+    swapped = torch.sigmoid(gen.widths(gen.act(gen.conv(x).mean(dim=(2, 3), keepdim=True)))).flatten(1)
+    assert (paper - swapped).abs().max() > 1e-3  # the two orders differ on these features
+    torch.testing.assert_close(gen.relative_widths(x), paper, atol=1e-12, rtol=1e-10)
+
+
 def test_uncertainty_zero_for_one_hot_and_maximal_for_uniform():
     import math
 

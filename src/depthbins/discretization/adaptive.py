@@ -86,9 +86,14 @@ class BinsGenerator(nn.Module):
         return F.conv2d(reflect_window_means(features), self.conv.conv.weight, self.conv.conv.bias)
 
     def relative_widths(self, features: Tensor) -> Tensor:
-        """Sigmoid widths ``(B, N)`` before the cumulative sum."""
-        pooled = self.pooled_conv(features)  # conv → global average pooling
-        return torch.sigmoid(self.widths(self.act(pooled))).flatten(1)
+        """Sigmoid widths ``(B, N)`` before the cumulative sum: conv → activation → global average
+        pooling → 1×1 conv → sigmoid. Without an activation the first two are :meth:`pooled_conv`;
+        with one the convolution runs at full resolution (the pooling does not commute with it)."""
+        if isinstance(self.act, nn.Identity):
+            pooled = self.pooled_conv(features)
+        else:
+            pooled = self.act(self.conv(features)).mean(dim=(2, 3), keepdim=True)
+        return torch.sigmoid(self.widths(pooled)).flatten(1)
 
     def forward(self, features: Tensor) -> Tensor:
         edges = torch.cumsum(self.relative_widths(features), dim=1)
