@@ -121,8 +121,10 @@ def compute_reprojection_loss(ssim, pred, target):
     return 0.85 * ssim(pred, target).mean(1, True) + 0.15 * l1
 
 
-def monodepth2_losses(disps, colors, Ks, inv_Ks, Ts, frame_ids, height, width, min_depth=0.1, max_depth=100.0, smoothness=1e-3):
-    """Monodepth2's generate_images_pred + compute_losses (defaults: automask, min reprojection, full-res).
+def monodepth2_losses(disps, colors, Ks, inv_Ks, Ts, frame_ids, height, width, min_depth=0.1, max_depth=100.0, smoothness=1e-3,
+                      avg_reprojection=False, automask=True):
+    """Monodepth2's generate_images_pred + compute_losses (defaults: automask, min reprojection, full-res;
+    ``avg_reprojection`` and ``automask=False`` are its ``--avg_reprojection`` and ``--disable_automasking``).
 
     disps: {scale: (B,1,h,w)}; colors: {(frame, scale): (B,3,h,w)}; Ks/inv_Ks: {scale: (B,4,4)};
     Ts: {frame: (B,4,4)}. Noise is drawn per scale with torch.randn (seed it for a comparison).
@@ -144,11 +146,22 @@ def monodepth2_losses(disps, colors, Ks, inv_Ks, Ts, frame_ids, height, width, m
             preds[f] = F.grid_sample(colors[(f, 0)], pix, padding_mode="border", align_corners=False)
         target = colors[(0, 0)]
         rep = torch.cat([compute_reprojection_loss(ssim, preds[f], target) for f in frame_ids[1:]], 1)
-        ident = torch.cat([compute_reprojection_loss(ssim, colors[(f, 0)], target) for f in frame_ids[1:]], 1)
-        ident = ident + torch.randn(ident.shape, device=ident.device) * 0.00001
-        combined = torch.cat((ident, rep), dim=1)
-        to_opt, idxs = torch.min(combined, dim=1)
-        selections[scale] = idxs > ident.shape[1] - 1
+        if avg_reprojection:
+            rep = rep.mean(1, keepdim=True)
+        if automask:
+            ident = torch.cat([compute_reprojection_loss(ssim, colors[(f, 0)], target) for f in frame_ids[1:]], 1)
+            if avg_reprojection:
+                ident = ident.mean(1, keepdim=True)
+            ident = ident + torch.randn(ident.shape, device=ident.device) * 0.00001
+            combined = torch.cat((ident, rep), dim=1)
+        else:
+            combined = rep
+        if combined.shape[1] == 1:
+            to_opt = combined
+            selections[scale] = torch.ones_like(combined[:, 0], dtype=torch.bool)
+        else:
+            to_opt, idxs = torch.min(combined, dim=1)
+            selections[scale] = idxs > (ident.shape[1] - 1 if automask else -1)
         loss = to_opt.mean()
         d = disps[scale]
         norm = d / (d.mean(2, True).mean(3, True) + 1e-7)

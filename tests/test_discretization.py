@@ -234,6 +234,22 @@ def test_bins_generator_with_an_activation_pools_after_it(activation):
     torch.testing.assert_close(gen.relative_widths(x), paper, atol=1e-12, rtol=1e-10)
 
 
+@pytest.mark.parametrize("head", ["addv", "ud"])
+def test_zero_logits_init_starts_from_an_exactly_uniform_volume(head):
+    """``logits_init=zero``: the probability estimator's convolution is zero, so the volume is
+    exactly 1/N everywhere, the disparity the mean of the bins, and L_u (|·|) 0 at the start."""
+    from depthbins.losses import uniformizing_loss
+
+    N = 16
+    cls = AdaptiveBinsHead if head == "addv" else UniformHead
+    out = cls(6, num_bins=N, logits_init="zero")(torch.randn(2, 6, 5, 7))
+    torch.testing.assert_close(out.prob, torch.full_like(out.prob, 1 / N), atol=0, rtol=0)
+    torch.testing.assert_close(out.disp, out.bins.mean(1).view(2, 1, 1, 1).expand_as(out.disp), atol=1e-6, rtol=0)
+    assert uniformizing_loss(out.prob).item() == pytest.approx(0.0, abs=1e-7)
+    with pytest.raises(ValueError, match="logits_init must be one of"):
+        cls(6, num_bins=N, logits_init="ones")
+
+
 def test_uncertainty_zero_for_one_hot_and_maximal_for_uniform():
     import math
 

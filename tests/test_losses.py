@@ -188,7 +188,22 @@ def test_bin_occupancy_sums_to_one():
     assert count.tolist() == [24.0, 24.0]
 
 
-@pytest.mark.parametrize("norm", ["abs", "squared", "l2"])
+def test_smooth_abs_rounds_the_norm_off_within_delta_and_is_abs_outside():
+    """``norm="smooth_abs"``: ``x²/(2δ) + δ/2`` for ``|x| < δ`` (δ = 1/N by default), ``|x|`` from δ on."""
+    N = 8
+    uniform = torch.full((1, N, 3, 3), 1 / N)
+    assert uniformizing_loss(uniform, norm="smooth_abs").item() == pytest.approx(N * (1 / N) / 2)  # δ/2 per bin
+    assert uniformizing_loss(uniform, norm="smooth_abs", delta=0.01).item() == pytest.approx(N * 0.005)
+    peaked = torch.zeros(1, N, 3, 3)
+    peaked[:, 0] = 1  # deviations 1 − 1/N and −1/N: none under δ = 1/N, so |·| exactly
+    assert uniformizing_loss(peaked, norm="smooth_abs").item() == pytest.approx(uniformizing_loss(peaked).item())
+    half = torch.zeros(1, N, 1, 2)  # bins 0 and 1 at 1/N ± 1/(2N), the rest at 1/N: two deviations inside δ = 1/N
+    half[:, 0], half[:, 1], half[:, 2:] = 1 / N + 0.5 / N, 1 / N - 0.5 / N, 1 / N
+    x = 0.5 / N
+    assert uniformizing_loss(half, norm="smooth_abs").item() == pytest.approx(2 * (x * x * N / 2 + 0.5 / N) + (N - 2) * 0.5 / N)
+
+
+@pytest.mark.parametrize("norm", ["abs", "squared", "l2", "smooth_abs"])
 def test_gradcheck_uniformizing(norm):
     logits = torch.randn(2, 5, 3, 4, dtype=torch.float64, requires_grad=True)
     weights = torch.rand(2, 1, 3, 4, dtype=torch.float64)
@@ -239,6 +254,23 @@ def test_objective_matches_monodepth2_compute_losses():
         torch.testing.assert_close(out.terms[f"loss/{s}"], r_scale[s].detach(), atol=1e-6, rtol=1e-5)
         agree = (out.maps[f"automask/{s}"] == r_sel[s]).float().mean()
         assert agree > 0.999  # warps agree to ~1e-6; a tie may flip a pixel
+
+
+@pytest.mark.parametrize("avg_reprojection, automask", [(True, True), (False, False), (True, False)])
+def test_objective_matches_monodepth2_with_its_reprojection_options(avg_reprojection, automask):
+    """``loss.avg_reprojection`` and ``loss.automask=false`` are Monodepth2's ``--avg_reprojection``
+    and ``--disable_automasking``: the same losses per scale."""
+    colors, disps, Ks, inv_Ks, Ts = _scene()
+    torch.manual_seed(123)
+    r_total, r_scale, _ = ref.monodepth2_losses(disps, colors, {0: Ks[0]}, {0: inv_Ks[0]}, Ts, [0, -1, 1], H, W,
+                                                avg_reprojection=avg_reprojection, automask=automask)
+    objective = SelfSupervisedObjective(uniformizing_weight=0.0, avg_reprojection=avg_reprojection, automask=automask).bind_depth_range(DEFAULT_DEPTH_RANGE)
+    torch.manual_seed(123)
+    out = objective({s: HeadOutput(disp=d) for s, d in disps.items()}, [colors[(0, s)] for s in range(4)],
+                    [torch.stack([colors[(-1, 0)], colors[(1, 0)]], 1)], torch.stack([Ts[-1], Ts[1]], 1), Ks)
+    torch.testing.assert_close(out.loss, r_total, atol=1e-6, rtol=1e-5)
+    for s in range(4):
+        torch.testing.assert_close(out.terms[f"loss/{s}"], r_scale[s].detach(), atol=1e-6, rtol=1e-5)
 
 
 @pytest.mark.slow

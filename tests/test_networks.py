@@ -206,3 +206,18 @@ def test_the_jobs_networks_and_heads_take_the_product_route_only_where_asked():
     from depthbins.networks.inference import inference_copy
 
     assert swapped(inference_copy(model.depth_net)) == 0  # the copies that never train are plain
+
+
+def test_pose_translation_scale_multiplies_the_translation_only():
+    """``model.pose_net.translation_scale``: the translation times the scale, the rotation as it is;
+    a scale that is not positive is refused, naming the key."""
+    torch.manual_seed(0)
+    plain, scaled = PoseNet(pretrained=False).eval(), PoseNet(pretrained=False, translation_scale=3.0).eval()
+    scaled.load_state_dict(plain.state_dict())
+    a, b = torch.rand(1, 3, 64, 96), torch.rand(1, 3, 64, 96)
+    with torch.no_grad():
+        (r0, t0), (r1, t1) = plain(a, b), scaled(a, b)
+    torch.testing.assert_close(r1, r0)
+    torch.testing.assert_close(t1, 3.0 * t0)
+    with pytest.raises(ValueError, match="translation_scale must be positive"):
+        PoseNet(pretrained=False, translation_scale=0.0)
