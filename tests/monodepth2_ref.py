@@ -158,10 +158,10 @@ def monodepth2_losses(disps, colors, Ks, inv_Ks, Ts, frame_ids, height, width, m
             combined = rep
         if combined.shape[1] == 1:
             to_opt = combined
-            selections[scale] = torch.ones_like(combined[:, 0], dtype=torch.bool)
         else:
             to_opt, idxs = torch.min(combined, dim=1)
-            selections[scale] = idxs > (ident.shape[1] - 1 if automask else -1)
+        # where a reprojection won over the identity errors: every pixel without auto-masking
+        selections[scale] = idxs > ident.shape[1] - 1 if automask else torch.ones_like(disp[:, 0], dtype=torch.bool)
         loss = to_opt.mean()
         d = disps[scale]
         norm = d / (d.mean(2, True).mean(3, True) + 1e-7)
