@@ -15,7 +15,7 @@ from depthbins.staging import AUTO_IMAGES_PIXELS, images_per_stage, staged_value
 B, H, W = 2, 64, 96
 
 
-def _batch(dtype, stereo=False, seed=1):
+def _batch(dtype, stereo=False, seed=1, B=B):
     Ks, _ = scale_intrinsics(DEFAULT_NORMALISED_K, W, H, 4)
     K = [torch.from_numpy(k)[None].repeat(B, 1, 1).to(dtype) for k in Ks]
     g = torch.Generator().manual_seed(seed)
@@ -94,6 +94,30 @@ def test_per_image_stages_run_each_head_on_one_image_and_the_outputs_are_the_bat
         assert staged.health[k] == pytest.approx(v, rel=1e-6, abs=1e-9), k
 
 
+def test_auto_stages_hold_a_few_images_each_and_keep_the_maps_only_when_asked(monkeypatch):
+    """``staging=auto`` splits a batch of 4 into equal stages of as many images as fit in
+    ``AUTO_IMAGES_PIXELS`` (here 2): one backward's loss and gradients, and with ``loss.keep_maps`` the
+    same masks and warped images as the unstaged step."""
+    from depthbins import staging
+    from depthbins.discretization.adaptive import AdaptiveBinsHead
+
+    monkeypatch.setattr(staging, "AUTO_IMAGES_PIXELS", 2 * H * W + 5)
+    calls = []
+    real = AdaptiveBinsHead.forward
+    monkeypatch.setattr(AdaptiveBinsHead, "forward", lambda self, x: calls.append(x.shape[0]) or real(self, x))
+    batch = _batch(torch.float64, B=4)
+    common = ["discretization=addv", "bins=6", "loss.keep_maps=true"]
+    _, out, grads = _step([*common, "accel.staging=off"], batch)
+    calls.clear()
+    _, staged, staged_grads = _step([*common, "accel.staging=auto"], batch)
+    assert calls == [2, 2] * 4
+    _assert_same(staged_grads, grads, staged.losses.loss, out.losses.loss)
+    assert staged.losses.maps.keys() == out.losses.maps.keys() == {f"{m}/{s}" for m in ("automask", "warped") for s in range(4)}
+    for k, v in out.losses.maps.items():
+        torch.testing.assert_close(staged.losses.maps[k], v.detach(), rtol=1e-12, atol=1e-12, msg=k)
+    assert _step(["discretization=addv", "bins=6", "accel.staging=auto"], batch)[1].losses.maps == {}
+
+
 def test_per_image_stages_give_way_to_the_whole_batch_where_an_image_keeps_no_pixel(monkeypatch):
     """L_u is averaged over the images that keep a pixel, a count no single stage knows: a scale where
     an image keeps none (its sources equal its target, no tie-breaking noise) runs again on the whole
@@ -164,6 +188,8 @@ def test_staged_value_passes_the_gradients_scaled_by_the_incoming_one_and_the_ch
     value = staged_value(torch.tensor(2.0), [x, torch.zeros(1)], [torch.ones(3), torch.ones(1)])
     (3.0 * value).backward()
     assert float(value) == 2.0 and torch.equal(x.grad, torch.full((3,), 3.0))
-    assert [images_per_stage(s, p, 4) for s, p in (("auto", AUTO_IMAGES_PIXELS), ("auto", 10), ("images", 10), ("scales", 10 ** 7), ("off", 10 ** 7))] == [1, 4, 1, 4, 0]
+    cases = (("auto", AUTO_IMAGES_PIXELS, 4), ("auto", 10, 4), ("auto", AUTO_IMAGES_PIXELS // 3, 8), ("auto", AUTO_IMAGES_PIXELS // 10, 12),
+             ("images", 10, 4), ("scales", 10 ** 7, 4), ("off", 10 ** 7, 4))
+    assert [images_per_stage(*c) for c in cases] == [1, 4, 3, 6, 1, 4, 0]  # 8 images as 3 + 3 + 2, 12 as 6 + 6
     with pytest.raises(ValueError, match=r"accel.staging must be one of \('auto', 'images', 'scales', 'off'\), got 'sometimes'"):
         images_per_stage("sometimes", 1, 1)

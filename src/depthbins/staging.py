@@ -14,8 +14,9 @@ so the batch's loss is its images' losses weighted by their share; values and gr
 backward over the whole step to float round-off (``tests/test_staging.py``, float64, every head).
 
 ``images``: one image a stage; ``scales``: the whole batch a stage (one scale's graph alive at a
-time); ``auto`` (the default): ``images`` from :data:`AUTO_IMAGES_PIXELS` pixels a batch at the loss
-resolution, else ``scales``; ``off``: one backward over the whole step. A scale takes the whole
+time); ``auto`` (the default): stages of about :data:`AUTO_IMAGES_PIXELS` pixels at the loss resolution
+(as many images as fit, at least one, the batch split into equal stages), so a small batch is one
+stage; ``off``: one backward over the whole step. A scale takes the whole
 batch in one stage where its loss pools the batch (``loss.uniformizing_scope=batch``), where a
 head's output for one image depends on the others' (:meth:`~depthbins.discretization.base.DiscretizationHead.runs_per_image`),
 and where some image keeps no pixel under auto-masking (L_u is averaged over the images that keep
@@ -35,7 +36,7 @@ from depthbins.losses.objective import ScaleLoss
 from depthbins.metrics.health import disparity_health, volume_health, volume_sums
 
 STAGINGS = ("auto", "images", "scales", "off")
-#: ``staging=auto`` stages image by image from this many pixels a batch (B·H·W at the loss resolution).
+#: ``staging=auto``'s stage: this many pixels (images × H·W at the loss resolution), at least one image.
 AUTO_IMAGES_PIXELS = 2**17
 
 
@@ -63,14 +64,13 @@ def staged_value(value: Tensor, cut: Sequence[Tensor], grads: Sequence[Tensor | 
 
 
 def images_per_stage(staging: str, pixels: int, batch: int) -> int:
-    """Images a stage holds for a batch of ``pixels`` pixels (``batch`` images); 0 = not staged."""
+    """Images a stage holds for ``batch`` images of ``pixels`` pixels each; 0 = not staged."""
     if staging not in STAGINGS:
         raise ValueError(f"accel.staging must be one of {STAGINGS}, got {staging!r}")
     if staging == "off":
         return 0
-    if staging == "images" or (staging == "auto" and pixels >= AUTO_IMAGES_PIXELS):
-        return 1
-    return batch
+    fit = {"images": 1, "scales": batch}.get(staging, max(1, AUTO_IMAGES_PIXELS // pixels))
+    return -(-batch // -(-batch // fit))  # the batch in equal stages of at most `fit` images
 
 
 def _scale(head, x: Tensor, inputs, objective, alpha3: float, monitors: bool, per_stage: int):
@@ -99,6 +99,7 @@ def _scale(head, x: Tensor, inputs, objective, alpha3: float, monitors: bool, pe
                 grads_p[k] = g if grads_p[k] is None else grads_p[k] + g
         if T_b.requires_grad and got[-1] is not None:
             grads_T[sl] = got[-1]
+        result.warped = result.warped.detach() if objective.keep_maps else None  # only the logged maps need it
         parts.append((share, result))
         disp.append(out.disp.detach())
         if out.bins is not None:
@@ -113,14 +114,14 @@ def _scale(head, x: Tensor, inputs, objective, alpha3: float, monitors: bool, pe
 
 def _combine(parts: Sequence[tuple[float, ScaleLoss]]) -> ScaleLoss:
     """The batch's :class:`ScaleLoss` from its stages' ``(share of the images, result)``: means
-    weighted by the shares, masks and warped images concatenated (all detached)."""
+    weighted by the shares, masks and (where kept) warped images concatenated (all detached)."""
 
     def mean(name: str):
         values = [getattr(r, name) for _, r in parts]
         return None if values[0] is None else sum(share * v.detach() for (share, _), v in zip(parts, values))
 
     return ScaleLoss(loss=mean("loss"), photometric_part=mean("photometric_part"), photometric=mean("photometric"), smooth=mean("smooth"),
-                     valid=torch.cat([r.valid for _, r in parts]), warped=torch.cat([r.warped.detach() for _, r in parts]),
+                     valid=torch.cat([r.valid for _, r in parts]), warped=None if parts[0][1].warped is None else torch.cat([r.warped for _, r in parts]),
                      grid_nonfinite=torch.stack([r.grid_nonfinite for _, r in parts]).any(), valid_share=mean("valid_share"),
                      uniform=mean("uniform"), uniform_argmax=mean("uniform_argmax"))
 
@@ -139,7 +140,7 @@ def staged_step(model, target: Sequence[Tensor], sources: Sequence[Tensor], K: S
     inputs = objective.scale_inputs(scales, target, sources, T, K)
     alpha3 = objective.alpha3(step)
     B = target[0].shape[0]
-    per_image = images_per_stage(model.staging, B * target[0].shape[-2] * target[0].shape[-1], B)
+    per_image = images_per_stage(model.staging, target[0].shape[-2] * target[0].shape[-1], B)
     results, heads, health = {}, {}, None
     for s in scales:
         head, x = depth_net.decoder.head(s), features[s]

@@ -71,14 +71,14 @@ class ScaleInputs:
 @dataclass
 class ScaleLoss:
     """One scale's loss and what is logged of it: ``loss`` = ``photometric_part`` (L_p + α₂ L_smooth / 2^s)
-    + α₃ ``uniform``; ``valid (B, H, W)`` the auto-mask, ``warped (B, S, 3, H, W)``."""
+    + α₃ ``uniform``; ``valid (B, H, W)`` the auto-mask, ``warped (B, S, 3, H, W)`` (the staged step keeps it only for ``keep_maps``)."""
 
     loss: Tensor
     photometric_part: Tensor
     photometric: Tensor
     smooth: Tensor
     valid: Tensor
-    warped: Tensor
+    warped: Tensor | None
     grid_nonfinite: Tensor
     valid_share: Tensor
     uniform: Tensor | None = None
