@@ -14,9 +14,11 @@ so the batch's loss is its images' losses weighted by their share; values and gr
 backward over the whole step to float round-off (``tests/test_staging.py``, float64, every head).
 
 ``images``: one image a stage; ``scales``: the whole batch a stage (one scale's graph alive at a
-time); ``auto`` (the default): stages of about :data:`AUTO_IMAGES_PIXELS` pixels at the loss resolution
-(as many images as fit, at least one, the batch split into equal stages), so a small batch is one
-stage; ``off``: one backward over the whole step. A scale takes the whole
+time); ``auto`` (the default): a batch of fewer than :data:`AUTO_IMAGES_PIXELS` pixels at the loss
+resolution is one stage, a larger one is split into equal stages of at most that many pixels for a
+head of up to :data:`AUTO_STAGE_BINS` bins (the photometric loss's own maps hold about as many floats
+a pixel), proportionally fewer for more bins, at least one image; ``off``: one backward over the
+whole step. A scale takes the whole
 batch in one stage where its loss pools the batch (``loss.uniformizing_scope=batch``), where a
 head's output for one image depends on the others' (:meth:`~depthbins.discretization.base.DiscretizationHead.runs_per_image`),
 and where some image keeps no pixel under auto-masking (L_u is averaged over the images that keep
@@ -36,8 +38,10 @@ from depthbins.losses.objective import ScaleLoss
 from depthbins.metrics.health import disparity_health, volume_health, volume_sums
 
 STAGINGS = ("auto", "images", "scales", "off")
-#: ``staging=auto``'s stage: this many pixels (images × H·W at the loss resolution), at least one image.
+#: ``staging=auto`` stages a batch of this many pixels (B·H·W at the loss resolution), in stages of at
+#: most this many pixels × :data:`AUTO_STAGE_BINS` / the head's bins (module docstring).
 AUTO_IMAGES_PIXELS = 2**17
+AUTO_STAGE_BINS = 32
 
 
 class _Staged(torch.autograd.Function):
@@ -63,13 +67,19 @@ def staged_value(value: Tensor, cut: Sequence[Tensor], grads: Sequence[Tensor | 
     return _Staged.apply(value.detach(), len(pairs), *(t for t, _ in pairs), *(g for _, g in pairs))
 
 
-def images_per_stage(staging: str, pixels: int, batch: int) -> int:
-    """Images a stage holds for ``batch`` images of ``pixels`` pixels each; 0 = not staged."""
+def images_per_stage(staging: str, pixels: int, batch: int, bins: int | None = None) -> int:
+    """Images a stage holds for ``batch`` images of ``pixels`` pixels each and a head of ``bins`` bins
+    (``None``: continuous); 0 = not staged."""
     if staging not in STAGINGS:
         raise ValueError(f"accel.staging must be one of {STAGINGS}, got {staging!r}")
     if staging == "off":
         return 0
-    fit = {"images": 1, "scales": batch}.get(staging, max(1, AUTO_IMAGES_PIXELS // pixels))
+    if staging == "images":
+        fit = 1
+    elif staging == "scales" or batch * pixels < AUTO_IMAGES_PIXELS:
+        fit = batch
+    else:
+        fit = max(1, AUTO_IMAGES_PIXELS * AUTO_STAGE_BINS // (pixels * max(bins or 0, AUTO_STAGE_BINS)))
     return -(-batch // -(-batch // fit))  # the batch in equal stages of at most `fit` images
 
 
@@ -140,7 +150,6 @@ def staged_step(model, target: Sequence[Tensor], sources: Sequence[Tensor], K: S
     inputs = objective.scale_inputs(scales, target, sources, T, K)
     alpha3 = objective.alpha3(step)
     B = target[0].shape[0]
-    per_image = images_per_stage(model.staging, target[0].shape[-2] * target[0].shape[-1], B)
     results, heads, health = {}, {}, None
     for s in scales:
         head, x = depth_net.decoder.head(s), features[s]
@@ -148,7 +157,9 @@ def staged_step(model, target: Sequence[Tensor], sources: Sequence[Tensor], K: S
             out = head(x)
             results[s], heads[s] = objective.scale_loss(out, inputs[s], alpha3, monitors), out
             continue
-        per_stage = per_image if head.runs_per_image() and objective.uniformizing_scope == "image" else B
+        per_stage = B
+        if head.runs_per_image() and objective.uniformizing_scope == "image":
+            per_stage = images_per_stage(model.staging, target[0].shape[-2] * target[0].shape[-1], B, head.num_bins)
         staged = _scale(head, x, inputs[s], objective, alpha3, monitors, per_stage) if per_stage < B else None
         if staged is None:
             staged = _scale(head, x, inputs[s], objective, alpha3, monitors, B)
