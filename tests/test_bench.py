@@ -47,6 +47,15 @@ def test_the_training_step_bench_runs_its_rounds_and_reports_them_again_from_its
     assert refused.returncode != 0 and f"{not_a_log}: no round lines" in refused.stderr
 
 
+def test_the_stage_size_bench_times_each_size_in_one_process():
+    out = subprocess.run([sys.executable, str(BENCH / "stage_size.py"), "--head", "addv", "--bins", "8", "--height", "64", "--width", "96",
+                          "--batch", "2", "--sizes", "1,2,0", "--reps", "2"], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.splitlines()
+    assert [line.split(":")[0] for line in lines] == [f"addv-8 64x96x2 images a stage {s}" for s in ("1", "2", "off")]
+    assert lines[0].endswith("/ 1: 1.000 [1.000, 1.000]")
+
+
 def test_pooled_logs_pair_each_round_only_with_the_same_round_of_its_own_log(tmp_path):
     line = "  round {r} this 64x192x4 {head}: step {t:.3f} s, rss 1000 MiB\n"
     first = tmp_path / "first.log"  # the continuous head alone, on a slow day
