@@ -20,7 +20,7 @@ from torch.profiler import ProfilerActivity, profile  # noqa: E402
 
 
 def training_step(head: str, staging: str, height: int, width: int, batch: int):
-    """The job's training step (``bench/step_worker.py``'s, in this process) as a function."""
+    """The job's training step (``bench/step_worker.py``'s, in this process): ``(model, step)``, ``step()`` one training step."""
     from depthbins.geometry import DEFAULT_NORMALISED_K, scale_intrinsics
     from depthbins.stack import compose_config
     import hydra
@@ -40,7 +40,7 @@ def training_step(head: str, staging: str, height: int, width: int, batch: int):
         model(target, [frames[:, 1:]], K, frames[:, 0], frames[:, 1:]).losses.loss.backward()
         optimizer.step()
 
-    return step
+    return model, step
 
 
 def peak_live(step) -> float:
@@ -65,7 +65,7 @@ def main() -> None:
     print(f"Peak of live tensors in one training step, {width}x{height}, B = {batch}")
     for staging in args.stagings.split(","):
         for head in args.heads.split(","):
-            step = training_step(head, staging, height, width, batch)
+            _, step = training_step(head, staging, height, width, batch)
             step()  # warm-up
             print(f"  {head:12s} staging={staging:7s} {peak_live(step):6.0f} MB above the step's start", flush=True)
             del step

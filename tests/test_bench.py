@@ -48,8 +48,8 @@ def test_the_training_step_bench_runs_its_rounds_and_reports_them_again_from_its
 
 
 def test_the_stage_size_bench_times_each_size_in_one_process():
-    out = subprocess.run([sys.executable, str(BENCH / "stage_size.py"), "--head", "addv", "--bins", "8", "--height", "64", "--width", "96",
-                          "--batch", "2", "--sizes", "1,2,0", "--reps", "2"], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    out = subprocess.run([sys.executable, str(BENCH / "stage_size.py"), "--head", "addv-8", "--shape", "64x96x2", "--sizes", "1,2,0", "--reps", "2"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     lines = out.stdout.splitlines()
     assert [line.split(":")[0] for line in lines] == [f"addv-8 64x96x2 images a stage {s}" for s in ("1", "2", "off")]
