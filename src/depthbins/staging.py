@@ -41,6 +41,8 @@ STAGINGS = ("auto", "images", "scales", "off")
 #: ``staging=auto`` stages a batch of this many pixels (B·H·W at the loss resolution), in stages of at
 #: most this many pixels × :data:`AUTO_STAGE_BINS` / the head's bins (module docstring).
 AUTO_IMAGES_PIXELS = 2**17
+#: The bins up to which a stage of ``staging=auto`` holds :data:`AUTO_IMAGES_PIXELS` pixels: the
+#: photometric loss's own maps hold about as many floats a pixel as a volume of this many bins.
 AUTO_STAGE_BINS = 32
 
 

@@ -55,7 +55,8 @@ def test_a_local_executor_sweep_reaches_its_limit_requeues_into_its_run_and_a_ki
     done = status(sweep / "1")
     assert done["status"] == "completed" and done["resumed"] and _ckpt(sweep / "1")["global_step"] == 16, done
     at = [r["step"] for r in done["requeues"]]
-    assert at and all(r["signal"] == "SIGUSR2" for r in done["requeues"]) and at == sorted(at) and 1 <= at[0] and at[-1] < 16, done
+    # a warning that comes after the last step, before the attempt exits, requeues it at 16 (the next attempt completes at once)
+    assert at and all(r["signal"] == "SIGUSR2" for r in done["requeues"]) and at == sorted(at) and 1 <= at[0] and at[-1] <= 16, done
     assert done["resumed_at_step"] == at[-1], done
     # the same job uninterrupted: the same weights and optimiser state
     reference = tmp_path / "reference"
