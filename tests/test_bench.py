@@ -3,9 +3,12 @@ worktree, and its report from a log (the figures themselves are ``make bench``'s
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "bench"
@@ -54,6 +57,17 @@ def test_the_stage_size_bench_times_each_size_in_one_process():
     lines = out.stdout.splitlines()
     assert [line.split(":")[0] for line in lines] == [f"addv-8 64x96x2 images a stage {s}" for s in ("1", "2", "off")]
     assert lines[0].endswith("/ 1: 1.000 [1.000, 1.000]")
+
+
+def test_the_flop_bench_counts_more_for_more_bins_and_twice_as_many_for_twice_the_batch():
+    out = subprocess.run([sys.executable, str(BENCH / "flops.py"), "--heads", "continuous,addv-8,addv-16", "--shapes", "64x96x1,64x96x2"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    rows = [re.findall(r"(\S+) ([\d.]+) \(([\d.]+)\)", line) for line in out.stdout.splitlines()[1:]]
+    assert [[head for head, _, _ in row] for row in rows] == [["continuous", "addv-8", "addv-16"]] * 2
+    one, two = ([float(n) for _, n, _ in row] for row in rows)
+    assert one[0] < one[1] < one[2] and [float(r) for _, _, r in rows[0]][0] == 1.0
+    assert two == pytest.approx([2 * n for n in one], rel=1e-3)  # every product in the step scales with the batch
 
 
 def test_pooled_logs_pair_each_round_only_with_the_same_round_of_its_own_log(tmp_path):
