@@ -153,61 +153,6 @@ def test_torchscript_export_equals_eager(strategy, tmp_path):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=0)
 
 
-
-
-@pytest.mark.parametrize("padding, bias", [(1, False), (0, True)], ids=["encoder_zero_padded", "head_prepadded_with_bias"])
-@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
-def test_the_product_weight_gradient_conv_equals_nn_conv2d(padding, bias, dtype, monkeypatch):
-    """accel.product_weight_grad: on CPU channels-last inputs the backward takes the im2col product
-    for the weight gradient, elsewhere aten's; output, input, weight and bias gradients equal
-    nn.Conv2d's (the plain form), and the state dict is nn.Conv2d's."""
-    from depthbins.networks import cpu_conv
-
-    products = []
-    real = cpu_conv.conv3x3_weight_grad
-    monkeypatch.setattr(cpu_conv, "conv3x3_weight_grad", lambda *a: products.append(1) or real(*a))
-    g = torch.Generator().manual_seed(0)
-    ref = torch.nn.Conv2d(6, 64, 3, padding=padding, bias=bias).to(dtype)
-    ours = torch.nn.Sequential(torch.nn.Conv2d(6, 64, 3, padding=padding, bias=bias).to(dtype))
-    ours[0].load_state_dict(ref.state_dict())
-    assert cpu_conv.use_product_weight_grad(ours) == 1 and type(ours[0]) is cpu_conv.ProductGradConv2d
-    assert list(ours.state_dict()) == ["0." + k for k in ref.state_dict()]
-    x = torch.randn(3, 6, 7, 10, generator=g, dtype=dtype)
-    gout = torch.randn(3, 64, 7 - 2 + 2 * padding, 10 - 2 + 2 * padding, generator=g, dtype=dtype)
-    tol = dict(rtol=1e-5, atol=1e-5) if dtype == torch.float32 else dict(rtol=1e-10, atol=1e-10)
-    for layout, route in ((torch.channels_last, [1]), (torch.contiguous_format, [])):
-        products.clear()
-        results = []
-        for net in (ref, ours):
-            net.zero_grad(set_to_none=True)
-            xi = x.contiguous(memory_format=layout).requires_grad_(True)
-            out = net(xi)
-            (out * gout).sum().backward()
-            results.append([out.detach(), xi.grad, *(p.grad for p in net.parameters())])
-        assert products == route, layout
-        for a, b in zip(*results):
-            torch.testing.assert_close(b, a, **tol)
-
-
-def test_the_jobs_networks_and_heads_take_the_product_route_only_where_asked():
-    from depthbins.networks.cpu_conv import ProductGradConv2d
-    from depthbins.stack import build_model
-
-    def swapped(model):
-        return sum(type(m) is ProductGradConv2d for m in model.modules())
-
-    small = ["data.height=64", "data.width=192", "discretization=addv", "bins=32"]
-    # ResNet-18: 13 stride-1 3x3 convolutions per encoder; the depth decoder's to 256, 128 and 64 channels (two each); the pose
-    # decoder's two; each ADDV head's logits and bins-generator convolutions (32 bins)
-    assert swapped(build_model(small)) == 13 + 13 + 6 + 2 + 4 * 2
-    assert swapped(build_model([*small, "accel.product_weight_grad=false"])) == 0
-    assert swapped(build_model([*small, "accel.channels_last=false"])) == 0
-    model = build_model(small)
-    from depthbins.networks.inference import inference_copy
-
-    assert swapped(inference_copy(model.depth_net)) == 0  # the copies that never train are plain
-
-
 def test_pose_translation_scale_multiplies_the_translation_only():
     """``model.pose_net.translation_scale``: the translation times the scale, the rotation as it is;
     a scale that is not positive is refused, naming the key."""

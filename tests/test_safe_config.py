@@ -197,3 +197,30 @@ def test_write_problems_name_every_folder_outside_the_run(tmp_path):
     with pytest.raises(ConfigError, match=r"resume=run: refused: callbacks\.bad\.dirpath=.* would write outside the run directory"):
         confine_writes(cfg, run, "resume=run")
     confine_writes(OmegaConf.create({"callbacks": {"ok": {"dirpath": str(run / "checkpoints")}}}), run, "resume=run")
+
+
+def test_a_checkpoint_of_an_earlier_version_rebuilds_without_its_retired_execution_keys(tmp_path):
+    """A checkpoint written before ``accel.product_weight_grad`` (and the objective's staging keys)
+    left the config carries them, and ``model.product_weight_grad`` among the LightningModule's
+    arguments: :data:`~depthbins.config.RETIRED_KEYS` are dropped on reading, so the model rebuilds
+    with the same weights."""
+    from omegaconf import OmegaConf
+
+    from depthbins.config import RETIRED_KEYS
+    from depthbins.stack import compose_config, load_module
+
+    cfg = compose_config(["discretization=addv", "bins=8", "data.height=64", "data.width=192"])
+    module = __import__("hydra").utils.instantiate(cfg.model)
+    old = {}
+    for key in cfg:  # what a checkpoint keeps (the paths and loggers need a Hydra run, and evaluation reads none of them)
+        if key in ("model", "data", "loss", "accel", "discretization") or not OmegaConf.is_config(cfg[key]):
+            old[key] = OmegaConf.to_container(cfg[key], resolve=True) if OmegaConf.is_config(cfg[key]) else cfg[key]
+    old["model"]["product_weight_grad"] = old["accel"]["product_weight_grad"] = True
+    old["loss"]["staged_backward"] = old["model"]["objective"]["staged_backward"] = True
+    assert {"model.product_weight_grad", "accel.product_weight_grad", "loss.staged_backward"} <= set(RETIRED_KEYS)
+    path = tmp_path / "earlier.ckpt"
+    torch.save({"state_dict": module.state_dict(), "depthbins_config": old}, path)
+    loaded, rebuilt = load_module(path)
+    assert "product_weight_grad" not in rebuilt.model and "product_weight_grad" not in rebuilt.get("accel", {})
+    for name, value in module.state_dict().items():
+        assert torch.equal(loaded.state_dict()[name], value), name

@@ -5,4 +5,3 @@ compile: false        # the photometric error (SSIM + L1), the sampling grid and
 channels_last: true   # both networks on channels-last weights and activations (oneDNN's faster layout on CPUs; tensor cores on GPUs)
 fused_adam: true      # Adam as one fused kernel over all parameters instead of its per-tensor loop
 staging: auto         # the backward in stages (src/depthbins/staging.py): auto | images | scales | off (one backward over the whole step)
-product_weight_grad: true  # with channels_last, 3x3 convolutions take their CPU weight gradient as one im2col product (src/depthbins/networks/cpu_conv.py)

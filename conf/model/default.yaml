@@ -43,7 +43,6 @@ monitor_every_n_steps: ${trainer.log_every_n_steps}
 guard: ${guard}
 channels_last: ${accel.channels_last}   # execution choices (conf/accel/)
 staging: ${accel.staging}
-product_weight_grad: ${accel.product_weight_grad}
 compile: ${accel.compile}     # the discrete heads' softmax + soft-argmax (loss.compile: the photometric error)
 # the uncertainty sources the test at the end of training scores (AUSE/AURG): auto = the volume's
 # for a discrete head, none for the continuous one; all = every source the head has (post included,

@@ -26,7 +26,8 @@ _KNOWN_TARGETS = {f"{cls.__module__}.{cls.__name__}" for cls in STRATEGIES.value
 #: executed; conf/accel/ holds what is left of it): dropped when a checkpoint's or a run folder's config
 #: is read back, so that their models rebuild.
 RETIRED_KEYS = ("model.objective.staged_backward", "model.objective.keep_volumes",
-                "model.objective.stage_images", "loss.staged_backward", "loss.keep_volumes", "loss.stage_images")
+                "model.objective.stage_images", "loss.staged_backward", "loss.keep_volumes", "loss.stage_images",
+                "model.product_weight_grad", "accel.product_weight_grad")
 
 
 def drop_retired(cfg: DictConfig) -> DictConfig:

@@ -39,9 +39,6 @@ class DepthPoseModel(nn.Module):
         channels_last: run both networks on channels-last tensors (weights and activations). The
             same function to float round-off, and faster convolutions on CPUs (oneDNN) and on GPUs
             with tensor cores; the objective still sees ordinary tensors (``accel.channels_last``).
-        product_weight_grad: with ``channels_last``, the stride-1 3×3 convolutions take their weight
-            gradient on the CPU as one im2col product (``accel.product_weight_grad``,
-            :mod:`depthbins.networks.cpu_conv`; the same values to float32 round-off).
         staging: how the training step's backward is scheduled (``accel.staging``; :mod:`depthbins.staging`):
             ``auto``, ``images``, ``scales`` or ``off`` (one backward over the whole step).
         compile: the discrete heads' softmax and soft-argmax through ``torch.compile`` in training
@@ -58,8 +55,7 @@ class DepthPoseModel(nn.Module):
     """
 
     def __init__(self, depth_net: DepthNet, pose_net: PoseNet, objective: SelfSupervisedObjective, frame_offsets: Sequence[int] = (0, -1, 1),
-                 channels_last: bool = False, stereo: bool = False, staging: str = "off", product_weight_grad: bool = False,
-                 compile: bool = False):
+                 channels_last: bool = False, stereo: bool = False, staging: str = "off", compile: bool = False):
         super().__init__()
         from depthbins.config import frame_offsets_problem
 
@@ -98,13 +94,6 @@ class DepthPoseModel(nn.Module):
         if self.channels_last:
             self.depth_net.to(memory_format=torch.channels_last)
             self.pose_net.to(memory_format=torch.channels_last)
-            if product_weight_grad:
-                from depthbins.networks.cpu_conv import use_product_weight_grad
-
-                for scale in depth_net.scales:  # the heads' logits convolutions from 32 bins, the networks' from 64 channels
-                    use_product_weight_grad(depth_net.decoder.head(scale), 32)
-                use_product_weight_grad(depth_net, 64)
-                use_product_weight_grad(pose_net, 64)
 
     def poses(self, target_aug: Tensor, sources_aug: Tensor, stereo_T: Tensor | None = None) -> Tensor:
         """``(B, S, 4, 4)`` target → source transforms from the augmented images (and, with stereo,

@@ -49,7 +49,6 @@ class DepthModule(L.LightningModule):
         guard: the non-finite guard (:mod:`depthbins.lightning.guard`); ``None`` checks nothing.
         channels_last: train both networks on channels-last tensors (see :class:`~depthbins.model.DepthPoseModel`).
         staging: how the training step's backward is scheduled (:mod:`depthbins.staging`, ``accel.staging``).
-        product_weight_grad: the CPU weight gradient of 3×3 convolutions as one product (:mod:`depthbins.networks.cpu_conv`).
         compile: the discrete heads' softmax and soft-argmax through ``torch.compile`` in training (``accel.compile``).
         stereo: the batches carry the other camera's frame as the last source (``data.stereo``).
         eval_median_scaling, eval_scale_factor: the Eigen protocol's scaling of val/test predictions.
@@ -87,7 +86,6 @@ class DepthModule(L.LightningModule):
         guard: NonFiniteGuard | None = None,
         channels_last: bool = False,
         staging: str = "off",
-        product_weight_grad: bool = False,
         compile: bool = False,
         stereo: bool = False,
         post_process: bool = False,
@@ -107,7 +105,7 @@ class DepthModule(L.LightningModule):
         # plain Python values only: checkpoints must load with torch.load(weights_only=True)
         frame_offsets = [int(f) for f in frame_offsets]
         self.model = DepthPoseModel(depth_net, pose_net, objective, frame_offsets, channels_last=channels_last, stereo=stereo, staging=staging,
-                                    product_weight_grad=product_weight_grad, compile=compile)
+                                    compile=compile)
         self.augment = augment
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler

@@ -30,7 +30,6 @@ import torch.nn.functional as F
 from torch import Tensor
 from torch.ao.quantization import fuse_modules
 
-from depthbins.networks.cpu_conv import plain_convolutions
 from depthbins.networks.depth_net import DepthNet
 from depthbins.layers import Conv3x3
 
@@ -107,7 +106,6 @@ def fold_batch_norms(module: nn.Module) -> nn.Module:
 def inference_copy(depth_net: DepthNet, channels_last: bool = True) -> DepthNet:
     """A frozen, eval-mode copy of ``depth_net`` with folded BatchNorms and channels-last convolutions."""
     net = copy.deepcopy(depth_net).eval()
-    plain_convolutions(net)  # the training-only backward route of cpu_conv; the fuser wants nn.Conv2d
     fold_batch_norms(net.encoder)
     _fold_temperatures(net)
     _replace_reflect_convs(net)
