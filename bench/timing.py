@@ -9,8 +9,10 @@ interval is a bootstrap over the rounds; a target is "met" only when the whole i
 from __future__ import annotations
 
 import os
+import platform
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -44,6 +46,18 @@ def head_overrides(row: str) -> list[str]:
 
 def load_average() -> str:
     return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def cpu_name() -> str:
+    """The CPU's model name, its cores and whether it has AVX-512 (``/proc/cpuinfo``): the ratios of
+    the CPU routes depend on it, so every log names the CPU it ran on."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or platform.machine()
+    name = next((line.split(":", 1)[1].strip() for line in info.splitlines() if line.startswith("model name")), platform.machine())
+    flags = next((line.split(":", 1)[1].split() for line in info.splitlines() if line.startswith("flags")), [])
+    return f"{name}, {os.cpu_count()} cores{', AVX-512' if 'avx512f' in flags else ''}"
 
 
 def interleaved_times(calls: dict, rounds: int, report: bool = False) -> dict[str, list[float]]:

@@ -28,7 +28,7 @@ import sys
 import time
 from pathlib import Path
 
-from timing import load_average, ratio_interval, rotated, verdict  # noqa: E402  (bench/, beside this file)
+from timing import cpu_name, load_average, ratio_interval, rotated, verdict  # noqa: E402  (bench/, beside this file)
 
 ROOT = Path(__file__).resolve().parents[1]
 SHAPES = ["64x192x4", "96x320x8", "128x416x8", "192x640x12"]
@@ -176,7 +176,7 @@ def main() -> None:
         versions[f"this+{variant}"] = ROOT / "src"
     overrides = {v: tuple(v.split("+")[1:]) for v in versions}
     rows = [(v, s, h) for s in shapes for h in heads for v in versions]
-    print(f"Training steps: {len(rows)} rows x {args.rounds} rounds, {args.steps} timed steps a process; load {load_average()}", flush=True)
+    print(f"Training steps: {len(rows)} rows x {args.rounds} rounds, {args.steps} timed steps a process; load {load_average()}; CPU {cpu_name()}", flush=True)
     times: dict = {row: {} for row in rows}
     rss: dict = {row: {} for row in rows}
     for r in range(args.rounds):

@@ -62,7 +62,10 @@ def bin_occupancy(prob: Tensor, weights: Tensor | None = None, scope: str = "ima
     if weights is None:
         weights = torch.ones(B, 1, h, w, dtype=prob.dtype, device=prob.device)
     weights = weights.to(prob.dtype)
-    total = torch.einsum("bnhw,bhw->bn", prob, weights[:, 0])
+    # weights first: einsum then takes the product as (B, 1, hw) · (B, hw, N), so the gradient it hands
+    # prob comes back in the (B, H, W, N) order that the soft-argmax's gradient and a channels-last
+    # softmax have (prob first gives it as (B, N, hw), and adding the two layouts transposes a volume)
+    total = torch.einsum("bhw,bnhw->bn", weights[:, 0], prob)
     count = weights.sum(dim=(1, 2, 3))
     if scope == "batch":
         total, count = total.sum(0, keepdim=True), count.sum(0, keepdim=True)
