@@ -204,13 +204,14 @@ def test_a_checkpoint_of_an_earlier_version_rebuilds_without_its_retired_executi
     left the config carries them, and ``model.product_weight_grad`` among the LightningModule's
     arguments: :data:`~depthbins.config.RETIRED_KEYS` are dropped on reading, so the model rebuilds
     with the same weights."""
+    import hydra
     from omegaconf import OmegaConf
 
     from depthbins.config import RETIRED_KEYS
     from depthbins.stack import compose_config, load_module
 
     cfg = compose_config(["discretization=addv", "bins=8", "data.height=64", "data.width=192"])
-    module = __import__("hydra").utils.instantiate(cfg.model)
+    module = hydra.utils.instantiate(cfg.model)
     old = {}
     for key in cfg:  # what a checkpoint keeps (the paths and loggers need a Hydra run, and evaluation reads none of them)
         if key in ("model", "data", "loss", "accel", "discretization") or not OmegaConf.is_config(cfg[key]):
