@@ -223,5 +223,6 @@ def test_a_checkpoint_of_an_earlier_version_rebuilds_without_its_retired_executi
     torch.save({"state_dict": module.state_dict(), "depthbins_config": old}, path)
     loaded, rebuilt = load_module(path)
     assert "product_weight_grad" not in rebuilt.model and "product_weight_grad" not in rebuilt.get("accel", {})
+    weights = loaded.state_dict()
     for name, value in module.state_dict().items():
-        assert torch.equal(loaded.state_dict()[name], value), name
+        assert torch.equal(weights[name], value), name
