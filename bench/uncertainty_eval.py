@@ -29,7 +29,7 @@ TARGET = 1.3
 
 
 def main() -> None:
-    from depthbins.discretization.uncertainty import VOLUME_SOURCES, UncertaintyInputs, compute_sources, needs_flip
+    from depthbins.uncertainty.sources import VOLUME_SOURCES, UncertaintyInputs, compute_sources, needs_flip
     from depthbins.metrics import EigenDepthMetric
     from depthbins.networks.inference import inference_copy
     from depthbins.stack import build_model

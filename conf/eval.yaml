@@ -22,7 +22,7 @@ precision: 32-true        # bf16-mixed: faster on CPUs/GPUs with bf16 units; the
 # a distribution over depth: auto = the volume's (entropy, std, depth_std) for a discrete head, plus
 # the trained ones the checkpoint has (log, self: its sigma; drop: dropout passes) and boot with an
 # ensemble; none; all; or names, e.g. [entropy,post] (post: the flip difference, every head, a second
-# forward pass; snap, boot+log, ...). src/depthbins/discretization/uncertainty.py
+# forward pass; snap, boot+log, ...). src/depthbins/uncertainty/sources.py
 uncertainty: auto
 # the drop source's passes with the decoder's dropout on (Poggi et al.: 8)
 drop_samples: 8

@@ -12,7 +12,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "src" / "depthbins"
 LAYERS = [
     {"errors", "files", "precision", "compiling", "layers"},
     {"geometry"},
-    {"discretization"},
+    {"discretization", "uncertainty"},
     {"config", "safe_config"},
     {"losses", "networks", "metrics", "data"},
     {"model", "staging", "plots"},

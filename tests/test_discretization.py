@@ -253,7 +253,7 @@ def test_zero_logits_init_starts_from_an_exactly_uniform_volume(head):
 def test_uncertainty_zero_for_one_hot_and_maximal_for_uniform():
     import math
 
-    from depthbins.discretization.uncertainty import bin_std, entropy
+    from depthbins.uncertainty.sources import bin_std, entropy
 
     N = 16
     bins = torch.linspace(0, 1, N).expand(2, N)
@@ -288,7 +288,7 @@ def test_per_pixel_bins_are_increasing_in_0_1_at_every_pixel_and_the_disparity_i
 
 def test_gradcheck_per_pixel_head_and_its_uncertainty_equals_the_two_pass_form():
     from depthbins.discretization import PerPixelBinsHead
-    from depthbins.discretization.uncertainty import bin_std
+    from depthbins.uncertainty.sources import bin_std
 
     torch.manual_seed(0)
     head = PerPixelBinsHead(4, num_bins=5).double()

@@ -11,7 +11,7 @@ import torch
 
 from depthbins.discretization import AdaptiveBinsHead, ContinuousHead
 from depthbins.discretization.base import HeadOutput
-from depthbins.discretization.uncertainty import SOURCES, Trained, UncertaintyInputs, compute_sources, distributions, resolve_sources
+from depthbins.uncertainty.sources import SOURCES, Trained, UncertaintyInputs, compute_sources, distributions, resolve_sources
 from depthbins.geometry.disparity import DepthRange, disp_to_depth
 from depthbins.losses import SelfSupervisedObjective
 from depthbins.losses.likelihood import SelfTeachingObjective, laplacian_nll

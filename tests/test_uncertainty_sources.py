@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from depthbins.discretization.uncertainty import SOURCES, UncertaintyInputs, compute_sources, resolve_sources, uncertainty_source
+from depthbins.uncertainty.sources import SOURCES, UncertaintyInputs, compute_sources, resolve_sources, uncertainty_source
 from depthbins.geometry.disparity import disp_to_depth
 
 

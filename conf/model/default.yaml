@@ -46,7 +46,7 @@ staging: ${accel.staging}
 compile: ${accel.compile}     # the discrete heads' softmax + soft-argmax (loss.compile: the photometric error)
 # the uncertainty sources the test at the end of training scores (AUSE/AURG): auto = the volume's
 # for a discrete head, none for the continuous one; all = every source the head has (post included,
-# a second forward pass); none; or names (src/depthbins/discretization/uncertainty.py)
+# a second forward pass); none; or names (src/depthbins/uncertainty/sources.py)
 uncertainty: auto
 # the test at the end of training (supervision=s|ms: x5.4 without median scaling)
 eval_median_scaling: true

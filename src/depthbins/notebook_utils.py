@@ -74,7 +74,7 @@ def uncertainty_study(module, cfg: dict, sources, deciles: int = 10) -> dict:
     from depthbins.metrics.depth_errors import scaled_depths, valid_indices
     from depthbins.metrics.sparsification import SparsificationMetric
 
-    from depthbins.discretization.uncertainty import calibrated
+    from depthbins.uncertainty.sources import calibrated
     from depthbins.metrics.eigen_metric import EigenDepthMetric
 
     sources = tuple(sources)

@@ -40,7 +40,7 @@ def load_module(ckpt_path: str | Path, map_location: Any = "cpu", *, post_proces
         median_scaling, scale_factor: the Eigen protocol's scaling; ``None`` keeps the trained values.
         uncertainty: the sources the test scores with AUSE/AURG (``auto``: the volume's, for a
             discrete head; ``none``; names, e.g. ``[entropy, post]``); see
-            :mod:`depthbins.discretization.uncertainty`.
+            :mod:`depthbins.uncertainty.sources`.
         save_predictions: keep the test's disparities and uncertainty maps (``module.test_predictions``).
         ensemble: the other members of an ensemble (checkpoint paths; this one is the first) for the
             ``boot`` / ``snap`` sources; each loaded the same way and refused unless it has this

@@ -81,7 +81,7 @@ def test_a_street_video_trains_a_model_that_beats_a_constant_depth(tmp_path):
 @pytest.mark.parametrize("strategy", ["continuous", "addv"])
 def test_onnx_outputs_equal_the_eager_models_within_1e_4(strategy, tmp_path):
     from depthbins.app.export import ExportableDepthNet, check_onnx, export_onnx
-    from depthbins.discretization.uncertainty import bin_std, entropy
+    from depthbins.uncertainty.sources import bin_std, entropy
     from depthbins.networks.inference import inference_copy
     from depthbins.stack import build_model
 
@@ -91,7 +91,7 @@ def test_onnx_outputs_equal_the_eager_models_within_1e_4(strategy, tmp_path):
     errors = check_onnx(net, path, 64, 192, batch=3, atol=1e-4)  # another batch size than the export's: the batch axis is dynamic
     names = ["disp"] if strategy == "continuous" else ["disp", "prob", "bins", "entropy", "std"]
     assert list(errors) == names and max(errors.values()) <= 1e-4
-    # the exported uncertainty is depthbins' own (discretization/uncertainty.py) and disp the evaluation's
+    # the exported uncertainty is depthbins' own (uncertainty/sources.py) and disp the evaluation's
     # network (the BatchNorm-folded inference copy that depthbins-eval and -predict run)
     image = torch.rand(2, 3, 64, 192)
     outs = ExportableDepthNet(net, uncertainty=True)(image)

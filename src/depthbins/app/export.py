@@ -7,7 +7,7 @@
 - for discrete heads also ``prob`` ``(B, N, H, W)``, ``bins`` ``(B, N)`` (``(B, N, H, W)`` for a per-pixel head) and the volume's
   uncertainty: ``entropy`` ``(B, 1, H, W)`` (nats) and ``std`` ``(B, 1, H, W)`` (the bins' standard
   deviation around the soft-argmax, in normalised disparity) — the ``entropy`` and ``std`` sources
-  of :mod:`depthbins.discretization.uncertainty`, written with operators every runtime has;
+  of :mod:`depthbins.uncertainty.sources`, written with operators every runtime has;
 - for a decoder that predicts one (``trained_uncertainty=log|self``), any head, last: ``sigma``
   ``(B, 1, H, W)``, the trained σ — the ``log`` or ``self`` source (``depthbins-export`` records
   which, and its unit, in the ONNX metadata).

@@ -6,7 +6,7 @@ is in metres for a metric model (``supervision=mv``, its tracked scale applied) 
 one (×5.4), else in the monocular model's scale-free units; ``predictions.json`` says which
 (:func:`depth_units`). With uncertainty sources (``uncertainty=``,
 by default the volume's for a discrete head: entropy, the bins' standard deviation and the same in
-metres; ``post`` for any head) each map is written too (:mod:`depthbins.discretization.uncertainty`).
+metres; ``post`` for any head) each map is written too (:mod:`depthbins.uncertainty.sources`).
 """
 
 from __future__ import annotations

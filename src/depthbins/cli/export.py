@@ -55,7 +55,7 @@ def main(cfg: DictConfig) -> None:
                     "depthbins.depth_factor": str(depth_units(module)[1])}
         sigma = module.trained_uncertainty().sigma
         if sigma is not None:  # the sigma output: which trained source it is, in which unit
-            from depthbins.discretization.uncertainty import SOURCES
+            from depthbins.uncertainty.sources import SOURCES
 
             metadata.update({"depthbins.sigma": sigma, "depthbins.sigma_unit": SOURCES[sigma].unit})
         _, errors = export_onnx(net, output, height, width, int(cfg.opset), metadata, check=bool(cfg.check))

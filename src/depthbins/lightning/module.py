@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 
 from depthbins.data.augment import FrameColorJitter
-from depthbins.discretization.uncertainty import (Trained, UncertaintyInputs, calibrated, compute_sources, distributions, needs_flip, needs_samples,
+from depthbins.uncertainty.sources import (Trained, UncertaintyInputs, calibrated, compute_sources, distributions, needs_flip, needs_samples,
                                                   resolve_sources)
 from depthbins.lightning.guard import NonFiniteGuard
 from depthbins.losses.objective import SelfSupervisedObjective
@@ -59,7 +59,7 @@ class DepthModule(L.LightningModule):
         fast_inference: test/predict on an :func:`~depthbins.networks.inference.inference_copy`
             (``depthbins-eval fast_inference=false`` runs the plain network).
         uncertainty: the uncertainty sources the test scores with AUSE/AURG
-            (:mod:`~depthbins.discretization.uncertainty`): ``auto`` (the volume's sources for a
+            (:mod:`~depthbins.uncertainty.sources`): ``auto`` (the volume's sources for a
             discrete head, none for the continuous one), ``none``, or names; see :meth:`set_uncertainty`.
         save_predictions: keep the test's scaled disparities and uncertainty maps in
             ``test_predictions`` (``depthbins-eval save_predictions=true`` writes them).

@@ -12,7 +12,7 @@ after the evaluation's scaling (median or metric), at every valid ground-truth p
 
 The distributions:
 
-- :class:`~depthbins.discretization.distributions.BinVolume`: the probability volume itself, a discrete distribution over the bins' depths
+- :class:`~depthbins.uncertainty.distributions.BinVolume`: the probability volume itself, a discrete distribution over the bins' depths
   (the ``depth_std`` source). Its central interval runs between its ``(1 − p)/2`` and ``(1 + p)/2``
   quantiles (the smallest bin depth whose cumulative probability reaches each); a volume that is a
   delta at the ground truth covers it at every level. Its density spreads each bin's mass evenly over
@@ -20,7 +20,7 @@ The distributions:
   their inner halves). Every density is floored at :data:`DENSITY_FLOOR` per metre (the NLL capped
   at ``−log`` of it, 13.8 nats): a zero spread — one ensemble member, dropout 0 — or a ground truth
   outside every cell counts as that floor, not as an infinity that would swamp the mean.
-- :class:`~depthbins.discretization.distributions.Laplace` / :class:`~depthbins.discretization.distributions.Gaussian` in scaled disparity ``d`` (σ of ``log`` / ``self``; the
+- :class:`~depthbins.uncertainty.distributions.Laplace` / :class:`~depthbins.uncertainty.distributions.Gaussian` in scaled disparity ``d`` (σ of ``log`` / ``self``; the
   spread of ``drop``, ``boot``, ``snap``): depth is ``z = f / d``, monotone, so the interval in
   disparity maps to one in depth with the same coverage, and the density in metres is the
   disparity's times ``|∂d/∂z| = f / z²``.
@@ -40,7 +40,7 @@ import torch
 from torch import Tensor
 from torchmetrics import Metric
 
-from depthbins.discretization.distributions import BinVolume, Distribution, Gaussian, Laplace
+from depthbins.uncertainty.distributions import BinVolume, Distribution, Gaussian, Laplace
 
 __all__ = ["BinVolume", "CalibrationMetric", "Distribution", "Gaussian", "LEVELS", "Laplace", "REPORTED", "level_name", "nearest_pixels", "score_pixels"]
 

@@ -121,7 +121,7 @@ def calibration_columns(jobs: list[Job]) -> list[str]:
 
 
 def _source_order(name: str) -> tuple[int, str]:
-    from depthbins.discretization.uncertainty import SOURCES
+    from depthbins.uncertainty.sources import SOURCES
 
     names = list(SOURCES)
     return (names.index(name) if name in names else len(names), name)

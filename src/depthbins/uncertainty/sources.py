@@ -185,25 +185,25 @@ def uncertainty_source(name: str, *, needs_volume: bool = False, needs_flip: boo
 
 
 def _volume_distribution(x: UncertaintyInputs, scored: Tensor):
-    from depthbins.discretization.distributions import BinVolume
+    from depthbins.uncertainty.distributions import BinVolume
 
     return BinVolume(x.prob, x.to_depth(_per_image_bins(x.bins, x.prob.shape[0]).to(x.prob.dtype))[1])
 
 
 def _laplace_distribution(x: UncertaintyInputs, scored: Tensor):
-    from depthbins.discretization.distributions import Laplace
+    from depthbins.uncertainty.distributions import Laplace
 
     return Laplace(scored, x.scaled_spread(x.sigma))
 
 
 def _gaussian_distribution(x: UncertaintyInputs, scored: Tensor):
-    from depthbins.discretization.distributions import Gaussian
+    from depthbins.uncertainty.distributions import Gaussian
 
     return Gaussian(x.samples.mean(1, keepdim=True), _sample_std(x))
 
 
 def _combined_distribution(x: UncertaintyInputs, scored: Tensor):
-    from depthbins.discretization.distributions import Gaussian
+    from depthbins.uncertainty.distributions import Gaussian
 
     return Gaussian(x.samples.mean(1, keepdim=True), _combined(x))
 

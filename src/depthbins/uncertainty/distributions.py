@@ -1,7 +1,7 @@
 """The distributions over depth that an uncertainty source stands for (what calibration scores,
 :mod:`depthbins.metrics.calibration`): a Laplacian or a Gaussian over the scaled disparity per pixel,
 or the probability volume over its bins' depths. Built by the sources
-(:mod:`depthbins.discretization.uncertainty`), at the network's resolution."""
+(:mod:`depthbins.uncertainty.sources`), at the network's resolution."""
 
 from __future__ import annotations
 
