@@ -26,6 +26,7 @@ test-fast: install
 
 bench: install
 	$(BIN)/python bench/train_step.py
+	$(BIN)/python bench/head_ratio.py
 	$(BIN)/python bench/peak_memory.py
 	$(BIN)/python bench/flops.py
 	$(BIN)/python bench/loader.py

@@ -59,6 +59,21 @@ def test_the_stage_size_bench_times_each_size_in_one_process():
     assert lines[0].endswith("/ 1: 1.000 [1.000, 1.000]")
 
 
+def test_the_head_ratio_bench_times_every_head_in_one_process_against_the_first():
+    out = subprocess.run([sys.executable, str(BENCH / "head_ratio.py"), "--heads", "continuous,addv-8,addv-32", "--shapes", "64x96x2,64x128x1",
+                          "--rounds", "2", "--warmup", "1"], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.splitlines()
+    assert lines[0].startswith("Training step, heads alternated in one process, 2 rounds; ")
+    assert [line for line in lines if not line.startswith(" ")] == [lines[0], "96x64 B 2", "128x64 B 1"]
+    rows = [line.split() for line in lines if line.startswith(" ")]
+    assert [row[0] for row in rows] == ["continuous", "addv-8", "addv-32"] * 2
+    for line in lines[2:5]:
+        assert re.fullmatch(r"  \S+ +step [\d.]+ s", line.split("  /")[0])
+    assert "/" not in lines[2] and "≤" not in lines[3]  # the yardstick has no ratio, 8 bins no target
+    assert re.search(r"/ continuous [\d.]+ \[[\d.]+, [\d.]+\]  ≤ 1\.10: (met|missed|not resolved)$", lines[4]), lines[4]
+
+
 def test_the_flop_bench_counts_more_for_more_bins_and_twice_as_many_for_twice_the_batch():
     out = subprocess.run([sys.executable, str(BENCH / "flops.py"), "--heads", "continuous,addv-8,addv-16", "--shapes", "64x96x1,64x96x2"],
                          capture_output=True, text=True, cwd=ROOT, timeout=600)
