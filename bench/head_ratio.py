@@ -1,7 +1,7 @@
 """Benchmark: each discrete head's training step over the continuous head's, the heads alternated in
 one process, so that the ratio is not buried under the spread between processes.
 
-    python bench/head_ratio.py [--shapes 64x192x4,96x320x8] [--heads continuous,addv-32,addv-128] [--rounds 12]
+    python bench/head_ratio.py [--shapes 64x192x4,96x320x8] [--heads continuous,addv-32,addv-128] [--rounds 12] [--override accel.compile=true]
 
 Issue 36's targets: ADDV-32 within 1.10× and ADDV-128 within 1.25× of the continuous step.
 ``bench/train_step.py`` runs every row in a process of its own (it must: a row of an earlier commit
@@ -32,12 +32,14 @@ def main() -> None:
     ap.add_argument("--heads", default="continuous,addv-32,addv-128", help="the first is the yardstick")
     ap.add_argument("--rounds", type=int, default=12)
     ap.add_argument("--warmup", type=int, default=2, help="untimed steps of each head first")
+    ap.add_argument("--override", action="append", default=[], help="a config override for every head (e.g. accel.compile=true)")
     args = ap.parse_args()
     heads = args.heads.split(",")
-    print(f"Training step, heads alternated in one process, {args.rounds} rounds; {cpu_name()}", flush=True)
+    extra = f", {' '.join(args.override)}" if args.override else ""
+    print(f"Training step, heads alternated in one process, {args.rounds} rounds{extra}; {cpu_name()}", flush=True)
     for shape in args.shapes.split(","):
         height, width, batch = (int(v) for v in shape.split("x"))
-        steps = {head: training_step(head, "auto", height, width, batch)[1] for head in heads}
+        steps = {head: training_step(head, "auto", height, width, batch, tuple(args.override))[1] for head in heads}
         for step in steps.values():
             for _ in range(args.warmup):
                 step()

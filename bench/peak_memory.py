@@ -19,14 +19,15 @@ import torch.nn.functional as F  # noqa: E402
 from torch.profiler import ProfilerActivity, profile  # noqa: E402
 
 
-def training_step(head: str, staging: str, height: int, width: int, batch: int):
-    """The job's training step (``bench/step_worker.py``'s, in this process): ``(model, step)``, ``step()`` one training step."""
+def training_step(head: str, staging: str, height: int, width: int, batch: int, overrides: tuple[str, ...] = ()):
+    """The job's training step (``bench/step_worker.py``'s, in this process) with more config ``overrides``:
+    ``(model, step)``, ``step()`` one training step."""
     from depthbins.geometry import DEFAULT_NORMALISED_K, scale_intrinsics
     from depthbins.stack import compose_config
     import hydra
 
     name, _, bins = head.partition("-")
-    cfg = compose_config([f"discretization={name}", f"bins={bins or 32}", f"data.height={height}", f"data.width={width}", f"accel.staging={staging}"])
+    cfg = compose_config([f"discretization={name}", f"bins={bins or 32}", f"data.height={height}", f"data.width={width}", f"accel.staging={staging}", *overrides])
     torch.manual_seed(0)
     module = hydra.utils.instantiate(cfg.model)
     model, optimizer = module.model.train(), module.optimizer_factory(module.model.parameters())
