@@ -3,10 +3,11 @@
 **The allocator (glibc, Linux).** A training step allocates and frees hundreds of tensors of
 1–300 MB. glibc returns every block above its mmap threshold to the kernel when it is freed, and
 trims the heap's top eagerly, so the next step's tensors of the same size come back as fresh pages,
-each one a page fault on first touch, a measurable part of a CPU training step (``bench/README.md``). :func:`tune_allocator`
-raises the mmap threshold to glibc's maximum (32 MiB; larger tensors still come from mmap) and the
-trim threshold to 1 GiB, so freed memory is kept for reuse. Peak memory is unchanged (the memory
-is reused, not added); the resident set stays at its peak between steps instead of shrinking.
+each one a page fault on first touch, a measurable part of a CPU training step (``bench/README.md``).
+:func:`tune_allocator` serves every block from the heap (no mmap: glibc's threshold cannot be raised
+above 32 MiB, and a 128-bin volume of one 640×192 image is 63 MB) and raises the trim threshold to
+1 GiB, so freed memory is kept for reuse. The resident set stays at its peak between steps instead
+of shrinking, and the heap's fragmentation adds to that peak (``bench/README.md`` measures both).
 ``DEPTHBINS_TUNE_MALLOC=0`` turns it off. Elsewhere (macOS, musl, Windows) it does nothing.
 
 Transparent huge pages are left to the user: neither torch's ``THP_MEM_ALLOC_ENABLE=1`` nor
@@ -22,8 +23,7 @@ import os
 import sys
 
 M_TRIM_THRESHOLD = -1
-M_MMAP_THRESHOLD = -3
-MMAP_THRESHOLD = 32 * 2**20  # glibc's upper limit for M_MMAP_THRESHOLD on 64-bit
+M_MMAP_MAX = -4
 TRIM_THRESHOLD = 2**30
 
 _applied: bool | None = None
@@ -43,5 +43,5 @@ def tune_allocator() -> bool:
     except (OSError, AttributeError):
         return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
-    _applied = bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+    _applied = bool(mallopt(M_MMAP_MAX, 0)) and bool(mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))
     return _applied
