@@ -1,5 +1,6 @@
 """The entry points' allocator settings (``depthbins.app.perf``): with them a large tensor comes from
-glibc's heap and its memory is reused; without them glibc maps it and unmaps it on free."""
+glibc's heap and, once the heap has warmed up, its memory is reused; without them glibc maps every
+one and unmaps it on free."""
 
 from __future__ import annotations
 
@@ -15,11 +16,16 @@ import pytest
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux") or not hasattr(ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6"), "mallinfo2"),
                                 reason="glibc >= 2.33 (mallinfo2) on Linux")
 
-# allocates a 64 MiB tensor (over glibc's largest mmap threshold, 32 MiB) and prints the bytes
-# glibc holds in mmapped blocks while it lives, then the minor page faults of using a second one
-# after the first was freed
-_PROBE = textwrap.dedent("""
-    import ctypes, ctypes.util, resource, sys
+ROUNDS = 32
+
+# allocates a 64 MiB tensor (over glibc's largest mmap threshold, 32 MiB) ROUNDS times, each freed
+# before the next, as a training step does; prints whether the settings are in effect, the bytes
+# glibc held in mmapped blocks while the last one lived, and the minor page faults of each round.
+# A freed block does not take its successor at once: torch asks posix_memalign for 64-byte
+# alignment, glibc asks for a little more than the block, and a small allocation that lands just
+# past the block keeps the hole from merging; here the heap held 6 to 8 blocks before reuse set in.
+_PROBE = textwrap.dedent(f"""
+    import ctypes, ctypes.util, resource
     from depthbins.app.perf import tune_allocator
     applied = tune_allocator()
     import torch
@@ -29,30 +35,33 @@ _PROBE = textwrap.dedent("""
 
     libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
     libc.mallinfo2.restype = Info
-    x = torch.ones(2**24)  # 64 MiB
-    mapped = libc.mallinfo2().hblkhd
-    del x
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    y = torch.ones(2**24)
-    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
-    print(applied, mapped, faults)
+    faults = []
+    for _ in range({ROUNDS}):
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        x = torch.ones(2**24)  # 64 MiB
+        faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+        mapped = libc.mallinfo2().hblkhd
+        del x
+    print(applied, mapped, *faults)
 """)
 
 
-def _probe(**env) -> tuple[bool, int, int]:
+def _probe(**env) -> tuple[bool, int, list[int]]:
     out = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=300, env={**os.environ, **env})
     assert out.returncode == 0, out.stderr[-2000:]
-    applied, mapped, faults = out.stdout.split()
-    return applied == "True", int(mapped), int(faults)
+    applied, mapped, *faults = out.stdout.split()
+    assert len(faults) == ROUNDS, out.stdout
+    return applied == "True", int(mapped), [int(f) for f in faults]
 
 
-def test_a_tensor_over_the_mmap_threshold_comes_from_the_heap_and_its_pages_are_reused():
+def test_a_tensor_over_the_mmap_threshold_comes_from_the_heap_and_its_pages_are_reused_once_warm():
     applied, mapped, faults = _probe()
     assert applied and mapped < 2**24
-    assert faults < 1000  # 64 MiB of fresh pages would be 16384 faults of 4 KiB
+    assert faults[0] > 8000  # the first one is fresh pages: 64 MiB is 16384 faults of 4 KiB
+    assert sum(faults[-ROUNDS // 2:]) < 1000, faults  # the last half reuse the heap's pages
 
 
-def test_without_the_settings_glibc_maps_the_tensor_and_its_successor_faults_its_pages_in_again():
+def test_without_the_settings_glibc_maps_the_tensor_and_every_successor_faults_its_pages_in_again():
     applied, mapped, faults = _probe(DEPTHBINS_TUNE_MALLOC="0")
     assert not applied and mapped >= 2**26
-    assert faults > 8000
+    assert min(faults[-ROUNDS // 2:]) > 8000, faults
