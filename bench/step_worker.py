@@ -5,8 +5,9 @@ heads, its loss and its execution defaults — on random frames of the row's sha
 
     python bench/step_worker.py --head addv --bins 32 --height 96 --width 320 --batch 8 --steps 3
 
-Prints one JSON line: ``{"step_s": [...], "rss_mib": ..., "src": ...}`` (each step's seconds after
-the warm-up steps, the process's peak resident set). Only APIs every version since the speed work
+Prints one JSON line: ``{"step_s": [...], "rss_mib": ..., "rss_now_mib": [...], "src": ...}`` (each
+step's seconds after the warm-up steps, the process's peak resident set, and the resident set after
+each of those steps, which tells a heap that keeps growing from one that has settled). Only APIs every version since the speed work
 began has are used (``depthbins.cli._hydra.CONFIG_DIR``, the training config, ``DepthModule.model``
 and ``optimizer_factory``, ``DepthPoseModel.forward``).
 """
@@ -67,9 +68,21 @@ def main() -> None:
 
     for _ in range(args.warmup):
         step()
-    times = [step() for _ in range(args.steps)]
+    times, now = [], []
+    for _ in range(args.steps):
+        times.append(step())
+        now.append(resident_mib())
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(json.dumps({"step_s": times, "rss_mib": rss, "src": str(depthbins.__file__)}), flush=True)
+    print(json.dumps({"step_s": times, "rss_mib": rss, "rss_now_mib": now, "src": str(depthbins.__file__)}), flush=True)
+
+
+def resident_mib() -> float:
+    """The process's resident set now (``VmRSS``), MiB; 0 where ``/proc`` has none."""
+    try:
+        with open("/proc/self/status") as f:
+            return next((int(line.split()[1]) / 1024 for line in f if line.startswith("VmRSS:")), 0.0)
+    except OSError:
+        return 0.0
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ def test_the_step_worker_times_the_checkout_it_is_pointed_at():
     train_step = _bench_module("train_step")
     result = train_step.run_row(ROOT / "src", "addv-8", "64x96x1", 1)
     assert len(result["step_s"]) == 1 and result["step_s"][0] > 0 and result["rss_mib"] > 0
+    assert len(result["rss_now_mib"]) == 1 and 0 < result["rss_now_mib"][0] <= result["rss_mib"] + 1  # VmRSS now, under its peak
     assert result["src"].startswith(str(ROOT / "src"))
 
 
