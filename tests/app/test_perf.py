@@ -23,7 +23,7 @@ ROUNDS = 32
 # glibc held in mmapped blocks while the last one lived, and the minor page faults of each round.
 # A freed block does not take its successor at once: torch asks posix_memalign for 64-byte
 # alignment, glibc asks for a little more than the block, and a small allocation that lands just
-# past the block keeps the hole from merging; here the heap held 6 to 8 blocks before reuse set in.
+# past the block keeps the hole from merging; here the heap held up to 8 blocks before reuse set in.
 _PROBE = textwrap.dedent(f"""
     import ctypes, ctypes.util, resource
     from depthbins.app.perf import tune_allocator

@@ -10,7 +10,7 @@ above 32 MiB, and a 128-bin volume of one 640×192 image is 63 MB) and raises th
 of shrinking, and the heap's fragmentation adds to that peak (``bench/README.md`` measures both).
 Reuse is not immediate: torch asks ``posix_memalign`` for 64-byte alignment, glibc then looks for a
 block slightly larger than the one just freed, and a small allocation that lands past the freed block
-keeps it from merging, so a loop of one 64 MiB tensor grew the heap by 6 to 8 such blocks before its
+keeps it from merging, so a loop of one 64 MiB tensor grew the heap by up to 8 such blocks before its
 pages were reused (``tests/app/test_perf.py``). A training step's many sizes fill those holes sooner.
 ``DEPTHBINS_TUNE_MALLOC=0`` turns it off. Elsewhere (macOS, musl, Windows) it does nothing.
 
