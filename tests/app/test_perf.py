@@ -16,7 +16,7 @@ import pytest
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux") or not hasattr(ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6"), "mallinfo2"),
                                 reason="glibc >= 2.33 (mallinfo2) on Linux")
 
-ROUNDS = 32
+ROUNDS, SETTLED = 48, 16  # the last SETTLED rounds are checked; warm-up took at most 8 in 32 runs here
 
 # allocates a 64 MiB tensor (over glibc's largest mmap threshold, 32 MiB) ROUNDS times, each freed
 # before the next, as a training step does; prints whether the settings are in effect, the bytes
@@ -58,10 +58,10 @@ def test_a_tensor_over_the_mmap_threshold_comes_from_the_heap_and_its_pages_are_
     applied, mapped, faults = _probe()
     assert applied and mapped < 2**24
     assert faults[0] > 8000  # the first one is fresh pages: 64 MiB is 16384 faults of 4 KiB
-    assert sum(faults[-ROUNDS // 2:]) < 1000, faults  # the last half reuse the heap's pages
+    assert sum(faults[-SETTLED:]) < 1000, faults  # the last rounds reuse the heap's pages
 
 
 def test_without_the_settings_glibc_maps_the_tensor_and_every_successor_faults_its_pages_in_again():
     applied, mapped, faults = _probe(DEPTHBINS_TUNE_MALLOC="0")
     assert not applied and mapped >= 2**26
-    assert min(faults[-ROUNDS // 2:]) > 8000, faults
+    assert min(faults[-SETTLED:]) > 8000, faults
