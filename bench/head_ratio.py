@@ -2,6 +2,7 @@
 one process, so that the ratio is not buried under the spread between processes.
 
     python bench/head_ratio.py [--shapes 64x192x4,96x320x8] [--heads continuous,addv-32,addv-128] [--rounds 12] [--override accel.compile=true]
+    python bench/head_ratio.py --heads continuous,addv-128,addv-128+discretization.logits_kernel=1   # a head with overrides of its own
 
 Issue 36's targets: ADDV-32 within 1.10× and ADDV-128 within 1.25× of the continuous step.
 ``bench/train_step.py`` runs every row in a process of its own (it must: a row of an earlier commit
@@ -51,7 +52,7 @@ def main() -> None:
             step_s = statistics.median(times[head])
             line = f"  {head:12s} step {step_s:.3f} s"
             if head != heads[0]:
-                bins = int(head.split("-")[1]) if head.startswith("addv-") else None
+                bins = int(head.split("+")[0].split("-")[1]) if head.startswith("addv-") else None
                 target = TARGETS.get(bins)
                 line += f"  / {heads[0]} {median:.3f} [{low:.3f}, {high:.3f}]"
                 if target:

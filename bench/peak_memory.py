@@ -21,13 +21,16 @@ from torch.profiler import ProfilerActivity, profile  # noqa: E402
 
 def training_step(head: str, staging: str, height: int, width: int, batch: int, overrides: tuple[str, ...] = ()):
     """The job's training step (``bench/step_worker.py``'s, in this process) with more config ``overrides``:
-    ``(model, step)``, ``step()`` one training step."""
+    ``(model, step)``, ``step()`` one training step. ``head``: ``addv-128``, or with overrides of its
+    own, ``addv-128+discretization.logits_kernel=1``."""
     from depthbins.geometry import DEFAULT_NORMALISED_K, scale_intrinsics
     from depthbins.stack import compose_config
     import hydra
 
+    head, *own = head.split("+")
     name, _, bins = head.partition("-")
-    cfg = compose_config([f"discretization={name}", f"bins={bins or 32}", f"data.height={height}", f"data.width={width}", f"accel.staging={staging}", *overrides])
+    cfg = compose_config([f"discretization={name}", f"bins={bins or 32}", f"data.height={height}", f"data.width={width}", f"accel.staging={staging}",
+                          *overrides, *own])
     torch.manual_seed(0)
     module = hydra.utils.instantiate(cfg.model)
     model, optimizer = module.model.train(), module.optimizer_factory(module.model.parameters())

@@ -61,14 +61,15 @@ def test_the_stage_size_bench_times_each_size_in_one_process():
 
 
 def test_the_head_ratio_bench_times_every_head_in_one_process_against_the_first():
-    out = subprocess.run([sys.executable, str(BENCH / "head_ratio.py"), "--heads", "continuous,addv-8,addv-32", "--shapes", "64x96x2,64x128x1",
+    out = subprocess.run([sys.executable, str(BENCH / "head_ratio.py"), "--heads", "continuous,addv-8,addv-32+discretization.logits_kernel=1",
+                          "--shapes", "64x96x2,64x128x1",
                           "--rounds", "2", "--warmup", "1"], capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     lines = out.stdout.splitlines()
     assert lines[0].startswith("Training step, heads alternated in one process, 2 rounds; ")
     assert [line for line in lines if not line.startswith(" ")] == [lines[0], "96x64 B 2", "128x64 B 1"]
     rows = [line.split() for line in lines if line.startswith(" ")]
-    assert [row[0] for row in rows] == ["continuous", "addv-8", "addv-32"] * 2
+    assert [row[0] for row in rows] == ["continuous", "addv-8", "addv-32+discretization.logits_kernel=1"] * 2  # a head with an override of its own
     for line in lines[2:5]:
         assert re.fullmatch(r"  \S+ +step [\d.]+ s", line.split("  /")[0])
     assert "/" not in lines[2] and "≤" not in lines[3]  # the yardstick has no ratio, 8 bins no target

@@ -250,6 +250,32 @@ def test_zero_logits_init_starts_from_an_exactly_uniform_volume(head):
         cls(6, num_bins=N, logits_init="ones")
 
 
+@pytest.mark.parametrize("head", ["addv", "ud", "sid", "per_pixel"])
+def test_a_1x1_logits_kernel_gives_each_pixel_a_volume_of_its_own_features(head):
+    """``logits_kernel=1``: the volume is ``softmax((W x + b) / τ)`` pixel by pixel, so changing one
+    pixel's features moves that pixel's volume only; the 3×3 default moves its neighbours' too."""
+    from depthbins.discretization import PerPixelBinsHead
+
+    cls = {**DISCRETE, "per_pixel": PerPixelBinsHead}[head]
+    kwargs = {"depth_range": DepthRange(0.1, 100.0)} if head in ("ud", "sid") else {}
+    torch.manual_seed(0)
+    x = torch.randn(2, 6, 5, 7, dtype=torch.float64)
+    moved = x.clone()
+    moved[:, :, 2, 3] += 1.0
+    for kernel, reach in ((1, 1), (3, 9)):
+        net = cls(6, num_bins=8, temperature=0.5, logits_kernel=kernel, **kwargs).double()
+        assert net.prob.logits.conv.weight.shape == (8, 6, kernel, kernel)
+        prob = net(x).prob
+        changed = (net(moved).prob - prob).abs().amax(dim=(0, 1)) > 1e-12
+        assert int(changed.sum()) == reach and bool(changed[2, 3])
+    net = cls(6, num_bins=8, temperature=0.5, logits_kernel=1, **kwargs).double()
+    w, b = net.prob.logits.conv.weight.flatten(1), net.prob.logits.conv.bias
+    expected = torch.softmax((torch.einsum("nc,bchw->bnhw", w, x) + b.view(1, -1, 1, 1)) / 0.5, dim=1)
+    torch.testing.assert_close(net(x).prob, expected, atol=1e-12, rtol=1e-10)
+    with pytest.raises(ValueError, match=r"logits_kernel must be one of \(3, 1\), got 5"):
+        cls(6, num_bins=8, logits_kernel=5, **kwargs)
+
+
 def test_uncertainty_zero_for_one_hot_and_maximal_for_uniform():
     import math
 

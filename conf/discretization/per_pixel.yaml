@@ -6,3 +6,4 @@ num_bins: ${bins}
 temperature: ${temperature}
 placement: edges      # edges (normalised cumulative widths, as ADDV) | centers (the middle of each width, as AdaBins)
 logits_init: default
+logits_kernel: 3   # the logits conv: 3 (reflection-padded 3x3, as Monodepth2's dispconv) | 1: the paper says "convolutional kernels"

@@ -6,3 +6,4 @@ num_bins: ${bins}
 temperature: ${temperature}
 endpoints: inclusive
 logits_init: default   # zero: an exactly uniform start (docs/uniformizing.md)
+logits_kernel: 3   # the logits conv: 3 (reflection-padded 3x3, as Monodepth2's dispconv) | 1: the paper says "convolutional kernels"

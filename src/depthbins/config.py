@@ -75,6 +75,9 @@ def validate(cfg: DictConfig) -> None:
     if target not in _KNOWN_TARGETS:
         names = ", ".join(STRATEGIES)
         raise ConfigError(f"discretization._target_={target!r} is not a known strategy (choose discretization= one of {names})")
+    kernel = OmegaConf.select(cfg, "discretization.logits_kernel", default=3)
+    if kernel not in (3, 1) or isinstance(kernel, bool):
+        raise ConfigError(f"discretization.logits_kernel={kernel!r}: the logits convolution's kernel must be 3 or 1")
     data = cfg.data
     for key in ("height", "width"):
         value = data.get(key)

@@ -19,6 +19,18 @@ class Conv3x3(nn.Module):
         return self.conv(self.pad(x))
 
 
+class Conv1x1(nn.Module):
+    """A 1×1 convolution with :class:`Conv3x3`'s attribute names (``pad`` is the identity)."""
+
+    def __init__(self, in_channels: int, out_channels: int):
+        super().__init__()
+        self.pad = nn.Identity()
+        self.conv = nn.Conv2d(int(in_channels), int(out_channels), 1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.conv(x)
+
+
 class ConvBlock(nn.Module):
     """:class:`Conv3x3` followed by ELU."""
 

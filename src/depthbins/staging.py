@@ -16,9 +16,8 @@ backward over the whole step to float round-off (``tests/test_staging.py``, floa
 ``images``: one image a stage; ``scales``: the whole batch a stage (one scale's graph alive at a
 time); ``auto`` (the default): a batch of fewer than :data:`AUTO_IMAGES_PIXELS` pixels at the loss
 resolution is one stage, a larger one is split into equal stages of at most that many pixels, at
-least one image, whatever the head's bins; ``off``: one backward over the
-whole step. A scale takes the whole
-batch in one stage where its loss pools the batch (``loss.uniformizing_scope=batch``), where a
+least one image, whatever the head's bins; ``off``: one backward over the whole step. A scale takes
+the whole batch in one stage where its loss pools the batch (``loss.uniformizing_scope=batch``), where a
 head's output for one image depends on the others' (:meth:`~depthbins.discretization.base.DiscretizationHead.runs_per_image`),
 and where some image keeps no pixel under auto-masking (L_u is averaged over the images that keep
 one, a count no single image knows: that scale is run again on the whole batch). Float16 features

@@ -126,11 +126,24 @@ def test_optuna_search_and_submitit_launchers_compose():
         ("model.optimizer.lr=inf", r"model.optimizer.lr=inf: the learning rate must be a finite positive number"),
         ("model.optimizer.lr=-1e-4", r"model.optimizer.lr=-0.0001"),
         ("guard.nonfinite=maybe", r"guard.nonfinite='maybe': must be stop, skip or off"),
+        ("discretization.logits_kernel=5", r"discretization.logits_kernel=5: the logits convolution's kernel must be 3 or 1"),
     ],
 )
 def test_invalid_values_are_rejected_with_the_key(override, message):
     with pytest.raises(ConfigError, match=message):
         validate(_compose(override))
+
+
+@pytest.mark.parametrize("strategy", ["addv", "ud", "sid", "per_pixel"])
+def test_every_volume_head_takes_the_logits_kernel_from_its_group(strategy):
+    from depthbins.discretization import STRATEGIES
+
+    for kernel in (3, 1):
+        cfg = _compose(f"discretization={strategy}", f"discretization.logits_kernel={kernel}")
+        validate(cfg)
+        kwargs = {"depth_range": DepthRange(0.1, 100.0)} if strategy in ("ud", "sid") else {}
+        head = hydra.utils.instantiate(cfg.discretization)(16, **kwargs)
+        assert isinstance(head, STRATEGIES[strategy]) and head.prob.logits.conv.weight.shape == (cfg.bins, 16, kernel, kernel)
 
 
 def test_missing_paths_are_rejected(tmp_path):

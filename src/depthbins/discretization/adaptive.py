@@ -110,10 +110,12 @@ class AdaptiveBinsHead(VolumeHead):
         temperature: τ ∈ (0, 1] (paper default 0.5; 1 = no sharpening).
         hidden_activation: activation between the bins generator's conv and pooling (see module doc).
         logits_init: ``default`` | ``zero`` initialisation of the probability estimator's conv.
+        logits_kernel: 3 | 1, that conv's kernel (:class:`~depthbins.discretization.base.ProbabilityEstimator`).
     """
 
-    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 0.5, hidden_activation: str = "none", logits_init: str = "default"):
-        super().__init__(in_channels, num_bins, temperature, logits_init)
+    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 0.5, hidden_activation: str = "none", logits_init: str = "default",
+                 logits_kernel: int = 3):
+        super().__init__(in_channels, num_bins, temperature, logits_init, logits_kernel)
         self.bins = BinsGenerator(in_channels, num_bins, hidden_activation)
 
     def bins_for(self, features: Tensor) -> Tensor:

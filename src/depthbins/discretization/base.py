@@ -22,7 +22,7 @@ from torch import Tensor
 
 from depthbins.compiling import compiled
 from depthbins.geometry.disparity import DepthRange
-from depthbins.layers import Conv3x3
+from depthbins.layers import Conv1x1, Conv3x3
 from depthbins.precision import float32_region
 
 
@@ -108,22 +108,28 @@ class DiscretizationHead(nn.Module):
 #: Initialisations of the logits convolution — PyTorch's default (Kaiming-uniform, a nearly uniform
 #: volume) or zeros (an exactly uniform one, whose ``|·|`` uniformizing gradient is 0 at the start).
 LOGITS_INITS = ("default", "zero")
+#: The logits convolution's kernel: 3 (a reflection-padded 3×3, as Monodepth2's ``dispconv``) or 1
+#: (each pixel's logits from its own features); the paper says only "convolutional kernels".
+LOGITS_KERNELS = (3, 1)
 
 
 class ProbabilityEstimator(nn.Module):
     """Probability estimator (paper Sec. 3.2, Eqs. 4 and 11): conv → N logits → softmax(Y / τ).
 
-    The convolution is a reflection-padded 3×3 like Monodepth2's ``dispconv``. The temperature is
+    The convolution is a reflection-padded 3×3 like Monodepth2's ``dispconv`` (``kernel=3``, the
+    default) or a 1×1 (``kernel=1``, the other reading of the paper's "convolutional kernels"). The temperature is
     folded into the convolution (``softmax(conv_{w/τ, b/τ}(X))``): the same function and gradients
     as dividing the logits, without a second ``(B, N, H, W)`` tensor; for τ a power of two (the
     default 0.5) the values are bit-identical too.
     """
 
-    def __init__(self, in_channels: int, num_bins: int, temperature: float = 1.0, init: str = "default"):
+    def __init__(self, in_channels: int, num_bins: int, temperature: float = 1.0, init: str = "default", kernel: int = 3):
         super().__init__()
         if init not in LOGITS_INITS:
             raise ValueError(f"logits_init must be one of {LOGITS_INITS}, got {init!r}")
-        self.logits = Conv3x3(in_channels, num_bins)
+        if kernel not in LOGITS_KERNELS or isinstance(kernel, bool):
+            raise ValueError(f"logits_kernel must be one of {LOGITS_KERNELS}, got {kernel!r}")
+        self.logits = Conv3x3(in_channels, num_bins) if kernel == 3 else Conv1x1(in_channels, num_bins)
         self.temperature = float(temperature)
         if init == "zero":  # an exactly uniform volume at the start (see docs/uniformizing.md)
             nn.init.zeros_(self.logits.conv.weight)
@@ -150,20 +156,21 @@ class VolumeHead(DiscretizationHead):
         num_bins: N ≥ 2.
         temperature: τ ∈ (0, 1] (1 = plain softmax).
         logits_init: ``default`` | ``zero`` initialisation of the logits convolution.
+        logits_kernel: 3 | 1, the logits convolution's kernel (:data:`LOGITS_KERNELS`).
     """
 
     #: :func:`volume` through ``torch.compile`` in training (``accel.compile``; set by
     #: :class:`~depthbins.model.DepthPoseModel`); eager in evaluation and without a gradient.
     compile_volume: bool = False
 
-    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 1.0, logits_init: str = "default"):
+    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 1.0, logits_init: str = "default", logits_kernel: int = 3):
         super().__init__()
         if not isinstance(num_bins, int) or isinstance(num_bins, bool) or num_bins < 2:
             raise ValueError(f"bins must be an integer >= 2, got {num_bins!r}")
         if not (0.0 < float(temperature) <= 1.0):
             raise ValueError(f"temperature (tau) must lie in (0, 1], got {temperature!r}")
         self.num_bins = int(num_bins)
-        self.prob = ProbabilityEstimator(in_channels, num_bins, temperature, logits_init)
+        self.prob = ProbabilityEstimator(in_channels, num_bins, temperature, logits_init, logits_kernel)
 
     @property
     def temperature(self) -> float:
@@ -192,8 +199,9 @@ class FixedBinsHead(VolumeHead):
     devices) returned expanded to ``(B, N)``."""
 
     def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 1.0, logits_init: str = "default",
-                 depth_range: DepthRange | None = None, min_depth: float | None = None, max_depth: float | None = None, range_required: bool = True):
-        super().__init__(in_channels, num_bins, temperature, logits_init)
+                 depth_range: DepthRange | None = None, min_depth: float | None = None, max_depth: float | None = None, range_required: bool = True,
+                 logits_kernel: int = 3):
+        super().__init__(in_channels, num_bins, temperature, logits_init, logits_kernel)
         if depth_range is None and range_required:
             raise ValueError(f"{type(self).__name__} places its bins in metres and needs the network's depth range: build it through "
                              "DepthNet (which passes its own) or pass depth_range=DepthRange(min_depth, max_depth)")

@@ -35,10 +35,12 @@ class PerPixelBinsHead(VolumeHead):
         temperature: τ ∈ (0, 1].
         placement: ``edges`` | ``centers`` (see the module docstring).
         logits_init: ``default`` | ``zero`` initialisation of the probability estimator's conv.
+        logits_kernel: 3 | 1, that conv's kernel.
     """
 
-    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 0.5, placement: str = "edges", logits_init: str = "default"):
-        super().__init__(in_channels, num_bins, temperature, logits_init)
+    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 0.5, placement: str = "edges", logits_init: str = "default",
+                 logits_kernel: int = 3):
+        super().__init__(in_channels, num_bins, temperature, logits_init, logits_kernel)
         if placement not in PLACEMENTS:
             raise ValueError(f"placement must be one of {PLACEMENTS}, got {placement!r}")
         self.placement = placement

@@ -51,9 +51,10 @@ class SpacingIncreasingHead(FixedBinsHead):
         depth_range: DepthRange | None = None,
         min_depth: float | None = None,
         max_depth: float | None = None,
+        logits_kernel: int = 3,
     ):
         self._endpoints = endpoints
-        super().__init__(in_channels, num_bins, temperature, logits_init, depth_range, min_depth, max_depth)
+        super().__init__(in_channels, num_bins, temperature, logits_init, depth_range, min_depth, max_depth, logits_kernel=logits_kernel)
 
     def make_bins(self) -> Tensor:
         return sid_bins(self.num_bins, self.depth_range, self._endpoints).to(torch.float32)

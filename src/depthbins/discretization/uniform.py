@@ -55,9 +55,11 @@ class UniformHead(FixedBinsHead):
         depth_range: DepthRange | None = None,
         min_depth: float | None = None,
         max_depth: float | None = None,
+        logits_kernel: int = 3,
     ):
         self._space, self._endpoints = space, endpoints
-        super().__init__(in_channels, num_bins, temperature, logits_init, depth_range, min_depth, max_depth, range_required=space == "depth")
+        super().__init__(in_channels, num_bins, temperature, logits_init, depth_range, min_depth, max_depth, range_required=space == "depth",
+                         logits_kernel=logits_kernel)
 
     def make_bins(self) -> Tensor:
         return ud_bins(self.num_bins, self._space, self._endpoints, self.depth_range).to(torch.float32)
