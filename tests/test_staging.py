@@ -96,7 +96,7 @@ def test_per_image_stages_run_each_head_on_one_image_and_the_outputs_are_the_bat
 
 def test_auto_stages_hold_a_few_images_each_and_keep_the_maps_only_when_asked(monkeypatch):
     """``staging=auto`` splits a batch of 4 into equal stages of as many images as fit in
-    ``AUTO_IMAGES_PIXELS`` (here 2): one backward's loss and gradients, and with
+    ``AUTO_IMAGES_PIXELS`` (here 2; 6 bins count as 32): one backward's loss and gradients, and with
     ``loss.keep_maps`` the same masks and warped images as the unstaged step."""
     from depthbins import staging
     from depthbins.discretization.adaptive import AdaptiveBinsHead
@@ -189,9 +189,9 @@ def test_staged_value_passes_the_gradients_scaled_by_the_incoming_one_and_the_ch
     (3.0 * value).backward()
     assert float(value) == 2.0 and torch.equal(x.grad, torch.full((3,), 3.0))
     P = AUTO_IMAGES_PIXELS
-    cases = (("auto", P, 4), ("auto", 10, 4), ("auto", P // 5, 4), ("auto", P // 3, 8), ("auto", P // 4 + 1, 8),
-             ("auto", P // 10, 12), ("auto", 2 * P, 3), ("images", 10, 4), ("scales", 10 ** 7, 4), ("off", 10 ** 7, 4))
-    # a batch under P pixels is one stage; 8 images as 3 + 3 + 2, as 3 + 3 + 2 again when 4 do not fit; 12 as 6 + 6; never under one image
-    assert [images_per_stage(*c) for c in cases] == [1, 4, 4, 3, 3, 6, 1, 1, 4, 0]
+    cases = (("auto", P, 4), ("auto", 10, 4), ("auto", P // 5, 4, 128), ("auto", P // 3, 8), ("auto", P // 3, 8, 32), ("auto", P // 3, 8, 64),
+             ("auto", P // 10, 12), ("auto", P // 10, 12, 128), ("images", 10, 4), ("scales", 10 ** 7, 4), ("off", 10 ** 7, 4))
+    # a batch under P pixels is one stage; 8 images as 3 + 3 + 2 (N <= 32), as 1s for 64 bins; 12 as 6 + 6, as 2s for 128 bins
+    assert [images_per_stage(*c) for c in cases] == [1, 4, 4, 3, 3, 1, 6, 2, 1, 4, 0]
     with pytest.raises(ValueError, match=r"accel.staging must be one of \('auto', 'images', 'scales', 'off'\), got 'sometimes'"):
         images_per_stage("sometimes", 1, 1)

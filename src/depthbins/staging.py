@@ -15,9 +15,11 @@ backward over the whole step to float round-off (``tests/test_staging.py``, floa
 
 ``images``: one image a stage; ``scales``: the whole batch a stage (one scale's graph alive at a
 time); ``auto`` (the default): a batch of fewer than :data:`AUTO_IMAGES_PIXELS` pixels at the loss
-resolution is one stage, a larger one is split into equal stages of at most that many pixels, at
-least one image, whatever the head's bins; ``off``: one backward over the whole step. A scale takes
-the whole batch in one stage where its loss pools the batch (``loss.uniformizing_scope=batch``), where a
+resolution is one stage, a larger one is split into equal stages of at most that many pixels for a
+head of up to :data:`AUTO_STAGE_BINS` bins (the photometric loss's own maps hold about as many floats
+a pixel), proportionally fewer for more bins, at least one image; ``off``: one backward over the
+whole step. A scale takes the whole batch in one stage where its loss pools the batch
+(``loss.uniformizing_scope=batch``), where a
 head's output for one image depends on the others' (:meth:`~depthbins.discretization.base.DiscretizationHead.runs_per_image`),
 and where some image keeps no pixel under auto-masking (L_u is averaged over the images that keep
 one, a count no single image knows: that scale is run again on the whole batch). Float16 features
@@ -37,8 +39,11 @@ from depthbins.metrics.health import disparity_health, volume_health, volume_sum
 
 STAGINGS = ("auto", "images", "scales", "off")
 #: ``staging=auto`` stages a batch of this many pixels (B·H·W at the loss resolution), in stages of at
-#: most this many pixels (module docstring).
+#: most this many pixels × :data:`AUTO_STAGE_BINS` / the head's bins (module docstring).
 AUTO_IMAGES_PIXELS = 2**17
+#: The bins up to which a stage of ``staging=auto`` holds :data:`AUTO_IMAGES_PIXELS` pixels: the
+#: photometric loss's own maps hold about as many floats a pixel as a volume of this many bins.
+AUTO_STAGE_BINS = 32
 
 
 class _Staged(torch.autograd.Function):
@@ -64,8 +69,9 @@ def staged_value(value: Tensor, cut: Sequence[Tensor], grads: Sequence[Tensor | 
     return _Staged.apply(value.detach(), len(pairs), *(t for t, _ in pairs), *(g for _, g in pairs))
 
 
-def images_per_stage(staging: str, pixels: int, batch: int) -> int:
-    """Images a stage holds for ``batch`` images of ``pixels`` pixels each; 0 = not staged."""
+def images_per_stage(staging: str, pixels: int, batch: int, bins: int | None = None) -> int:
+    """Images a stage holds for ``batch`` images of ``pixels`` pixels each and a head of ``bins`` bins
+    (``None``: continuous); 0 = not staged."""
     if staging not in STAGINGS:
         raise ValueError(f"accel.staging must be one of {STAGINGS}, got {staging!r}")
     if staging == "off":
@@ -75,7 +81,7 @@ def images_per_stage(staging: str, pixels: int, batch: int) -> int:
     elif staging == "scales" or batch * pixels < AUTO_IMAGES_PIXELS:
         fit = batch
     else:
-        fit = max(1, AUTO_IMAGES_PIXELS // pixels)
+        fit = max(1, AUTO_IMAGES_PIXELS * AUTO_STAGE_BINS // (pixels * max(bins or 0, AUTO_STAGE_BINS)))
     return -(-batch // -(-batch // fit))  # the batch in equal stages of at most `fit` images
 
 
@@ -155,7 +161,7 @@ def staged_step(model, target: Sequence[Tensor], sources: Sequence[Tensor], K: S
             continue
         per_stage = B
         if head.runs_per_image() and objective.uniformizing_scope == "image":
-            per_stage = images_per_stage(model.staging, target[0].shape[-2] * target[0].shape[-1], B)
+            per_stage = images_per_stage(model.staging, target[0].shape[-2] * target[0].shape[-1], B, head.num_bins)
         staged = _scale(head, x, inputs[s], objective, alpha3, monitors, per_stage) if per_stage < B else None
         if staged is None:
             staged = _scale(head, x, inputs[s], objective, alpha3, monitors, B)
