@@ -11,6 +11,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from depthbins.discretization import STRATEGIES
+from depthbins.discretization.base import LOGITS_KERNELS
 
 
 class ConfigError(ValueError):
@@ -76,8 +77,8 @@ def validate(cfg: DictConfig) -> None:
         names = ", ".join(STRATEGIES)
         raise ConfigError(f"discretization._target_={target!r} is not a known strategy (choose discretization= one of {names})")
     kernel = OmegaConf.select(cfg, "discretization.logits_kernel", default=3)
-    if kernel not in (3, 1) or isinstance(kernel, bool):
-        raise ConfigError(f"discretization.logits_kernel={kernel!r}: the logits convolution's kernel must be 3 or 1")
+    if kernel not in LOGITS_KERNELS or isinstance(kernel, bool):
+        raise ConfigError(f"discretization.logits_kernel={kernel!r}: the logits convolution's kernel must be one of {LOGITS_KERNELS}")
     data = cfg.data
     for key in ("height", "width"):
         value = data.get(key)

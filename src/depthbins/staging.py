@@ -19,11 +19,11 @@ resolution is one stage, a larger one is split into equal stages of at most that
 head of up to :data:`AUTO_STAGE_BINS` bins (the photometric loss's own maps hold about as many floats
 a pixel), proportionally fewer for more bins, at least one image; ``off``: one backward over the
 whole step. A scale takes the whole batch in one stage where its loss pools the batch
-(``loss.uniformizing_scope=batch``), where a
-head's output for one image depends on the others' (:meth:`~depthbins.discretization.base.DiscretizationHead.runs_per_image`),
-and where some image keeps no pixel under auto-masking (L_u is averaged over the images that keep
-one, a count no single image knows: that scale is run again on the whole batch). Float16 features
-(``16-mixed``) are not staged: the gradient scaler scales the step's own backward only.
+(``loss.uniformizing_scope=batch``), where a head's output for one image depends on the others'
+(:meth:`~depthbins.discretization.base.DiscretizationHead.runs_per_image`), and where some image
+keeps no pixel under auto-masking (L_u is averaged over the images that keep one, a count no single
+image knows: that scale is run again on the whole batch). Float16 features (``16-mixed``) are not
+staged: the gradient scaler scales the step's own backward only.
 """
 
 from __future__ import annotations

@@ -126,7 +126,7 @@ def test_optuna_search_and_submitit_launchers_compose():
         ("model.optimizer.lr=inf", r"model.optimizer.lr=inf: the learning rate must be a finite positive number"),
         ("model.optimizer.lr=-1e-4", r"model.optimizer.lr=-0.0001"),
         ("guard.nonfinite=maybe", r"guard.nonfinite='maybe': must be stop, skip or off"),
-        ("discretization.logits_kernel=5", r"discretization.logits_kernel=5: the logits convolution's kernel must be 3 or 1"),
+        ("discretization.logits_kernel=5", r"discretization.logits_kernel=5: the logits convolution's kernel must be one of \(3, 1\)"),
     ],
 )
 def test_invalid_values_are_rejected_with_the_key(override, message):

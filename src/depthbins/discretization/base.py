@@ -117,10 +117,10 @@ class ProbabilityEstimator(nn.Module):
     """Probability estimator (paper Sec. 3.2, Eqs. 4 and 11): conv → N logits → softmax(Y / τ).
 
     The convolution is a reflection-padded 3×3 like Monodepth2's ``dispconv`` (``kernel=3``, the
-    default) or a 1×1 (``kernel=1``, the other reading of the paper's "convolutional kernels"). The temperature is
-    folded into the convolution (``softmax(conv_{w/τ, b/τ}(X))``): the same function and gradients
-    as dividing the logits, without a second ``(B, N, H, W)`` tensor; for τ a power of two (the
-    default 0.5) the values are bit-identical too.
+    default) or a 1×1 (``kernel=1``, the other reading of the paper's "convolutional kernels").
+    The temperature is folded into the convolution (``softmax(conv_{w/τ, b/τ}(X))``): the same
+    function and gradients as dividing the logits, without a second ``(B, N, H, W)`` tensor; for τ a
+    power of two (the default 0.5) the values are bit-identical too.
     """
 
     def __init__(self, in_channels: int, num_bins: int, temperature: float = 1.0, init: str = "default", kernel: int = 3):
