@@ -108,7 +108,7 @@ class DiscretizationHead(nn.Module):
 #: Initialisations of the logits convolution — PyTorch's default (Kaiming-uniform, a nearly uniform
 #: volume) or zeros (an exactly uniform one, whose ``|·|`` uniformizing gradient is 0 at the start).
 LOGITS_INITS = ("default", "zero")
-#: The logits convolution's kernel: 3 (a reflection-padded 3×3, as Monodepth2's ``dispconv``) or 1
+#: Kernels of the logits convolution — 3 (a reflection-padded 3×3, as Monodepth2's ``dispconv``) or 1
 #: (each pixel's logits from its own features); the paper says only "convolutional kernels".
 LOGITS_KERNELS = (3, 1)
 
