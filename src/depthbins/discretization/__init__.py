@@ -30,18 +30,5 @@ STRATEGIES = {
     "per_pixel": PerPixelBinsHead,
 }
 
-__all__ = [
-    "AdaptiveBinsHead",
-    "ContinuousHead",
-    "DiscretizationHead",
-    "FixedBinsHead",
-    "HeadOutput",
-    "PerPixelBinsHead",
-    "SpacingIncreasingHead",
-    "STRATEGIES",
-    "UniformHead",
-    "VolumeHead",
-    "sid_bins",
-    "soft_argmax",
-    "ud_bins",
-]
+__all__ = ["AdaptiveBinsHead", "ContinuousHead", "DiscretizationHead", "FixedBinsHead", "HeadOutput", "PerPixelBinsHead",
+           "SpacingIncreasingHead", "STRATEGIES", "UniformHead", "VolumeHead", "sid_bins", "soft_argmax", "ud_bins"]

@@ -81,8 +81,6 @@ class BinsGenerator(nn.Module):
         same value to 1e-7 without an ``N``-channel convolution at full resolution, which would cost
         as much as the probability estimator's (the paper's order, conv then pooling, is the tests' reference).
         """
-        if not isinstance(self.conv.pad, torch.nn.ReflectionPad2d):  # pragma: no cover - the generator always reflects
-            raise TypeError("pooled_conv assumes the reflection padding of Conv3x3")
         return F.conv2d(reflect_window_means(features), self.conv.conv.weight, self.conv.conv.bias)
 
     def relative_widths(self, features: Tensor) -> Tensor:

@@ -215,8 +215,7 @@ class FixedBinsHead(VolumeHead):
         raise NotImplementedError
 
     def bins_for(self, features: Tensor) -> Tensor:
-        dtype = features.dtype if features.is_floating_point() else torch.float32
-        return self.bin_values.to(dtype).expand(features.shape[0], -1)
+        return self.bin_values.to(features.dtype).expand(features.shape[0], -1)
 
 
 def bin_positions(num_bins: int, endpoints: str) -> Tensor:

@@ -41,18 +41,8 @@ class SpacingIncreasingHead(FixedBinsHead):
 
     needs_depth_range = True
 
-    def __init__(
-        self,
-        in_channels: int,
-        num_bins: int = 32,
-        temperature: float = 0.5,
-        endpoints: str = "inclusive",
-        logits_init: str = "default",
-        depth_range: DepthRange | None = None,
-        min_depth: float | None = None,
-        max_depth: float | None = None,
-        logits_kernel: int = 3,
-    ):
+    def __init__(self, in_channels: int, num_bins: int = 32, temperature: float = 0.5, endpoints: str = "inclusive", logits_init: str = "default",
+                 depth_range: DepthRange | None = None, min_depth: float | None = None, max_depth: float | None = None, logits_kernel: int = 3):
         self._endpoints = endpoints
         super().__init__(in_channels, num_bins, temperature, logits_init, depth_range, min_depth, max_depth, logits_kernel=logits_kernel)
 

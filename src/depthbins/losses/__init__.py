@@ -6,15 +6,5 @@ from depthbins.losses.smoothness import edge_aware_smoothness, mean_normalise
 from depthbins.losses.ssim import SSIM, ssim_loss
 from depthbins.losses.uniformizing import bin_occupancy, uniformizing_loss
 
-__all__ = [
-    "LossOutput",
-    "SSIM",
-    "SelfSupervisedObjective",
-    "bin_occupancy",
-    "edge_aware_smoothness",
-    "mean_normalise",
-    "min_reprojection",
-    "photometric_error",
-    "ssim_loss",
-    "uniformizing_loss",
-]
+__all__ = ["LossOutput", "SSIM", "SelfSupervisedObjective", "bin_occupancy", "edge_aware_smoothness", "mean_normalise", "min_reprojection",
+           "photometric_error", "ssim_loss", "uniformizing_loss"]

@@ -247,16 +247,7 @@ class SelfSupervisedObjective(nn.Module):
     def scale_loss(self, out: HeadOutput, inputs: ScaleInputs, alpha3: float, monitors: bool = False) -> ScaleLoss:
         """One scale's loss: photometric + α₂ smoothness / 2^s + α₃ L_u (Eq. 10), and its terms."""
         H, W = inputs.target.shape[-2:]
-        disp = out.disp
-        if disp.shape[-2:] != (H, W):
-            disp = F.interpolate(disp, [H, W], mode="bilinear", align_corners=False)
-        _, depth = self._range().to_depth(disp)
-        warped, grid_nonfinite = synthesize_checked(inputs.sources, depth, inputs.T, inputs.K, inputs.rays, self.align_corners, compiled=self.compile)
-        reprojection = photometric_error(warped, inputs.target, self.ssim_weight, inputs.stats, compiled=self.compile)
-        if inputs.identity is None:
-            loss_map, valid = min_reprojection(reprojection, None, 0.0, self.avg_reprojection)
-        else:
-            loss_map, valid = select_min(reprojection.mean(1, keepdim=True) if self.avg_reprojection else reprojection, inputs.identity)
+        loss_map, valid, warped, grid_nonfinite = self.photometric_map(self.depth_at(out.disp, (H, W)), inputs)
         photometric = loss_map.mean()
         nll = None
         if self.log_likelihood:  # Poggi's Log: pe/σ + log σ on the auto-masked minimum (losses/likelihood.py)
@@ -280,6 +271,24 @@ class SelfSupervisedObjective(nn.Module):
                 with torch.no_grad():
                     result.uniform_argmax = uniformizing_loss(out.prob, weights, "i", **kwargs)
         return result
+
+    def depth_at(self, disp: Tensor, size: tuple[int, int]) -> Tensor:
+        """The depth ``(B, 1, *size)`` of a normalised disparity ``(B, 1, h, w)`` upsampled (bilinear) to ``size``."""
+        if disp.shape[-2:] != tuple(size):
+            disp = F.interpolate(disp, list(size), mode="bilinear", align_corners=False)
+        return self._range().to_depth(disp)[1]
+
+    def photometric_map(self, depth: Tensor, inputs: ScaleInputs) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``(loss_map (B, H, W), valid (B, H, W), warped (B, S, 3, H, W), grid_nonfinite)`` of ``depth
+        (B, 1, H, W)``: every source warped into the target, the per-pixel minimum over their errors
+        and, with auto-masking, the identity errors (Eqs. 1, 2)."""
+        warped, grid_nonfinite = synthesize_checked(inputs.sources, depth, inputs.T, inputs.K, inputs.rays, self.align_corners, compiled=self.compile)
+        reprojection = photometric_error(warped, inputs.target, self.ssim_weight, inputs.stats, compiled=self.compile)
+        if inputs.identity is None:
+            loss_map, valid = min_reprojection(reprojection, None, 0.0, self.avg_reprojection)
+        else:
+            loss_map, valid = select_min(reprojection.mean(1, keepdim=True) if self.avg_reprojection else reprojection, inputs.identity)
+        return loss_map, valid, warped, grid_nonfinite
 
     def combine(self, results: Mapping[int, ScaleLoss], alpha3: float) -> LossOutput:
         """The mean over scales of their losses, with every scale's terms (and maps with ``keep_maps``)."""
@@ -340,14 +349,7 @@ class SelfSupervisedObjective(nn.Module):
         """``L_p`` at scale 0 of a constant-depth predictor: every pixel at the per-image median of the
         depth that ``disp (B, 1, h, w)`` gives, warped with the same poses ``T`` (a floor to beat on
         data without depth ground truth; with auto-masking, as the model's ``photometric/0``)."""
-        tgt, src = target[0], sources[0]
-        H, W = tgt.shape[-2:]
-        if disp.shape[-2:] != (H, W):
-            disp = F.interpolate(disp, [H, W], mode="bilinear", align_corners=False)
-        _, depth = self._range().to_depth(disp)
+        inputs = self.scale_inputs([0], target, sources, T, K)[0]
+        depth = self.depth_at(disp, inputs.target.shape[-2:])
         depth = depth.flatten(1).median(1).values.view(-1, 1, 1, 1).expand_as(depth).contiguous()
-        stats = target_statistics(tgt) if self.ssim_weight else None
-        warped, _ = synthesize_checked(src, depth, T, K[0], pixel_rays(K[0], H, W), self.align_corners)
-        reprojection = photometric_error(warped, tgt, self.ssim_weight, stats)
-        identity = photometric_error(src, tgt, self.ssim_weight, stats) if self.automask else None
-        return min_reprojection(reprojection, identity, self.identity_noise, self.avg_reprojection)[0].mean()
+        return self.photometric_map(depth, inputs)[0].mean()

@@ -89,8 +89,6 @@ def uniformizing_loss(prob: Tensor, valid: Tensor | None = None, variant: str = 
     """
     if variant not in VARIANTS:
         raise ValueError(f"uniformizing variant must be one of {VARIANTS}, got {variant!r}")
-    if norm not in NORMS:
-        raise ValueError(f"uniformizing norm must be one of {NORMS}, got {norm!r}")
     if prob is None or prob.dim() != 4:
         raise ValueError(f"prob must be (B, N, h, w), got {None if prob is None else tuple(prob.shape)}")
     weights = mask_to_weights(valid, prob.shape[-2:]) if valid is not None and valid.dim() == 3 else valid

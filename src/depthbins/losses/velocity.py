@@ -11,10 +11,9 @@ the depth metric. The stereo source (a fixed transform) is not a pose prediction
 **Two readings of "the network's translation"** (``loss.velocity_scale``):
 
 - ``network`` (PackNet's literal loss): ``t̂`` in the network's own units, which must become metres.
-  From scratch the depth network's global scale barely moves at Adam's 1e-4: in the main job
-  (516 steps) the translations reached 2 % of metres with weight 0.05, and with weight 1 (250 steps) they
-  reached metres while the depth stayed at its initial scale and stopped learning (median-scaled
-  Abs Rel 0.49, a constant depth's 0.48). It suits long schedules, where the scale can drift.
+  From scratch the depth network's global scale barely moves at Adam's 1e-4, so either the
+  translations stay far from metres or the depth stops learning; it suits long schedules, where
+  the scale can drift.
 - ``tracked`` (the default of ``supervision=mv``): one scalar ``s`` turns the network's units into
   metres, ``s = Σ‖t‖ / Σ‖t̂‖`` over the training batches (an exponential moving average of its
   log, :class:`MotionScale`); ``L_v = mean |‖t̂‖ − ‖t‖ / s|`` with ``s`` held fixed, in the
@@ -22,9 +21,10 @@ the depth metric. The stereo source (a fixed transform) is not a pose prediction
   every frame pair), and the metric depth is ``s · D``. The logged ``velocity`` is the error in
   metres, ``s · L_v``. The scale is in the checkpoint; evaluation and prediction multiply by it.
   PackNet's weight 0.05 is not PackNet's balance here: the photometric loss's gradient per network
-  unit of translation is ``s`` times its gradient per metre. ``supervision=mv`` weights it 0.5.
-  Written in metres (``s · L_v``, ``s`` times stronger), the term stopped the main job from
-  learning depth; ``docs/metric_depth.md`` has both measurements.
+  unit of translation is ``s`` times its gradient per metre, so ``supervision=mv`` weights it 0.5.
+
+``docs/metric_depth.md`` has the measurements behind both readings, the weight, and why the term is
+not written in metres.
 """
 
 from __future__ import annotations
